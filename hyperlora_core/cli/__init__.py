@@ -1,0 +1,27 @@
+"""The ``hyperlora`` command line (typer). Each subcommand lives in its own module here."""
+from __future__ import annotations
+
+import typer
+
+app = typer.Typer(
+    name="hyperlora",
+    help="Stylized text-to-motion datasets with HyperLoRA: corpus, render, inspect, and (later) augment, transfer, train, eval.",
+    no_args_is_help=True,
+    add_completion=False,
+)
+
+
+@app.callback()
+def _root() -> None:
+    """Stylized text-to-motion datasets with HyperLoRA."""
+    # A callback keeps typer in group mode even while only one command is registered.
+
+
+def _register() -> None:
+    # Imported for their side effect of adding commands to ``app``.
+    from . import render  # noqa: F401
+
+
+def main() -> None:
+    _register()
+    app()
