@@ -1,0 +1,35 @@
+"""The hyperlora command: help lists the commands; render draws a clip file."""
+from __future__ import annotations
+
+import numpy as np
+from typer.testing import CliRunner
+
+from hyperlora_core.cli import _register, app
+from hyperlora_core.motion import joints_to_features
+
+_register()
+runner = CliRunner()
+
+
+def test_help_lists_commands():
+    result = runner.invoke(app, ["--help"])
+    assert result.exit_code == 0
+    assert "render" in result.output
+
+
+def test_render_accepts_features_and_joints(synthetic_joints, tmp_path):
+    joints = synthetic_joints(0)
+    np.save(tmp_path / "j.npy", joints.astype(np.float32))
+    np.save(tmp_path / "f.npy", joints_to_features(joints))
+    for name in ("j", "f"):
+        result = runner.invoke(app, ["render", str(tmp_path / f"{name}.npy"), "--gif", str(tmp_path / f"{name}.gif")])
+        assert result.exit_code == 0, result.output
+        assert (tmp_path / f"{name}.png").stat().st_size > 0
+        assert (tmp_path / f"{name}.gif").stat().st_size > 0
+
+
+def test_render_names_the_file_and_shape_it_cannot_draw(tmp_path):
+    np.save(tmp_path / "bad.npy", np.zeros((5, 7)))
+    result = runner.invoke(app, ["render", str(tmp_path / "bad.npy")])
+    assert result.exit_code != 0
+    assert "bad.npy" in result.output and "(5, 7)" in result.output

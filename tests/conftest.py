@@ -1,0 +1,48 @@
+"""Shared test fixtures: where the real reference data lives, and deterministic synthetic motion."""
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")
+
+REPO = Path(__file__).resolve().parents[1]
+FIXTURES = REPO.parent / "shared" / "fixtures"
+
+
+@pytest.fixture(scope="session")
+def fixtures_dir() -> Path:
+    """The real HumanML3D / 100STYLE files kept beside the project (never inside it)."""
+    if not (FIXTURES / "humanml3d").is_dir():
+        pytest.skip(f"real-data fixtures not found at {FIXTURES} (a user's clone has none); conformance test skipped")
+    return FIXTURES
+
+
+@pytest.fixture(scope="session")
+def synthetic_joints():
+    """A factory of smooth, plausible-ish random motions on the target skeleton (T, 22, 3)."""
+    from hyperlora_core.motion import quaternion as Q
+    from hyperlora_core.motion.features import forward_kinematics
+    from hyperlora_core.motion.skeleton import TARGET_OFFSETS
+
+    def make(seed: int, frames: int = 80) -> np.ndarray:
+        rng = np.random.default_rng(seed)
+        t = np.arange(frames)[:, None] / 20.0
+        freq = rng.uniform(0.3, 1.5, size=(1, 22))
+        phase = rng.uniform(0, 2 * np.pi, size=(1, 22))
+        amp = rng.uniform(0.05, 0.5, size=(1, 22))
+        angle = amp * np.sin(2 * np.pi * freq * t + phase)
+        axis = rng.normal(size=(1, 22, 3)).repeat(frames, 0)
+        quats = Q.qfrom_axis_angle(axis, angle)
+        yaw = np.cumsum(rng.uniform(-0.03, 0.03) + 0.01 * np.sin(t[:, 0] * 2))
+        quats[:, 0] = Q.qmul(Q.qyrot(yaw), quats[:, 0])
+        root = np.zeros((frames, 3))
+        root[:, 0] = np.cumsum(rng.normal(0.0, 0.01, frames)) + rng.uniform(-2, 2)
+        root[:, 2] = np.cumsum(np.full(frames, rng.uniform(-0.05, 0.05)))
+        root[:, 1] = 0.9 + 0.03 * np.sin(2 * np.pi * 2 * t[:, 0])
+        return forward_kinematics(quats, root, TARGET_OFFSETS)
+
+    return make

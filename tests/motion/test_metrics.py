@@ -1,0 +1,89 @@
+"""Per-clip joint metrics, on motions whose answer is known by construction."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from hyperlora_core.motion import (
+    clip_metrics,
+    foot_contact_ratio,
+    foot_skating_ratio,
+    ground_penetration,
+    mean_jerk,
+    mean_speed,
+    root_path_length,
+)
+
+
+def _standing(frames: int = 41, height: float = 0.02) -> np.ndarray:
+    joints = np.zeros((frames, 22, 3))
+    joints[:, :, 1] = 1.0
+    joints[:, [7, 8, 10, 11], 1] = height
+    return joints
+
+
+def _slide(joints: np.ndarray, foot: int, speed: float) -> np.ndarray:
+    out = joints.copy()
+    out[:, foot, 0] += np.arange(len(out)) * speed / 20.0
+    return out
+
+
+def test_planted_feet_never_skate():
+    assert foot_skating_ratio(_standing()) == 0.0
+
+
+def test_a_foot_sliding_on_the_floor_skates_every_step():
+    assert foot_skating_ratio(_slide(_standing(), 10, speed=1.0)) == 1.0
+
+
+def test_either_foot_counts_and_the_ratio_is_over_steps():
+    joints = _standing(41)
+    joints[20:, 11, 0] = np.arange(21) * 1.0 / 20  # right toe slides for the last 20 steps
+    ratio = foot_skating_ratio(joints)
+    # steps 20..39 move at 1 m/s; at both ends of that run the zero-padded 5-frame mean is
+    # 3/5 m/s, still above 0.5, so all 20 of the 40 steps skate.
+    assert ratio == 20 / 40
+
+
+def test_slow_sliding_or_a_lifted_foot_is_not_skating():
+    assert foot_skating_ratio(_slide(_standing(), 10, speed=0.4)) == 0.0
+    assert foot_skating_ratio(_slide(_standing(height=0.2), 10, speed=2.0)) == 0.0
+
+
+def test_contact_and_penetration():
+    joints = _standing(10)
+    assert foot_contact_ratio(joints) == 1.0
+    joints[:5, [7, 8, 10, 11], 1] = 0.3
+    assert foot_contact_ratio(joints) == 0.5
+    assert ground_penetration(joints) == 0.0
+    joints[:, 0, 1] = -0.22
+    assert ground_penetration(joints) == pytest.approx(0.01)
+
+
+def test_root_path_speed_and_jerk_of_uniform_motion():
+    joints = _standing(21)
+    joints[:, :, 2] += np.arange(21)[:, None] * 0.05  # 1 m/s forward, constant velocity
+    assert root_path_length(joints) == pytest.approx(1.0)
+    assert mean_speed(joints) == pytest.approx(1.0)
+    assert mean_jerk(joints) == pytest.approx(0.0, abs=1e-9)
+
+
+def test_clip_metrics_names_every_schema_column():
+    from schemas import CLIP_SHARD_SCHEMA
+
+    metrics = clip_metrics(_standing())
+    assert set(metrics) <= set(CLIP_SHARD_SCHEMA.names)
+    assert all(np.isfinite(v) for v in metrics.values())
+
+
+def test_real_clip_metrics_are_in_a_human_range(fixtures_dir):
+    joints = np.load(fixtures_dir / "humanml3d" / "new_joints" / "012314.npy")
+    m = clip_metrics(joints)
+    assert 0.0 <= m["foot_skating_ratio"] < 0.3
+    assert 0.3 < m["mean_speed"] < 2.0
+    assert m["ground_penetration"] == 0.0
+
+
+def test_metrics_reject_wrong_shapes():
+    with pytest.raises(ValueError, match="expected shape"):
+        foot_skating_ratio(np.zeros((10, 21, 3)))
