@@ -44,9 +44,10 @@ def _draw_pose(draw: ImageDraw.ImageDraw, pts: np.ndarray, floor_y: float, width
 
 
 def _frames(joints: np.ndarray, size: int, follow_root: bool) -> list[Image.Image]:
-    proj = _project(joints)
     if follow_root:
-        proj = proj - proj[:, :1, :1] * np.array([1.0, 0.0])
+        # Strips show posture, not travel: centre every pose on its own root on the floor plane.
+        joints = joints - joints[:, :1] * np.array([1.0, 0.0, 1.0])
+    proj = _project(joints)
     lo, hi = proj.reshape(-1, 2).min(0), proj.reshape(-1, 2).max(0)
     floor = _project(np.zeros((1, 1, 3)))[0, 0, 1]
     lo[1] = min(lo[1], floor)
