@@ -5,12 +5,15 @@ a root path, then places the root-relative (ric) joint positions around it.
 """
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
-import torch
 
 from . import quaternion as Q
-from . import quaternion_torch as QT
 from .skeleton import FEATURE_DIM, NUM_JOINTS
+
+if TYPE_CHECKING:  # torch is imported lazily: numpy-only users (readers, Ray tasks) skip its 2 s import
+    import torch
 
 
 def _check_features(features: np.ndarray) -> np.ndarray:
@@ -49,12 +52,16 @@ def features_to_joints(features: np.ndarray) -> np.ndarray:
     return np.concatenate([root[..., None, :], pos], axis=-2).astype(np.float32)
 
 
-def features_to_joints_torch(features: torch.Tensor, lengths: torch.Tensor | None = None) -> torch.Tensor:
+def features_to_joints_torch(features: "torch.Tensor", lengths: "torch.Tensor | None" = None) -> "torch.Tensor":
     """Differentiable, batched ``recover_from_ric``: (B, T, 263) -> (B, T, 22, 3).
 
     Frames at or past each clip's length are zeroed; integration is causal, so padding never
     changes the frames before it.
     """
+    import torch
+
+    from . import quaternion_torch as QT
+
     if features.shape[-1] != FEATURE_DIM:
         raise ValueError(f"features: expected last dim {FEATURE_DIM}, found {tuple(features.shape)}")
     rot_vel = features[..., 0]
