@@ -20,6 +20,7 @@ def _root() -> None:
 def _register() -> None:
     # Imported for their side effect of adding commands to ``app``.
     from . import render  # noqa: F401
+    from . import corpus  # noqa: F401
     from . import inspect  # noqa: F401
 
 

@@ -1,0 +1,253 @@
+"""Write the embedded corpus: a HumanML3D-layout dataset and a 100STYLE (SMooDi-layout) style set.
+
+Layout under ``out_dir``::
+
+    corpus.json                               seed, counts, styles, actions, content-code mapping, version
+    humanml3d/new_joint_vecs/<id>.npy         (T, 263) float32 features, 40 <= T <= 195
+    humanml3d/new_joints/<id>.npy             (T, 22, 3) float32 joints recovered from them (as HumanML3D does)
+    humanml3d/texts/<id>.txt                  3 lines ``caption#tokens#0.0#0.0``
+    humanml3d/Mean.npy, Std.npy               (263,) float32 over the training split
+    humanml3d/{train,val,test,all}.txt        6-digit ids; ``M<id>`` are left/right mirrored copies
+    100style/new_joint_vecs/<id>.npy          (T, 263) float64, 199 <= T <= 399 (longer than 196)
+    100style/100STYLE_name_dict_Filter.txt    ``<id> <Style>_<CODE>_<NN>.bvh <label>`` lines
+    100style/100style_smoodi.json             style -> ids
+    100style/10content_smoodi.json            content code (BR BW FR FW ID SR SW TR1) -> ids
+    100style/unseen_styles.txt                the styles kept out of training, one a line
+
+Content clips are neutral-style people (the neutral style's natural variation); style clips cycle
+through the styles, and within a style through the eight content codes. Every clip, its split and
+its mirroring depend only on (seed, index), so a corpus with more clips extends a smaller one, and
+the same arguments give byte-identical files. Std is averaged within feature groups like the
+released HumanML3D ``Std.npy`` (root yaw velocity, root velocity, root height, positions,
+rotations, velocities, contacts) and floored at ``STD_FLOOR``.
+
+Content ids are the clip index (``000123``); style ids are ``(style index + 1) * 10000 + n`` for the
+style's n-th clip. The features come from the same processing as real data, quirks included: where
+a clip's smoothed facing crosses -z (circles, turn-arounds; about 4 % of content clips) the root
+quaternion changes sign and one frame's yaw velocity is wrong, so the recovered path bends there.
+``new_joints`` are recovered from the features, so the two files agree as they do in HumanML3D.
+"""
+from __future__ import annotations
+
+import json
+import os
+import sys
+import time
+import warnings
+from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures.process import BrokenProcessPool
+from dataclasses import asdict, dataclass, field
+from multiprocessing import get_context
+from pathlib import Path
+
+import numpy as np
+
+from ...motion.features import joints_to_features
+from ...motion.mirror import mirror_joints
+from ...motion.recover import features_to_joints
+from ...motion.skeleton import FEATURE_DIM, FPS, FEATURE_SLICES
+from .actions import ACTION_NAMES, CODE_ACTIONS, CONTENT_CODES
+from .captions import caption_line, mirror_caption
+from .generate import CONTENT_STREAM, STYLE_STREAM, clip_seed, generate_clip
+from .styles import STYLE_LABELS, STYLE_NAMES, UNSEEN_STYLES
+
+CORPUS_VERSION = "1.0"
+DEFAULT_CLIPS = 1200
+DEFAULT_STYLE_CLIPS = len(STYLE_NAMES) * 16
+STYLE_FRAMES = (200, 400)
+SPLIT_SHARES = (("train", 0.80), ("val", 0.05), ("test", 0.15))
+MIRROR_FRACTION = 0.1
+STD_FLOOR = 1e-3
+_SPLIT_STREAM, _LENGTH_STREAM = 2, 3
+
+
+@dataclass
+class CorpusSummary:
+    """What ``write_corpus`` wrote, and how long it took."""
+
+    out_dir: str
+    seed: int
+    n_clips: int
+    n_mirrored: int
+    n_style_clips: int
+    splits: dict = field(default_factory=dict)
+    actions: dict = field(default_factory=dict)
+    styles: dict = field(default_factory=dict)
+    frames: int = 0
+    seconds: float = 0.0
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+def _uniform(seed: int, stream: int, index: int) -> np.ndarray:
+    return np.random.Generator(np.random.PCG64(clip_seed(seed, stream, index))).random(2)
+
+
+def content_plan(seed: int, index: int, mirror_fraction: float = MIRROR_FRACTION) -> tuple[str, str, bool]:
+    """(action, split, mirrored?) of content clip ``index``: actions cycle, the rest is a seeded draw."""
+    u_split, u_mirror = _uniform(seed, _SPLIT_STREAM, index)
+    edge, split = 0.0, SPLIT_SHARES[-1][0]
+    for name, share in SPLIT_SHARES:
+        edge += share
+        if u_split < edge:
+            split = name
+            break
+    return ACTION_NAMES[index % len(ACTION_NAMES)], split, bool(u_mirror < mirror_fraction)
+
+
+def style_plan(seed: int, index: int) -> dict:
+    """Style, content code, action, repeat number, label, id and length of style clip ``index``."""
+    n_styles, n_codes = len(STYLE_NAMES), len(CONTENT_CODES)
+    style, j = STYLE_NAMES[index % n_styles], index // n_styles
+    code = CONTENT_CODES[j % n_codes]
+    choices = CODE_ACTIONS[code]
+    take = j // n_codes
+    lo, hi = STYLE_FRAMES
+    length = int(np.random.Generator(np.random.PCG64(clip_seed(seed, _LENGTH_STREAM, index))).integers(lo, hi + 1))
+    return {"style": style, "code": code, "action": choices[take % len(choices)], "take": take,
+            "label": STYLE_LABELS[style], "id": f"{(index % n_styles + 1) * 10000 + j:06d}", "frames": length}
+
+
+def _save(path: Path, array: np.ndarray) -> None:
+    with open(path, "wb") as fh:
+        np.save(fh, array, allow_pickle=False)
+
+
+def _write_text(path: Path, lines: list[str]) -> None:
+    path.write_text("".join(line + "\n" for line in lines), encoding="utf-8")
+
+
+def _content_job(args: tuple) -> dict:
+    """Generate and write content clip ``index`` (and its mirror); returns its record and train sums."""
+    root, seed, index, mirror_fraction = args
+    root = Path(root)
+    action, split, mirrored = content_plan(seed, index, mirror_fraction)
+    clip = generate_clip(action, "Neutral", clip_seed(seed, CONTENT_STREAM, index))
+    cid = f"{index:06d}"
+    # Features are computed from the raw joints (joints_to_features canonicalises them), and the
+    # mirror is made from the raw joints too, as HumanML3D mirrors before processing.
+    items = [(cid, clip.raw, clip.captions)]
+    if mirrored:
+        items.append(("M" + cid, mirror_joints(clip.raw), [mirror_caption(c) for c in clip.captions]))
+    sums = np.zeros((3, FEATURE_DIM))
+    for name, joints, captions in items:
+        feats = joints_to_features(joints)
+        # As in HumanML3D, new_joints are the joints recovered from the features (one frame fewer
+        # than the motion), so the two files have the same length and agree exactly.
+        _save(root / "new_joints" / f"{name}.npy", features_to_joints(feats))
+        _save(root / "new_joint_vecs" / f"{name}.npy", feats)
+        _write_text(root / "texts" / f"{name}.txt", [caption_line(c) for c in captions])
+        f64 = feats.astype(np.float64)
+        sums += np.stack([np.full(FEATURE_DIM, len(f64)), f64.sum(0), (f64**2).sum(0)])
+    return {"ids": [name for name, _, _ in items], "split": split, "action": action,
+            "frames": int(sum(len(j) - 1 for _, j, _ in items)), "sums": sums}
+
+
+def _style_job(args: tuple) -> dict:
+    root, seed, index = args
+    plan = style_plan(seed, index)
+    clip = generate_clip(plan["action"], plan["style"], clip_seed(seed, STYLE_STREAM, index), n_frames=plan["frames"])
+    feats = joints_to_features(clip.raw).astype(np.float64)
+    _save(Path(root) / "new_joint_vecs" / f"{plan['id']}.npy", feats)
+    return {**plan, "frames": len(feats)}
+
+
+def _can_spawn() -> bool:
+    """Spawned workers re-import the caller's main module: impossible when it came from stdin."""
+    path = getattr(sys.modules.get("__main__"), "__file__", None)
+    return path is None or os.path.exists(path)
+
+
+def _run(jobs: list, fn, workers: int) -> list:
+    """``fn`` over ``jobs`` in order, in ``workers`` spawned processes when that is possible."""
+    if workers > 1 and len(jobs) > 1 and _can_spawn():
+        try:
+            # spawn, not fork: the caller may be a threaded process (torch, a Ray driver).
+            with ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn")) as pool:
+                return list(pool.map(fn, jobs, chunksize=max(1, len(jobs) // (8 * workers))))
+        except BrokenProcessPool:
+            warnings.warn("corpus worker processes failed to start (a script without an "
+                          "`if __name__ == '__main__':` guard?); writing in this process instead", stacklevel=3)
+    return [fn(j) for j in jobs]
+
+
+def grouped_std(std: np.ndarray) -> np.ndarray:
+    """Average the per-dimension std within each feature group, as the released HumanML3D Std.npy does."""
+    out = std.copy()
+    for sl in FEATURE_SLICES.values():
+        out[sl] = std[sl].mean()
+    return np.maximum(out, STD_FLOOR)
+
+
+def _statistics(records: list[dict]) -> tuple[np.ndarray, np.ndarray]:
+    train = [r["sums"] for r in records if r["split"] == "train"] or [r["sums"] for r in records]
+    n, s1, s2 = np.sum(train, axis=0)
+    mean = s1 / n
+    var = np.maximum(s2 / n - mean**2, 0.0)
+    return mean.astype(np.float32), grouped_std(np.sqrt(var)).astype(np.float32)
+
+
+def _write_humanml3d(root: Path, seed: int, n_clips: int, mirror_fraction: float, workers: int) -> list[dict]:
+    for sub in ("new_joints", "new_joint_vecs", "texts"):
+        (root / sub).mkdir(parents=True, exist_ok=True)
+    records = _run([(str(root), seed, k, mirror_fraction) for k in range(n_clips)], _content_job, workers)
+    mean, std = _statistics(records)
+    _save(root / "Mean.npy", mean)
+    _save(root / "Std.npy", std)
+    for split, _ in SPLIT_SHARES:
+        _write_text(root / f"{split}.txt", [i for r in records if r["split"] == split for i in r["ids"]])
+    _write_text(root / "all.txt", [i for r in records for i in r["ids"]])
+    return records
+
+
+def _write_100style(root: Path, seed: int, n_style_clips: int, workers: int) -> list[dict]:
+    (root / "new_joint_vecs").mkdir(parents=True, exist_ok=True)
+    plans = _run([(str(root), seed, k) for k in range(n_style_clips)], _style_job, workers)
+    plans = sorted(plans, key=lambda p: p["id"])
+    _write_text(root / "100STYLE_name_dict_Filter.txt",
+                [f"{p['id']} {p['style']}_{p['code']}_{p['take']:02d}.bvh {p['label']}" for p in plans])
+    by_style = {s: [p["id"] for p in plans if p["style"] == s] for s in STYLE_NAMES}
+    by_code = {c: [p["id"] for p in plans if p["code"] == c] for c in CONTENT_CODES}
+    (root / "100style_smoodi.json").write_text(json.dumps({k: v for k, v in by_style.items() if v}, indent=1) + "\n")
+    (root / "10content_smoodi.json").write_text(json.dumps(by_code, indent=1) + "\n")
+    _write_text(root / "unseen_styles.txt", list(UNSEEN_STYLES))
+    return plans
+
+
+def default_workers(total_clips: int) -> int:
+    """Processes worth starting: one for small corpora, else one per CPU (at most 8)."""
+    if total_clips < 300:
+        return 1
+    return max(1, min(8, len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1))
+
+
+def write_corpus(out_dir: str | os.PathLike[str], n_clips: int = DEFAULT_CLIPS,
+                 n_style_clips: int = DEFAULT_STYLE_CLIPS, seed: int = 0, *,
+                 mirror_fraction: float = MIRROR_FRACTION, workers: int | None = None) -> CorpusSummary:
+    """Write the corpus under ``out_dir`` (created; existing clip files are overwritten)."""
+    if n_clips < 1 or n_style_clips < 0:
+        raise ValueError(f"n_clips >= 1 and n_style_clips >= 0 expected, found {n_clips} and {n_style_clips}")
+    start = time.perf_counter()
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    workers = default_workers(n_clips + n_style_clips) if workers is None else workers
+    records = _write_humanml3d(out / "humanml3d", seed, n_clips, mirror_fraction, workers)
+    plans = _write_100style(out / "100style", seed, n_style_clips, workers) if n_style_clips else []
+
+    splits = {name: sum(len(r["ids"]) for r in records if r["split"] == name) for name, _ in SPLIT_SHARES}
+    actions = {a: sum(1 for r in records if r["action"] == a) for a in ACTION_NAMES}
+    styles = {s: sum(1 for p in plans if p["style"] == s) for s in STYLE_NAMES}
+    n_mirrored = sum(len(r["ids"]) - 1 for r in records)
+    meta = {
+        "version": CORPUS_VERSION, "generator": "hyperlora_core.data.corpus", "seed": int(seed), "fps": FPS,
+        "n_clips": n_clips, "n_mirrored": n_mirrored, "n_style_clips": n_style_clips,
+        "mirror_fraction": mirror_fraction, "splits": splits, "actions": list(ACTION_NAMES),
+        "styles": list(STYLE_NAMES), "unseen_styles": list(UNSEEN_STYLES),
+        "content_codes": {c: list(a) for c, a in CODE_ACTIONS.items()},
+        "style_frames": list(STYLE_FRAMES),
+    }
+    (out / "corpus.json").write_text(json.dumps(meta, indent=1) + "\n")
+    frames = sum(r["frames"] for r in records) + sum(p["frames"] for p in plans)
+    return CorpusSummary(str(out), int(seed), n_clips, n_mirrored, n_style_clips, splits, actions, styles,
+                         frames, time.perf_counter() - start)
