@@ -46,3 +46,13 @@ def synthetic_joints():
         return forward_kinematics(quats, root, TARGET_OFFSETS)
 
     return make
+
+
+@pytest.fixture(scope="session")
+def tiny_corpus(tmp_path_factory) -> Path:
+    """A small embedded corpus (60 content clips, 2 style clips for each of the 27 styles), written once."""
+    from hyperlora_core.data.corpus import STYLE_NAMES, write_corpus
+
+    out = tmp_path_factory.mktemp("corpus")
+    write_corpus(out, n_clips=60, n_style_clips=2 * len(STYLE_NAMES), seed=0, workers=1)
+    return out
