@@ -1,0 +1,87 @@
+"""Sampler settings: one frozen dataclass, the single source of defaults for every reverse process.
+
+The numbers are the paper's (DESIGN.md §4 "Sampling"): 50 DDIM steps, text CFG weight 7.5, style
+CFG weight 1.5, style-encoder guidance on with step size λ = 0.75 over the whole reverse process.
+"""
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+from typing import Any, Mapping
+
+_INVERSION_CONDITIONS = ("uncond", "text")
+
+
+@dataclass(frozen=True)
+class SamplerConfig:
+    """How one reverse (or inversion) process runs.
+
+    steps            number of DDIM steps (the FiLM tables are precomputed for exactly these steps)
+    w_text           text classifier-free-guidance weight: v_u + w_text (v_t − v_u)
+    w_style          style CFG weight: … + w_style (v_ts − v_t)
+    style_guidance   whether style-encoder guidance (gradient of ‖f_θ(ẑ0) − s‖² on z_t) runs
+    guidance_lambda  the step size λ of the normalised style-guidance step z_t ← z_t − λ g/(‖g‖+eps)
+    guidance_start,
+    guidance_end     the window, as fractions of the reverse process, where style and constraint
+                     guidance are on: step k of K (k = 0 is the noisiest) is guided iff
+                     start ≤ k/K < end. (0, 1) means every step.
+    eps              the ε in the normalised step
+    constraint_lambda  step size of the normalised constraint-guidance step (same scheme, own weight)
+    root_weight      weight of the root-trajectory loss inside the constraint loss
+    keyframe_weight  weight of the keyframe loss inside the constraint loss
+    steps_offset     added to the "leading" timestep spacing (diffusers ``steps_offset``): with 50 steps
+                     over 1000 train steps and offset 1 the timesteps are 981, 961, …, 21, 1
+    inversion_condition  "uncond" (the paper's transfer: invert with the unconditional prediction) or
+                     "text" (invert with the text-conditioned prediction of the source caption)
+    """
+
+    steps: int = 50
+    w_text: float = 7.5
+    w_style: float = 1.5
+    style_guidance: bool = True
+    guidance_lambda: float = 0.75
+    guidance_start: float = 0.0
+    guidance_end: float = 1.0
+    eps: float = 1e-8
+    constraint_lambda: float = 0.75
+    root_weight: float = 1.0
+    keyframe_weight: float = 1.0
+    steps_offset: int = 1
+    inversion_condition: str = "uncond"
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.steps, int) or isinstance(self.steps, bool) or self.steps < 1:
+            raise ValueError(f"SamplerConfig.steps: expected a positive int, found {self.steps!r}")
+        if not 0.0 <= self.guidance_start <= self.guidance_end <= 1.0:
+            raise ValueError(
+                "SamplerConfig guidance window: expected 0 <= guidance_start <= guidance_end <= 1, "
+                f"found start={self.guidance_start!r} end={self.guidance_end!r}")
+        if self.eps <= 0:
+            raise ValueError(f"SamplerConfig.eps: expected > 0, found {self.eps!r}")
+        for name in ("guidance_lambda", "constraint_lambda", "root_weight", "keyframe_weight"):
+            if getattr(self, name) < 0:
+                raise ValueError(f"SamplerConfig.{name}: expected >= 0, found {getattr(self, name)!r}")
+        if not isinstance(self.steps_offset, int) or self.steps_offset < 0:
+            raise ValueError(f"SamplerConfig.steps_offset: expected an int >= 0, found {self.steps_offset!r}")
+        if self.inversion_condition not in _INVERSION_CONDITIONS:
+            raise ValueError(f"SamplerConfig.inversion_condition: expected one of {_INVERSION_CONDITIONS}, "
+                             f"found {self.inversion_condition!r}")
+
+    def guided_at(self, k: int) -> bool:
+        """Whether step ``k`` (0 = noisiest) of ``steps`` lies in the guidance window."""
+        frac = k / self.steps
+        return self.guidance_start <= frac < self.guidance_end
+
+    def replace(self, **changes: Any) -> "SamplerConfig":
+        return dataclasses.replace(self, **changes)
+
+    def to_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any]) -> "SamplerConfig":
+        known = {f.name for f in dataclasses.fields(cls)}
+        unknown = sorted(set(data) - known)
+        if unknown:
+            raise ValueError(f"SamplerConfig.from_dict: unknown keys {unknown}; expected a subset of {sorted(known)}")
+        return cls(**dict(data))

@@ -1,0 +1,59 @@
+"""Guidance arithmetic shared by the sampler: 3-way classifier-free guidance and the normalised
+gradient step used by style-encoder and constraint guidance (DESIGN.md §4 "Sampling").
+
+Everything here is per sample: no quantity of one row ever depends on another row, which is what
+lets batches mix styles, lengths and constraints freely.
+"""
+from __future__ import annotations
+
+import torch
+
+
+def cfg_combine(v_u: torch.Tensor, v_t: torch.Tensor, w_text: float) -> torch.Tensor:
+    """Text classifier-free guidance: v_u + w_text (v_t − v_u)."""
+    return v_u + w_text * (v_t - v_u)
+
+
+def cfg3_combine(v_u: torch.Tensor, v_t: torch.Tensor, v_ts: torch.Tensor, w_text: float,
+                 w_style: float) -> torch.Tensor:
+    """3-way guidance: v_u + w_text (v_t − v_u) + w_style (v_ts − v_t)."""
+    return v_u + w_text * (v_t - v_u) + w_style * (v_ts - v_t)
+
+
+def latent_frame_mask(latent_mask: torch.Tensor, like: torch.Tensor) -> torch.Tensor:
+    """[B, T'] bool → a float mask broadcastable against a latent ``like`` [B, T', J, D]."""
+    return latent_mask.to(like.dtype).view(latent_mask.shape + (1,) * (like.ndim - latent_mask.ndim))
+
+
+def masked_norm(x: torch.Tensor, latent_mask: torch.Tensor) -> torch.Tensor:
+    """Per-sample L2 norm over real latent frames only: [B, T', J, D] → [B]."""
+    m = latent_frame_mask(latent_mask, x)
+    return (x * m).flatten(1).pow(2).sum(1).sqrt()
+
+
+def normalized_step(grad: torch.Tensor, latent_mask: torch.Tensor, lam: float, eps: float) -> torch.Tensor:
+    """λ g / (‖g‖ + ε) with the norm per sample over real frames; padded frames get no step."""
+    m = latent_frame_mask(latent_mask, grad)
+    g = grad * m
+    norm = g.flatten(1).pow(2).sum(1).sqrt()
+    return lam * g / (norm + eps).view((-1,) + (1,) * (g.ndim - 1))
+
+
+def style_loss(style_encoder, z0_hat: torch.Tensor, latent_mask: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
+    """L = ‖f_θ(ẑ0) − s‖² per sample ([B]); padded frames are excluded by the encoder's mask."""
+    s_hat = style_encoder(z0_hat, latent_mask)
+    return (s_hat - target.to(s_hat.dtype)).pow(2).sum(-1)
+
+
+def style_guidance_grad(style_encoder, schedule, z_t: torch.Tensor, v_hat: torch.Tensor, t: int,
+                        latent_mask: torch.Tensor, target: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """g = ∇_{z_t} ‖f_θ(α_t z_t − σ_t v̂) − s‖² with v̂ detached; returns (g, L [B]).
+
+    Only ``z_t`` receives a gradient: the style encoder's parameters are never accumulated into.
+    """
+    with torch.enable_grad():
+        z = z_t.detach().requires_grad_(True)
+        z0_hat = schedule.predict_x0(z, v_hat.detach(), t)
+        loss = style_loss(style_encoder, z0_hat, latent_mask, target)
+        (grad,) = torch.autograd.grad(loss.sum(), z)
+    return grad, loss.detach()

@@ -1,0 +1,282 @@
+"""Model sizes: frozen dataclasses, the one source of defaults (DESIGN.md §4, docs/model_interfaces.md).
+
+``ModelConfig.salad()`` carries the sizes of the public SALAD backbone and HyperLoRA adapter, so a real
+``net_best_fid.tar`` and adapter state dict load into modules built from it. ``ModelConfig.embedded()``
+keeps the same structure (5-layer skip transformer, so F = 20 FiLM generators; 22 -> 12 -> 7 joint
+pooling; rank-2 HyperLoRA) at widths a 2-core CPU can train and sample with.
+
+Every config has ``to_dict`` / ``from_dict``; ``ModelConfig`` adds ``to_json`` / ``from_json``. Unknown
+keys, wrong types and inconsistent sizes raise :class:`~hyperlora_core.errors.InputError` naming the
+field, because these dicts come from files users edit.
+"""
+from __future__ import annotations
+
+import dataclasses
+import json
+from dataclasses import dataclass, field
+from typing import Any, Mapping
+
+from hyperlora_core.errors import InputError
+# The text encoder's config lives with the encoder (models/text.py, written against the same contract);
+# re-exported here so ``config.py`` stays the one place to import every model config from.
+from hyperlora_core.models.text import TextEncoderConfig
+
+__all__ = [
+    "VAEConfig", "DenoiserConfig", "StyleEncoderConfig", "HyperLoRAConfig", "TextEncoderConfig",
+    "ModelConfig", "FILMS_PER_LAYER",
+]
+
+FILMS_PER_LAYER = 4  # temporal, skeletal, cross-attention and FFN FiLM generators of one layer
+_ACTIVATIONS = ("gelu", "relu", "silu")
+
+
+def _check(cond: bool, source: str, field_name: str, expected: str, found: Any) -> None:
+    if not cond:
+        raise InputError(source, "invalid model config value", field=field_name, expected=expected,
+                         found=repr(found))
+
+
+def _positive_int(obj: Any, *names: str) -> None:
+    for n in names:
+        v = getattr(obj, n)
+        _check(isinstance(v, int) and not isinstance(v, bool) and v > 0, type(obj).__name__, n,
+               "a positive int", v)
+
+
+def _from_dict(cls, d: Mapping[str, Any], source: str):
+    """Build a flat config dataclass from a dict, rejecting unknown keys (a typo must not be ignored)."""
+    if not isinstance(d, Mapping):
+        raise InputError(source, "config section is not a mapping", expected="a JSON object",
+                         found=type(d).__name__)
+    known = {f.name for f in dataclasses.fields(cls)}
+    extra = sorted(set(d) - known)
+    if extra:
+        raise InputError(source, "unknown config keys", field=extra[0], expected=f"a subset of {sorted(known)}",
+                         found=str(extra))
+    kwargs = dict(d)
+    for f in dataclasses.fields(cls):
+        if f.name in kwargs and isinstance(kwargs[f.name], list):
+            kwargs[f.name] = tuple(kwargs[f.name])  # JSON has no tuples
+    return cls(**kwargs)
+
+
+@dataclass(frozen=True)
+class VAEConfig:
+    """ST-VAE (DESIGN.md §4): per-joint MLPs to ``latent_dim``, two skeleto-temporal levels 22->12->7.
+
+    Reference values (SALAD ``t2m_vae_gelu``): latent 32, one extra ResSTConv per level, kernel 3, GELU,
+    no norm, dropout 0.1, contact bits on joints 7, 10, 8, 11. ``n_layers`` is fixed at 2 by the pooling
+    tables and kept only so a config says what it builds.
+    """
+
+    feature_dim: int = 263
+    latent_dim: int = 32
+    n_layers: int = 2
+    n_extra_layers: int = 1
+    kernel_size: int = 3
+    activation: str = "gelu"
+    norm: str = "none"
+    dropout: float = 0.1
+    contact_joints: tuple[int, ...] = (7, 10, 8, 11)
+
+    def __post_init__(self) -> None:
+        _positive_int(self, "latent_dim", "kernel_size")
+        _check(self.feature_dim == 263, "VAEConfig", "feature_dim", "263 (HumanML3D)", self.feature_dim)
+        _check(self.n_layers == 2, "VAEConfig", "n_layers", "2 (pooling 22->12->7)", self.n_layers)
+        _check(isinstance(self.n_extra_layers, int) and self.n_extra_layers >= 0, "VAEConfig",
+               "n_extra_layers", "an int >= 0", self.n_extra_layers)
+        _check(self.kernel_size % 2 == 1, "VAEConfig", "kernel_size", "an odd int", self.kernel_size)
+        _check(self.activation in _ACTIVATIONS, "VAEConfig", "activation", f"one of {_ACTIVATIONS}",
+               self.activation)
+        _check(self.norm in ("none", "layer"), "VAEConfig", "norm", "'none' or 'layer'", self.norm)
+        _check(0.0 <= self.dropout < 1.0, "VAEConfig", "dropout", "in [0, 1)", self.dropout)
+        _check(tuple(self.contact_joints) == (7, 10, 8, 11), "VAEConfig", "contact_joints",
+               "(7, 10, 8, 11), the order of the 263-d layout's contact bits", self.contact_joints)
+
+    def to_dict(self) -> dict[str, Any]:
+        d = dataclasses.asdict(self)
+        d["contact_joints"] = list(self.contact_joints)
+        return d
+
+    @classmethod
+    def from_dict(cls, d: Mapping[str, Any]) -> "VAEConfig":
+        return _from_dict(cls, d, "VAEConfig")
+
+
+@dataclass(frozen=True)
+class DenoiserConfig:
+    """Skip-transformer denoiser (DESIGN.md §4): ``n_layers`` (odd) STTransformer layers of ``width``,
+    ``4 * n_layers`` FiLM generators. ``latent_dim`` is the VAE latent width D, ``num_joints`` the 7
+    pooled latent joints, ``text_dim`` the text-feature width E (512 CLIP ViT-B/32, 384 MiniLM)."""
+
+    latent_dim: int = 32
+    num_joints: int = 7
+    width: int = 256
+    n_heads: int = 8
+    ff_dim: int = 1024
+    n_layers: int = 5
+    dropout: float = 0.1
+    activation: str = "gelu"
+    text_dim: int = 512
+
+    def __post_init__(self) -> None:
+        _positive_int(self, "latent_dim", "num_joints", "width", "n_heads", "ff_dim", "n_layers", "text_dim")
+        _check(self.n_layers % 2 == 1, "DenoiserConfig", "n_layers", "an odd int (skip transformer)",
+               self.n_layers)
+        _check(self.width % self.n_heads == 0, "DenoiserConfig", "n_heads", f"a divisor of width {self.width}",
+               self.n_heads)
+        _check(self.width % 2 == 0, "DenoiserConfig", "width", "an even int (sinusoidal embeddings)", self.width)
+        _check(self.activation in ("gelu", "relu"), "DenoiserConfig", "activation", "'gelu' or 'relu'",
+               self.activation)
+        _check(0.0 <= self.dropout < 1.0, "DenoiserConfig", "dropout", "in [0, 1)", self.dropout)
+
+    @property
+    def num_films(self) -> int:
+        return FILMS_PER_LAYER * self.n_layers
+
+    def to_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+    @classmethod
+    def from_dict(cls, d: Mapping[str, Any]) -> "DenoiserConfig":
+        return _from_dict(cls, d, "DenoiserConfig")
+
+
+@dataclass(frozen=True)
+class StyleEncoderConfig:
+    """Style encoder f_θ: a per-token MLP of ``num_layers`` Linears latent_dim -> hidden ... -> style_dim
+    (ReLU between), masked mean, L2 norm. SALAD/HyperLoRA: 32 -> 256 -> 256 -> 256 -> 256."""
+
+    latent_dim: int = 32
+    hidden_dim: int = 256
+    style_dim: int = 256
+    num_layers: int = 4
+
+    def __post_init__(self) -> None:
+        _positive_int(self, "latent_dim", "hidden_dim", "style_dim", "num_layers")
+
+    def to_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+    @classmethod
+    def from_dict(cls, d: Mapping[str, Any]) -> "StyleEncoderConfig":
+        return _from_dict(cls, d, "StyleEncoderConfig")
+
+
+@dataclass(frozen=True)
+class HyperLoRAConfig:
+    """HyperLoRA f_ψ: per FiLM generator, s -> project (style_dim -> hidden_dim -> style_dim) -> heads
+    giving A(s) ∈ R^{rank×W}, B(s) ∈ R^{2W×rank}; ΔW = scale · B A. SALAD: 256, 512, rank 2, scale 1."""
+
+    style_dim: int = 256
+    hidden_dim: int = 512
+    rank: int = 2
+    scale: float = 1.0
+
+    def __post_init__(self) -> None:
+        _positive_int(self, "style_dim", "hidden_dim", "rank")
+        _check(isinstance(self.scale, (int, float)) and not isinstance(self.scale, bool), "HyperLoRAConfig",
+               "scale", "a number", self.scale)
+
+    def to_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+    @classmethod
+    def from_dict(cls, d: Mapping[str, Any]) -> "HyperLoRAConfig":
+        return _from_dict(cls, d, "HyperLoRAConfig")
+
+
+@dataclass(frozen=True)
+class ModelConfig:
+    """All five model configs, checked against each other (the widths that must agree do)."""
+
+    vae: VAEConfig = field(default_factory=VAEConfig)
+    denoiser: DenoiserConfig = field(default_factory=DenoiserConfig)
+    style_encoder: StyleEncoderConfig = field(default_factory=StyleEncoderConfig)
+    hyperlora: HyperLoRAConfig = field(default_factory=HyperLoRAConfig)
+    text_encoder: TextEncoderConfig = field(default_factory=TextEncoderConfig)
+
+    def __post_init__(self) -> None:
+        d = self.vae.latent_dim
+        _check(self.denoiser.latent_dim == d, "ModelConfig", "denoiser.latent_dim",
+               f"the VAE latent width {d}", self.denoiser.latent_dim)
+        _check(self.style_encoder.latent_dim == d, "ModelConfig", "style_encoder.latent_dim",
+               f"the VAE latent width {d}", self.style_encoder.latent_dim)
+        _check(self.hyperlora.style_dim == self.style_encoder.style_dim, "ModelConfig", "hyperlora.style_dim",
+               f"the style encoder's style_dim {self.style_encoder.style_dim}", self.hyperlora.style_dim)
+        tdim = self.text_encoder.dim
+        _check(tdim is None or tdim == self.denoiser.text_dim, "ModelConfig", "text_encoder.dim",
+               f"None or the denoiser's text_dim {self.denoiser.text_dim}", tdim)
+
+    @property
+    def num_films(self) -> int:
+        return self.denoiser.num_films
+
+    @classmethod
+    def salad(cls, clip_path: str | None = None) -> "ModelConfig":
+        """The paper's sizes: SALAD VAE (D 32) and denoiser (W 256, 8 heads, ff 1024, 5 layers, CLIP
+        ViT-B/32 text, 77 tokens), style MLP 32->256x4, HyperLoRA 256->512->256, rank 2."""
+        return cls(
+            vae=VAEConfig(),
+            denoiser=DenoiserConfig(),
+            style_encoder=StyleEncoderConfig(),
+            hyperlora=HyperLoRAConfig(),
+            text_encoder=TextEncoderConfig(kind="clip", path=clip_path, max_tokens=77, dim=512),
+        )
+
+    @classmethod
+    def embedded(cls) -> "ModelConfig":
+        """Small sizes for the CPU-trained default weights: the structure of :meth:`salad` (5 layers so
+        F = 20, 22->12->7 pooling, rank-2 HyperLoRA) at D 16, W 48, 4 heads, ff 144 (ReLU), style dim 64,
+        MiniLM text (384-d, 32 tokens).
+
+        Sized by measurement on the 2-core dev box (torch 2.13 CPU, shared): a denoiser forward of 48 clips
+        x 196 frames (T' 49, 32 text tokens) takes 0.12-0.16 s; W 64 / ff 192 took 0.16-0.21 s.
+        """
+        d = 16
+        return cls(
+            vae=VAEConfig(latent_dim=d),
+            denoiser=DenoiserConfig(latent_dim=d, width=48, n_heads=4, ff_dim=144, activation="relu",
+                                    text_dim=384),
+            style_encoder=StyleEncoderConfig(latent_dim=d, hidden_dim=64, style_dim=64),
+            hyperlora=HyperLoRAConfig(style_dim=64, hidden_dim=128),
+            text_encoder=TextEncoderConfig(kind="minilm", max_tokens=32, dim=384),
+        )
+
+    def replace(self, **changes: Any) -> "ModelConfig":
+        return dataclasses.replace(self, **changes)
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "vae": self.vae.to_dict(),
+            "denoiser": self.denoiser.to_dict(),
+            "style_encoder": self.style_encoder.to_dict(),
+            "hyperlora": self.hyperlora.to_dict(),
+            "text_encoder": self.text_encoder.to_dict(),
+        }
+
+    @classmethod
+    def from_dict(cls, d: Mapping[str, Any]) -> "ModelConfig":
+        if not isinstance(d, Mapping):
+            raise InputError("ModelConfig", "config is not a mapping", expected="a JSON object",
+                             found=type(d).__name__)
+        parts = {"vae": VAEConfig, "denoiser": DenoiserConfig, "style_encoder": StyleEncoderConfig,
+                 "hyperlora": HyperLoRAConfig, "text_encoder": TextEncoderConfig}
+        extra = sorted(set(d) - set(parts))
+        if extra:
+            raise InputError("ModelConfig", "unknown config sections", field=extra[0],
+                             expected=f"a subset of {sorted(parts)}", found=str(extra))
+        kwargs = {name: c.from_dict(d[name]) for name, c in parts.items() if name in d}
+        return cls(**kwargs)
+
+    def to_json(self) -> str:
+        return json.dumps(self.to_dict(), indent=2, sort_keys=True)
+
+    @classmethod
+    def from_json(cls, text: str) -> "ModelConfig":
+        try:
+            d = json.loads(text)
+        except json.JSONDecodeError as e:
+            raise InputError("ModelConfig", "config is not valid JSON", expected="a JSON object",
+                             found=f"{e.msg} at line {e.lineno}") from None
+        return cls.from_dict(d)

@@ -1,0 +1,98 @@
+"""Constraint guidance: the losses, per-length decoding, and that guidance lowers the losses."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from hyperlora_core.diffusion.config import SamplerConfig
+from hyperlora_core.diffusion.constraints import (ConstraintGuide, MotionConstraints, constraint_losses,
+                                                  decode_latents)
+from hyperlora_core.diffusion.sampler import StylizedSampler, initial_noise, lengths_to_mask
+from hyperlora_core.motion import features_to_joints_torch
+
+from .conftest import random_styles, random_text, uncond_text
+
+MEAN = np.zeros(263, dtype=np.float32)
+STD = np.full(263, 0.1, dtype=np.float32)
+
+
+def test_decode_latents_matches_decoding_each_clip_alone(tiny):
+    lengths = torch.tensor([5, 3, 5, 2])
+    z = initial_noise([1, 2, 3, 4], lengths.tolist(), tiny.J, tiny.D)
+    with torch.no_grad():
+        batch = decode_latents(tiny.vae, z, lengths)
+        assert batch.shape == (4, 20, 263)
+        for b, n in enumerate(lengths.tolist()):
+            alone = tiny.vae.decode(z[b : b + 1, :n])
+            assert torch.allclose(batch[b, : 4 * n], alone[0], atol=1e-5)
+            assert bool((batch[b, 4 * n :] == 0).all())
+        # decoding the padded batch in one call would NOT match (the decoder has no mask)
+        naive = tiny.vae.decode(z)
+    assert not torch.allclose(naive[1, :12], batch[1, :12], atol=1e-5)
+
+
+def test_constraint_losses_zero_at_target_and_masked():
+    g = torch.Generator().manual_seed(0)
+    feats = torch.randn(2, 12, 263, generator=g) * 0.05
+    lengths = torch.tensor([12, 8])
+    joints = features_to_joints_torch(feats, lengths)
+    c = MotionConstraints(root_xz=joints[:, :, 0, [0, 2]], keyframes=joints,
+                          keyframe_mask=torch.zeros(2, 12, dtype=torch.bool).index_fill(1, torch.tensor([3, 7]), True))
+    parts = constraint_losses(joints, lengths, c)
+    assert torch.allclose(parts["root"], torch.zeros(2), atol=1e-10)
+    assert torch.allclose(parts["keyframe"], torch.zeros(2), atol=1e-10)
+    shifted = MotionConstraints(root_xz=c.root_xz + torch.tensor([1.0, 0.0]), keyframes=c.keyframes + 0.5,
+                                keyframe_mask=c.keyframe_mask)
+    parts = constraint_losses(joints, lengths, shifted)
+    assert torch.allclose(parts["root"], torch.ones(2), atol=1e-6)  # frames past a clip's length never count
+    assert torch.allclose(parts["keyframe"], torch.full((2,), 0.75), atol=1e-6)
+    # a shorter target is padded as "unconstrained"; an all-False row is inactive
+    short = MotionConstraints(root_xz=torch.zeros(2, 4, 2), root_mask=torch.tensor([[True] * 4, [False] * 4]))
+    assert short.active_rows().tolist() == [True, False]
+    assert constraint_losses(joints, lengths, short)["root"][1] == 0
+    with pytest.raises(ValueError):
+        MotionConstraints(keyframes=joints)  # keyframes need a mask
+
+
+def _constrained_run(tiny, constraints, lam, steps=10, style=True):
+    guide = ConstraintGuide(tiny.vae, MEAN, STD)
+    cfg = SamplerConfig(steps=steps, constraint_lambda=lam)
+    sampler = StylizedSampler(tiny.denoiser, tiny.style_encoder, tiny.hyperlora, cfg=cfg, constraint_guide=guide)
+    lengths = [8, 8, 6]
+    z = initial_noise([41, 42, 43], lengths, tiny.J, tiny.D)
+    tok, mask = random_text(3, 9)
+    ut, um = uncond_text()
+    lm = lengths_to_mask(torch.tensor(lengths))
+    out = sampler.sample(z, lm, tok, mask, ut, um, style=random_styles(3, tiny.S, 9) if style else None,
+                         constraints=constraints if lam > 0 else None)
+    with torch.no_grad():
+        parts = guide.losses(out.z0, torch.tensor(lengths), constraints)
+    return parts, out
+
+
+def test_constraint_guidance_lowers_trajectory_loss(tiny):
+    T = 32
+    frames = torch.arange(T, dtype=torch.float32)
+    target = torch.stack([0.3 * torch.sin(frames / 6), 0.05 * frames], -1)[None].repeat(3, 1, 1)
+    mask = torch.ones(3, T, dtype=torch.bool)
+    mask[2] = False  # row 2 unconstrained: it must come out exactly as without guidance
+    c = MotionConstraints(root_xz=target, root_mask=mask)
+    off, out_off = _constrained_run(tiny, c, 0.0)
+    on, out_on = _constrained_run(tiny, c, 0.75)
+    assert bool((on["root"][:2] < off["root"][:2]).all()), (on, off)
+    assert torch.allclose(out_on.z0[2], out_off.z0[2], atol=1e-5)
+    assert len(out_on.constraint_losses) == 10 and torch.isnan(out_on.constraint_losses[0][1][2])
+
+
+def test_constraint_guidance_lowers_keyframe_loss(tiny):
+    T = 32
+    key = torch.zeros(3, T, 22, 3)
+    key[:, 0] = torch.tensor([0.0, 0.9, 0.0])
+    key[:, 20] = torch.tensor([0.5, 0.9, 1.0])
+    kmask = torch.zeros(3, T, 22, dtype=torch.bool)
+    kmask[:, [0, 20], 0] = True  # the pelvis at two frames
+    c = MotionConstraints(keyframes=key, keyframe_mask=kmask)
+    off, _ = _constrained_run(tiny, c, 0.0, style=False)
+    on, _ = _constrained_run(tiny, c, 0.75, style=False)
+    assert bool((on["keyframe"] < off["keyframe"]).all()), (on, off)

@@ -1,0 +1,85 @@
+"""generate() on a tiny bundle: shapes, rounding, style embeddings, determinism, the precompute path."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from hyperlora_core.diffusion.config import SamplerConfig
+from hyperlora_core.diffusion.constraints import MotionConstraints
+from hyperlora_core.diffusion.generate import (encode_style_refs, generate, make_sampler, round_lengths)
+from hyperlora_core.motion import features_to_joints
+
+CFG = SamplerConfig(steps=4)
+
+
+def test_round_lengths():
+    assert round_lengths([37, 40, 199, 4]).tolist() == [36, 40, 196, 4]
+    with pytest.raises(ValueError):
+        round_lengths([3])
+
+
+def test_generate_shapes_and_embeddings(tiny_bundle):
+    bundle, clips = tiny_bundle.bundle, tiny_bundle.clips
+    texts = ["a person walks forward", "a person waves", "a person jumps"]
+    res = generate(bundle, texts, [clips[0], None, clips[0]], [37, 24, 40], [1, 2, 3], CFG)
+    assert len(res) == 3 and res.lengths.tolist() == [36, 24, 40]
+    assert [f.shape for f in res.features] == [(36, 263), (24, 263), (40, 263)]
+    assert all(f.dtype == np.float32 and np.isfinite(f).all() for f in res.features)
+    assert [j.shape for j in res.joints] == [(36, 22, 3), (24, 22, 3), (40, 22, 3)]
+    assert [z.shape for z in res.latents] == [(9, 7, 8), (6, 7, 8), (10, 7, 8)]
+    # joints are the features' recovery
+    assert np.allclose(res.joints[0], features_to_joints(res.features[0]), atol=1e-4)
+    # reference embeddings: the VAE mean, so deterministic; rows without a style are NaN
+    ref = encode_style_refs(bundle, [clips[0]]).numpy()[0]
+    assert np.allclose(res.style_embeddings[0], ref, atol=1e-6)
+    assert np.allclose(res.style_embeddings[2], ref, atol=1e-6)
+    assert np.isnan(res.style_embeddings[1]).all() and res.has_style.tolist() == [True, False, True]
+    assert np.allclose(np.linalg.norm(res.generated_style_embeddings, axis=1), 1.0, atol=1e-5)
+    padded, lengths = res.padded(196)
+    assert padded.shape == (3, 196, 263) and (padded[1, 24:] == 0).all() and lengths.tolist() == [36, 24, 40]
+    assert res.seeds.tolist() == [1, 2, 3]
+
+
+def test_generate_is_batch_independent_and_deterministic(tiny_bundle):
+    bundle, clips = tiny_bundle.bundle, tiny_bundle.clips
+    texts = ["a person walks forward", "a person waves", "a person jumps"]
+    refs = [clips[0], None, clips[1]]
+    a = generate(bundle, texts, refs, [36, 24, 40], [1, 2, 3], CFG)
+    b = generate(bundle, texts, refs, [36, 24, 40], [1, 2, 3], CFG)
+    assert all(np.array_equal(x, y) for x, y in zip(a.features, b.features))  # byte-identical
+    c = generate(bundle, [texts[2], texts[0]], [refs[2], refs[0]], [40, 36], [3, 1], CFG)
+    assert np.allclose(a.features[0], c.features[1], atol=1e-3)
+    assert np.allclose(a.features[2], c.features[0], atol=1e-3)
+    d = generate(bundle, [texts[1]], None, [24], [2], CFG)  # the unstyled row alone, no styles at all
+    assert np.allclose(a.features[1], d.features[0], atol=1e-3)
+
+
+def test_precomputed_embeddings_and_tables_match_references(tiny_bundle):
+    bundle, clips = tiny_bundle.bundle, tiny_bundle.clips
+    texts = ["a person walks forward", "a person jumps"]
+    refs = [clips[3], clips[2]]
+    direct = generate(bundle, texts, refs, [32, 32], [5, 6], CFG)
+    s = encode_style_refs(bundle, refs)
+    tables = make_sampler(bundle, CFG).film_tables(s)
+    cached = generate(bundle, texts, None, [32, 32], [5, 6], CFG, style_embeddings=s, film_tables=tables)
+    assert all(np.allclose(x, y, atol=1e-5) for x, y in zip(direct.features, cached.features))
+    # NaN rows in precomputed embeddings mean "no style"
+    s2 = s.clone()
+    s2[1] = float("nan")
+    mixed = generate(bundle, texts, None, [32, 32], [5, 6], CFG, style_embeddings=s2)
+    assert mixed.has_style.tolist() == [True, False]
+
+
+def test_generate_with_constraints(tiny_bundle):
+    bundle = tiny_bundle.bundle
+    T = 32
+    target = torch.stack([torch.zeros(T), 0.04 * torch.arange(T, dtype=torch.float32)], -1)[None].repeat(2, 1, 1)
+    c = MotionConstraints(root_xz=target)
+    plain = generate(bundle, ["walk", "walk"], None, [T, T], [8, 9], SamplerConfig(steps=6))
+    guided = generate(bundle, ["walk", "walk"], None, [T, T], [8, 9], SamplerConfig(steps=6), constraints=c)
+
+    def err(res):
+        return np.array([np.mean(np.sum((j[:, 0, [0, 2]] - target[0].numpy()) ** 2, -1)) for j in res.joints])
+
+    assert (err(guided) < err(plain)).all(), (err(guided), err(plain))

@@ -1,0 +1,233 @@
+"""StylizedSampler on tiny real models: batching, determinism, CFG fallback, guidance, precompute."""
+from __future__ import annotations
+
+import pytest
+import torch
+
+from hyperlora_core.diffusion.config import SamplerConfig
+from hyperlora_core.diffusion.guidance import cfg_combine, normalized_step
+from hyperlora_core.diffusion.sampler import StylizedSampler, initial_noise, lengths_to_mask
+
+from .conftest import random_styles, random_text, uncond_text
+
+ATOL = 2e-4  # "equal to float tolerance": different batch sizes may round matmuls differently
+
+
+def _sampler(m, **cfg):
+    return StylizedSampler(m.denoiser, m.style_encoder, m.hyperlora, cfg=SamplerConfig(**{"steps": 4, **cfg}))
+
+
+def _inputs(m, lengths, seeds, text_seed=0):
+    lat = torch.tensor(lengths)
+    z = initial_noise(seeds, lengths, m.J, m.D)
+    tok, mask = random_text(len(lengths), text_seed)
+    return z, lengths_to_mask(lat), tok, mask
+
+
+def _run(sampler, m, lengths, seeds, tok, mask, **kw):
+    z = initial_noise(seeds, lengths, m.J, m.D)
+    ut, um = uncond_text()
+    return sampler.sample(z, lengths_to_mask(torch.tensor(lengths)), tok, mask, ut, um, **kw)
+
+
+class _Counter:
+    def __init__(self):
+        self.calls, self.rows = 0, []
+
+    def __call__(self, module, args, kwargs=None):
+        self.calls += 1
+        self.rows.append(args[0].shape[0])
+
+
+def test_initial_noise_depends_only_on_seed_and_length():
+    a = initial_noise([5, 6], [3, 5], 7, 4)
+    b = initial_noise([6], [5], 7, 4)
+    assert a.shape == (2, 5, 7, 4) and bool((a[0, 3:] == 0).all())
+    assert torch.equal(a[1], b[0])
+    assert torch.equal(a[0, :3], torch.randn((3, 7, 4), generator=torch.Generator().manual_seed(5)))
+
+
+def test_one_batched_forward_of_3b_rows_per_step(tiny, monkeypatch):
+    sampler = _sampler(tiny, steps=3)
+    tok, mask = random_text(4, 1)
+    styles = random_styles(4, tiny.S, 1)
+    hook = _Counter()
+    base_rows = []
+    real_base_film = tiny.denoiser.base_film
+
+    def counting_base_film(t):
+        base_rows.append(t.shape[0])
+        return real_base_film(t)
+
+    monkeypatch.setattr(tiny.denoiser, "base_film", counting_base_film)
+    h = tiny.denoiser.register_forward_pre_hook(hook)
+    try:
+        _run(sampler, tiny, [6, 6, 5, 3], [1, 2, 3, 4], tok, mask, style=styles)
+        assert hook.calls == 3 and hook.rows == [12, 12, 12]  # 3B rows, once per step
+        assert base_rows == [1, 1, 1]  # the base FiLM: once per step, for one timestep, shared by 2B rows
+        hook.calls, hook.rows = 0, []
+        _run(sampler, tiny, [6, 6, 5, 3], [1, 2, 3, 4], tok, mask, style=styles,
+             has_style=torch.tensor([True, False, True, False]))
+        assert hook.calls == 3 and hook.rows == [10, 10, 10]  # 2B + the 2 styled rows
+    finally:
+        h.remove()
+
+
+def test_hypernetwork_never_runs_inside_the_step_loop(tiny):
+    hl = tiny.hyperlora
+    calls = {"n": 0}
+
+    def count(module, args):
+        calls["n"] += 1
+
+    hooks = [mod.register_forward_pre_hook(count) for mod in hl.modules()]
+    try:
+        tok, mask = random_text(2, 2)
+        styles = random_styles(2, tiny.S, 2)
+        sampler = _sampler(tiny, steps=2)
+        sampler.film_tables(styles)
+        per_table = calls["n"]
+        assert per_table > 0
+        counts = []
+        for steps in (2, 6):
+            calls["n"] = 0
+            _run(_sampler(tiny, steps=steps), tiny, [5, 4], [1, 2], tok, mask, style=styles)
+            counts.append(calls["n"])
+        assert counts == [per_table, per_table]  # one table computation, independent of the step count
+        tables = _sampler(tiny, steps=6).film_tables(styles)
+        calls["n"] = 0
+        _run(_sampler(tiny, steps=6), tiny, [5, 4], [1, 2], tok, mask, style=styles, film=tables)
+        assert calls["n"] == 0  # precomputed tables: the hypernetwork does not run at all
+    finally:
+        for h in hooks:
+            h.remove()
+
+
+def test_film_tables_shape_and_stylized_rows_differ(tiny):
+    sampler = _sampler(tiny, steps=5)
+    tables = sampler.film_tables(random_styles(3, tiny.S, 3))
+    F, W = tiny.denoiser.num_films, tiny.denoiser.width
+    assert tables.shape == (3, 5, F, 2 * W)
+    base = tiny.denoiser.base_film(sampler.timesteps)
+    assert not torch.allclose(tables[0], base)  # randomised B: the style really changes FiLM
+
+
+def test_mixed_style_batch_equals_one_style_at_a_time(tiny):
+    sampler = _sampler(tiny)
+    lengths, seeds = [6, 5, 6, 4, 3], [10, 11, 12, 13, 14]
+    tok, mask = random_text(5, 4)
+    pool = random_styles(2, tiny.S, 4)
+    pick = [0, 1, 0, 1, 0]
+    styles = pool[pick]
+    mixed = _run(sampler, tiny, lengths, seeds, tok, mask, style=styles).z0
+    for k in (0, 1):
+        rows = [b for b in range(5) if pick[b] == k]
+        ls = [lengths[b] for b in rows]
+        one = _run(sampler, tiny, ls, [seeds[b] for b in rows], tok[rows], mask[rows], style=styles[rows]).z0
+        for j, b in enumerate(rows):
+            n = lengths[b]
+            assert torch.allclose(mixed[b, :n], one[j, :n], atol=ATOL), (k, b, (mixed[b, :n] - one[j, :n]).abs().max())
+
+
+def test_same_seed_same_clip_regardless_of_batch(tiny):
+    sampler = _sampler(tiny)
+    tok, mask = random_text(3, 5)
+    styles = random_styles(3, tiny.S, 5)
+    lengths, seeds = [6, 4, 5], [7, 8, 9]
+    full = _run(sampler, tiny, lengths, seeds, tok, mask, style=styles).z0
+    again = _run(sampler, tiny, lengths, seeds, tok, mask, style=styles).z0
+    assert torch.equal(full, again)  # identical batching: byte-identical
+    order = [2, 0]
+    sub = _run(sampler, tiny, [lengths[i] for i in order], [seeds[i] for i in order], tok[order], mask[order],
+               style=styles[order]).z0
+    alone = _run(sampler, tiny, [lengths[0]], [seeds[0]], tok[:1], mask[:1], style=styles[:1]).z0
+    n = lengths[0]
+    assert torch.allclose(full[0, :n], sub[1, :n], atol=ATOL)
+    assert torch.allclose(full[0, :n], alone[0, :n], atol=ATOL)
+    assert torch.allclose(full[2, :5], sub[0, :5], atol=ATOL)
+    # a different seed gives a different clip
+    other = _run(sampler, tiny, [n], [seeds[0] + 1], tok[:1], mask[:1], style=styles[:1]).z0
+    assert not torch.allclose(other[0], alone[0], atol=1e-2)
+    # padded frames are exactly zero
+    assert bool((full[1, 4:] == 0).all()) and bool((full[2, 5:] == 0).all())
+
+
+def _plain_text_cfg(m, steps, z, lm, tok, mask, w_text):
+    """Reference text-CFG DDIM written directly against the schedule and the denoiser (no sampler code)."""
+    from hyperlora_core.diffusion.schedule import DDIMSchedule
+
+    sch = DDIMSchedule()
+    ut, um = uncond_text()
+    B = z.shape[0]
+    frame = lm[:, :, None, None].float()
+    z = z * frame
+    with torch.no_grad():
+        for t, tp in sch.step_pairs(steps):
+            tt = torch.full((B,), t)
+            v_u = m.denoiser(z, tt, ut.expand(B, -1, -1), um.expand(B, -1), lm)
+            v_t = m.denoiser(z, tt, tok, mask, lm)
+            z = sch.step(z, v_u + w_text * (v_t - v_u), t, tp) * frame
+    return z
+
+
+def test_rows_without_style_are_plain_text_cfg(tiny):
+    sampler = _sampler(tiny)
+    lengths, seeds = [6, 5, 4], [21, 22, 23]
+    tok, mask = random_text(3, 6)
+    styles = random_styles(3, tiny.S, 6)
+    has = torch.tensor([True, False, True])
+    mixed = _run(sampler, tiny, lengths, seeds, tok, mask, style=styles, has_style=has).z0
+    plain = _run(sampler, tiny, lengths, seeds, tok, mask).z0  # no style anywhere
+    z, lm, _, _ = _inputs(tiny, lengths, seeds)
+    ref = _plain_text_cfg(tiny, 4, z, lm, tok, mask, 7.5)
+    assert torch.allclose(mixed[1], plain[1], atol=ATOL)
+    assert torch.allclose(plain, ref, atol=ATOL)
+    assert not torch.allclose(mixed[0], plain[0], atol=1e-3)  # the styled rows did change
+
+
+def test_style_guidance_lowers_style_loss(tiny):
+    lengths, seeds = [8, 8, 6, 7], [31, 32, 33, 34]
+    tok, mask = random_text(4, 7)
+    styles = random_styles(4, tiny.S, 7)
+
+    def final_loss(guided: bool, **extra):
+        sampler = _sampler(tiny, steps=10, style_guidance=guided, **extra)
+        out = _run(sampler, tiny, lengths, seeds, tok, mask, style=styles)
+        lm = lengths_to_mask(torch.tensor(lengths))
+        with torch.no_grad():
+            s_hat = tiny.style_encoder(out.z0, lm)
+        return (s_hat - styles).pow(2).sum(-1), out
+
+    off, out_off = final_loss(False)
+    on, out_on = final_loss(True)
+    assert out_off.style_losses == [] and len(out_on.style_losses) == 10
+    assert bool((on < off).all()), (on, off)
+    # a window over the second half only guides steps 5..9
+    _, half = final_loss(True, guidance_start=0.5)
+    assert [k for k, _ in half.style_losses] == [5, 6, 7, 8, 9]
+
+
+def test_style_guidance_needs_embeddings_and_encoder(tiny):
+    sampler = StylizedSampler(tiny.denoiser, None, tiny.hyperlora, cfg=SamplerConfig(steps=2))
+    tok, mask = random_text(1, 8)
+    with pytest.raises(ValueError, match="style_encoder"):
+        _run(sampler, tiny, [4], [1], tok, mask, style=random_styles(1, tiny.S, 8))
+    tables = sampler.film_tables(random_styles(1, tiny.S, 8))
+    with pytest.raises(ValueError, match="style embeddings"):
+        _run(_sampler(tiny, steps=2), tiny, [4], [1], tok, mask, film=tables)
+    # guidance off: tables alone are enough
+    out = _run(_sampler(tiny, steps=2, style_guidance=False), tiny, [4], [1], tok, mask, film=tables)
+    assert out.z0.shape == (1, 4, tiny.J, tiny.D)
+
+
+def test_normalized_step_is_per_sample_and_ignores_padding():
+    g = torch.zeros(2, 3, 7, 2)
+    g[0] = 3.0
+    g[1, :2] = -1.0
+    g[1, 2] = 1e6  # padding: must not enter the norm or get a step
+    lm = torch.tensor([[True, True, True], [True, True, False]])
+    step = normalized_step(g, lm, 0.75, 1e-8)
+    assert step[0].norm().item() == pytest.approx(0.75, rel=1e-6)
+    assert step[1].norm().item() == pytest.approx(0.75, rel=1e-6)
+    assert bool((step[1, 2] == 0).all())
+    assert torch.equal(cfg_combine(torch.zeros(1), torch.ones(1), 7.5), torch.tensor([7.5]))

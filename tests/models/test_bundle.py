@@ -1,0 +1,62 @@
+"""ModelBundle: one directory with every model, the normalisation and a stable content hash."""
+from __future__ import annotations
+
+import pytest
+import torch
+
+from hyperlora_core.errors import InputError
+from hyperlora_core.models.bundle import ModelBundle
+from hyperlora_core.models.config import ModelConfig
+
+CFG = ModelConfig.embedded()
+
+
+def outputs(bundle: ModelBundle) -> list[torch.Tensor]:
+    g = torch.Generator().manual_seed(0)
+    x = torch.randn(2, 16, 263, generator=g)
+    mean, _ = bundle.vae.encode(x)
+    t = torch.tensor([5, 700])
+    text, tmask = torch.randn(2, 6, 384, generator=g), torch.ones(2, 6, dtype=torch.bool)
+    s = bundle.style_encoder(mean)
+    film = bundle.hyperlora.stylized_film(s, t, bundle.denoiser)
+    v = bundle.denoiser(mean, t, text, tmask, film=film)
+    return [mean, bundle.vae.decode(mean), s, v, bundle.normalize(x)]
+
+
+def test_save_load_round_trip_gives_identical_outputs_and_hash(tmp_path):
+    mean, std = torch.randn(263), torch.rand(263) + 0.5
+    bundle = ModelBundle.create(CFG, seed=1, mean=mean, std=std).eval()
+    with torch.no_grad():  # a trained adapter: B no longer zero
+        for net in bundle.hyperlora.nets:
+            net.head_B[-1].weight.normal_(0, 0.1)
+    h = bundle.save(tmp_path / "b")
+    back = ModelBundle.load(tmp_path / "b")
+    assert back.config == CFG
+    assert h == bundle.content_hash() == back.content_hash()
+    with torch.no_grad():
+        for a, b in zip(outputs(bundle), outputs(back)):
+            assert torch.equal(a, b)
+    torch.testing.assert_close(back.denormalize(back.normalize(mean)), mean)
+
+
+def test_the_hash_is_deterministic_and_tracks_every_part(tmp_path):
+    a = ModelBundle.create(CFG, seed=3)
+    assert a.content_hash() == ModelBundle.create(CFG, seed=3).content_hash()
+    assert a.content_hash() != ModelBundle.create(CFG, seed=4).content_hash()
+    before = a.content_hash()
+    a.std = a.std * 2
+    assert a.content_hash() != before
+
+
+def test_a_changed_file_is_refused(tmp_path):
+    ModelBundle.create(CFG).save(tmp_path)
+    (tmp_path / "normalization.safetensors").write_bytes(b"x")
+    with pytest.raises(InputError, match="normalization"):
+        ModelBundle.load(tmp_path)
+
+
+def test_the_text_encoder_is_built_on_first_use_only():
+    bundle = ModelBundle.create(CFG)
+    sentinel = object()
+    bundle.text_encoder = sentinel
+    assert bundle.text_encoder is sentinel
