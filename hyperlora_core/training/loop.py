@@ -1,0 +1,82 @@
+"""The one training loop every stage uses: steps, progress and loss log, periodic resumable checkpoints."""
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+import torch
+
+from .state import TrainState, load_state, save_state
+
+
+@dataclass(frozen=True)
+class LoopConfig:
+    steps: int = 1000
+    lr: float = 1e-4
+    log_every: int = 50
+    save_every: int = 250
+    seed: int = 0
+    grad_clip: float = 1.0
+
+
+def train_loop(
+    name: str,
+    run_dir: str | Path,
+    modules: dict[str, torch.nn.Module],
+    parameters: list[torch.nn.Parameter],
+    step_fn: Callable[[np.random.Generator, int], dict[str, torch.Tensor]],
+    cfg: LoopConfig,
+    log: Callable[[str], None] = print,
+) -> TrainState:
+    """Run ``step_fn`` until ``cfg.steps``, resuming from ``run_dir/last`` when it exists.
+
+    ``step_fn(rng, step)`` returns a dict of scalar losses with the optimised one under ``"loss"``.
+    ``modules`` are what the checkpoint holds (the trained ones); frozen modules stay out of it.
+    """
+    torch.manual_seed(cfg.seed)
+    rng = np.random.default_rng(cfg.seed)
+    optimizer = torch.optim.Adam(parameters, lr=cfg.lr)
+    state = load_state(run_dir, modules, optimizer, rng)
+    if state is None:
+        state = TrainState()
+    elif state.step >= cfg.steps:
+        log(f"[{name}] already trained to step {state.step}; nothing to do")
+        return state
+    else:
+        log(f"[{name}] resuming from step {state.step}")
+        torch.manual_seed(cfg.seed + state.step)  # dropout noise of a resumed run: fresh but deterministic
+    for m in modules.values():
+        m.train()
+    window: list[dict[str, float]] = []
+    started = time.perf_counter()
+    first_step = state.step
+    while state.step < cfg.steps:
+        losses = step_fn(rng, state.step)
+        loss = losses["loss"]
+        if not torch.isfinite(loss):
+            raise FloatingPointError(f"[{name}] loss became {loss.item()} at step {state.step}")
+        optimizer.zero_grad(set_to_none=True)
+        loss.backward()
+        if cfg.grad_clip:
+            torch.nn.utils.clip_grad_norm_(parameters, cfg.grad_clip)
+        optimizer.step()
+        state.step += 1
+        window.append({k: float(v.detach()) for k, v in losses.items()})
+        if state.step % cfg.log_every == 0 or state.step == cfg.steps:
+            row = {k: float(np.mean([w[k] for w in window])) for k in window[0]}
+            row["step"] = state.step
+            state.losses.append(row)
+            rate = (state.step - first_step) / max(time.perf_counter() - started, 1e-9)
+            eta = (cfg.steps - state.step) / max(rate, 1e-9)
+            shown = " ".join(f"{k} {v:.4f}" for k, v in row.items() if k != "step")
+            log(f"[{name}] step {state.step}/{cfg.steps} {shown} ({rate:.2f} steps/s, eta {math.ceil(eta)} s)")
+            window = []
+        if state.step % cfg.save_every == 0 or state.step == cfg.steps:
+            save_state(run_dir, modules, optimizer, state, rng)
+    for m in modules.values():
+        m.eval()
+    return state

@@ -1,0 +1,97 @@
+"""Training recipes: the sizes, step counts and data of a full backbone + adapter run.
+
+``EMBEDDED`` is the recipe behind the weights that ship with the project; ``jobs/train.py --recipe
+embedded`` reruns it from the embedded corpus and resumes from the last checkpoint of each stage.
+Unseen styles (``unseen_styles.txt``) are kept out of every stage, so the unseen-style experiments of
+the evaluation stay honest.
+"""
+from __future__ import annotations
+
+import dataclasses
+import json
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable
+
+import torch
+
+from ..data import Style100
+from ..models.bundle import ModelBundle
+from ..models.config import ModelConfig
+from .data import ContentSet, StyleSet
+from .loop import LoopConfig
+from .stages import AdapterTrainConfig, DenoiserTrainConfig, VAETrainConfig, train_adapter, train_denoiser, train_vae
+
+
+@dataclass(frozen=True)
+class Recipe:
+    name: str
+    model: ModelConfig
+    vae: VAETrainConfig
+    denoiser: DenoiserTrainConfig
+    adapter: AdapterTrainConfig
+    exclude_unseen: bool = True
+    threads: int = 2
+
+    def scaled(self, factor: float) -> "Recipe":
+        """The same recipe with every stage's step count multiplied by ``factor`` (quick runs, tests)."""
+        def scale(stage):
+            loop = stage.loop
+            steps = max(1, int(round(loop.steps * factor)))
+            new_loop = dataclasses.replace(loop, steps=steps, log_every=max(1, min(loop.log_every, steps)),
+                                           save_every=max(1, min(loop.save_every, steps)))
+            return dataclasses.replace(stage, loop=new_loop)
+        return dataclasses.replace(self, vae=scale(self.vae), denoiser=scale(self.denoiser), adapter=scale(self.adapter))
+
+    def to_dict(self) -> dict:
+        d = {"name": self.name, "model": self.model.to_dict(), "exclude_unseen": self.exclude_unseen,
+             "threads": self.threads}
+        for stage in ("vae", "denoiser", "adapter"):
+            d[stage] = dataclasses.asdict(getattr(self, stage))
+        return d
+
+
+# The adapter's learning rate is above the paper's 1e-4 because this recipe runs ~50x fewer steps.
+EMBEDDED = Recipe(
+    name="embedded",
+    model=ModelConfig.embedded(),
+    vae=VAETrainConfig(loop=LoopConfig(steps=1200, lr=1e-3, log_every=50, save_every=200)),
+    denoiser=DenoiserTrainConfig(loop=LoopConfig(steps=2000, lr=5e-4, log_every=50, save_every=200)),
+    adapter=AdapterTrainConfig(loop=LoopConfig(steps=1000, lr=5e-4, log_every=50, save_every=200)),
+)
+RECIPES = {"embedded": EMBEDDED}
+
+
+def run_recipe(recipe: Recipe, corpus_dir: str | Path, run_dir: str | Path,
+               log: Callable[[str], None] = print) -> tuple[ModelBundle, dict]:
+    """Train the three stages in order on ``corpus_dir`` (HumanML3D + 100STYLE layouts), resuming each.
+
+    Returns the trained bundle (normalisation = the content training split's Mean/Std) and the loss history.
+    """
+    torch.set_num_threads(recipe.threads)
+    corpus_dir, run_dir = Path(corpus_dir), Path(run_dir)
+    run_dir.mkdir(parents=True, exist_ok=True)
+    (run_dir / "recipe.json").write_text(json.dumps(recipe.to_dict(), indent=1))
+    content = ContentSet(corpus_dir / "humanml3d", split="train")
+    unseen = Style100(corpus_dir / "100style").unseen_styles() if recipe.exclude_unseen else []
+    styles = StyleSet(corpus_dir / "100style", content.mean, content.std, exclude=unseen)
+    log(f"data: {len(content)} content clips, {len(styles.styles)} seen styles (kept out: {', '.join(unseen) or 'none'})")
+    bundle = ModelBundle.create(recipe.model, seed=0, mean=torch.from_numpy(content.mean), std=torch.from_numpy(content.std))
+    vae, denoiser, style_encoder, hyperlora = bundle.vae, bundle.denoiser, bundle.style_encoder, bundle.hyperlora
+    text_encoder = bundle.text_encoder
+    history, times = {}, {}
+    for name, run in (
+        ("vae", lambda: train_vae(vae, content, styles, recipe.vae, run_dir / "vae", log)),
+        ("denoiser", lambda: train_denoiser(denoiser, vae, text_encoder, content, styles, recipe.denoiser,
+                                            run_dir / "denoiser", log=log)),
+        ("adapter", lambda: train_adapter(style_encoder, hyperlora, denoiser, vae, text_encoder, styles,
+                                          recipe.adapter, run_dir / "adapter", log=log)),
+    ):
+        started = time.perf_counter()
+        state = run()
+        times[name] = time.perf_counter() - started
+        history[name] = state.losses
+    history["seconds"] = times
+    (run_dir / "history.json").write_text(json.dumps(history, indent=1))
+    return bundle.eval(), history

@@ -1,0 +1,68 @@
+"""What trained weights do, measured: VAE reconstruction error in metres and a same-prompt style strip."""
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from ..data import HumanML3D, Style100
+from ..motion import features_to_joints
+from ..motion.skeleton import FRAME_UNIT, MAX_FRAMES
+from ..viz import render_strip
+
+
+@torch.no_grad()
+def vae_reconstruction_error(bundle, humanml3d_dir: str | Path, split: str = "test", limit: int = 200) -> dict:
+    """Mean per-joint position error (m) of VAE mean reconstructions: global, and root-relative."""
+    ds = HumanML3D(humanml3d_dir, split=split)
+    errs, rel = [], []
+    for k, entry in enumerate(ds):
+        if k >= limit:
+            break
+        n = (min(len(entry.features), MAX_FRAMES) // FRAME_UNIT) * FRAME_UNIT
+        x = torch.from_numpy(entry.features[:n])[None]
+        mu, _ = bundle.vae.encode(bundle.normalize(x), torch.ones(1, n, dtype=torch.bool))
+        recon = bundle.denormalize(bundle.vae.decode(mu))[0].numpy()
+        a, b = features_to_joints(entry.features[:n]), features_to_joints(recon)
+        errs.append(np.linalg.norm(a - b, axis=-1).mean())
+        rel.append(np.linalg.norm((a - a[:, :1]) - (b - b[:, :1]), axis=-1).mean())
+    return {"split": split, "clips": len(errs), "mpjpe_m": float(np.mean(errs)),
+            "root_relative_mpjpe_m": float(np.mean(rel))}
+
+
+def style_strip(bundle, style_dir: str | Path, out_png: str | Path, prompt: str = "a person walks forward.",
+                styles: tuple[str, ...] = ("Crouched", "ArmsAboveHead", "Zombie"), frames: int = 120,
+                seed: int = 0, cfg=None) -> dict:
+    """Render ``prompt`` under each style (the first clip of that style as reference), one row each."""
+    from PIL import Image
+
+    from ..diffusion.config import SamplerConfig
+    from ..diffusion.generate import generate
+
+    ds = Style100(style_dir)
+    refs, names = [], []
+    for style in styles:
+        ids = [i for i in ds.ids_for_style(style) if i in ds]
+        if ids:
+            refs.append(ds.get(ids[0]).features[:MAX_FRAMES])
+            names.append(style)
+    cfg = cfg or SamplerConfig()
+    result = generate(bundle, [prompt] * (len(refs) + 1), [None] + refs, [frames] * (len(refs) + 1),
+                      [seed] * (len(refs) + 1), cfg)
+    out_png = Path(out_png)
+    rows = []
+    for k, joints in enumerate(result.joints):
+        rows.append(Image.open(render_strip(joints, out_png.with_name(f"{out_png.stem}_{k}.png"), n_frames=6, size=120)))
+    sheet = Image.new("RGB", (rows[0].width, sum(r.height for r in rows)), (255, 255, 255))
+    y = 0
+    for r in rows:
+        sheet.paste(r, (0, y))
+        y += r.height
+    out_png.parent.mkdir(parents=True, exist_ok=True)
+    sheet.save(out_png)
+    for k in range(len(rows)):
+        out_png.with_name(f"{out_png.stem}_{k}.png").unlink()
+    sims = [float(np.dot(a, b)) for a, b in zip(result.style_embeddings[1:], result.generated_style_embeddings[1:])]
+    return {"png": str(out_png), "rows": ["no style"] + names, "prompt": prompt,
+            "style_cosine": dict(zip(names, sims))}

@@ -1,0 +1,168 @@
+"""The three training stages of DESIGN.md §4: ST-VAE, denoiser (the backbone), HyperLoRA adapter.
+
+The backbone (VAE + denoiser) is what the paper takes from SALAD; here it is trained on the embedded
+corpus so the project runs with no download. The adapter stage is the paper's (Sec. 3.3 Training):
+backbone frozen, ``L_vel + λ_supcon · L_supcon``, where L_vel is the v-prediction diffusion loss of the
+stylized denoiser on a target clip whose style reference is another clip of the same style.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+import torch
+
+from ..diffusion.schedule import DDIMSchedule
+from ..models.vae import latent_mask_from_frames
+from ..motion.recover import features_to_joints_torch
+from .data import Batch, ContentSet, StyleSet, pad_batch
+from .loop import LoopConfig, train_loop
+from .losses import gaussian_kl, masked_mse, masked_smooth_l1, supcon_loss
+
+
+@dataclass(frozen=True)
+class VAETrainConfig:
+    loop: LoopConfig = field(default_factory=lambda: LoopConfig(steps=1500, lr=2e-4))
+    batch_size: int = 32
+    style_share: float = 0.25  # fraction of each batch drawn from the (seen) style clips
+    joint_weight: float = 2.0  # L1 on recovered joint positions (metres), so errors show where they matter
+    kl_weight: float = 1e-4
+
+
+@dataclass(frozen=True)
+class DenoiserTrainConfig:
+    loop: LoopConfig = field(default_factory=lambda: LoopConfig(steps=3000, lr=2e-4))
+    batch_size: int = 32
+    style_share: float = 0.25
+    text_dropout: float = 0.1  # unconditional rows for classifier-free guidance
+
+
+@dataclass(frozen=True)
+class AdapterTrainConfig:
+    """Paper defaults: Adam 1e-4, 16 styles × 4 clips, τ 0.07, λ_supcon 1, text dropout 0.1."""
+
+    loop: LoopConfig = field(default_factory=lambda: LoopConfig(steps=2000, lr=1e-4))
+    n_styles: int = 16
+    per_style: int = 4
+    supcon: bool = True
+    supcon_weight: float = 1.0
+    temperature: float = 0.07
+    text_dropout: float = 0.1
+
+
+def _tensor(batch: Batch) -> tuple[torch.Tensor, torch.Tensor]:
+    return torch.from_numpy(batch.features), torch.from_numpy(batch.mask)
+
+
+def mixed_batch(rng: np.random.Generator, content: ContentSet, styles: StyleSet | None, size: int, style_share: float,
+                text_dropout: float = 0.0) -> Batch:
+    """Content clips plus a share of style clips (captioned by their content code)."""
+    n_style = int(round(size * style_share)) if styles is not None else 0
+    parts = [content.sample(rng, size - n_style, text_dropout)]
+    if n_style:
+        per = 2
+        sb = styles.sample(rng, n_styles=max(1, n_style // per), per_style=per, text_dropout=text_dropout)
+        parts.append(sb)
+    clips = [b.features[i, :n] for b in parts for i, n in enumerate(b.lengths)]
+    texts = [t for b in parts for t in b.texts]
+    return pad_batch(clips, texts)
+
+
+def _denormalize(x: torch.Tensor, mean: np.ndarray, std: np.ndarray) -> torch.Tensor:
+    return x * torch.from_numpy(std).to(x) + torch.from_numpy(mean).to(x)
+
+
+def train_vae(vae, content: ContentSet, styles: StyleSet | None, cfg: VAETrainConfig, run_dir: Path,
+              log: Callable[[str], None] = print):
+    """Reconstruction (smooth L1 on normalised features + L1 on joints) + β·KL."""
+    mean, std = content.mean, content.std
+
+    def step(rng: np.random.Generator, _: int) -> dict[str, torch.Tensor]:
+        x, mask = _tensor(mixed_batch(rng, content, styles, cfg.batch_size, cfg.style_share))
+        recon, mu, logvar = vae(x, mask)
+        rec = masked_smooth_l1(recon, x, mask)
+        lengths = mask.sum(1)
+        joints = features_to_joints_torch(_denormalize(recon, mean, std), lengths)
+        target = features_to_joints_torch(_denormalize(x, mean, std), lengths)
+        pos = (joints - target).abs().sum(-1).mean(-1)  # per frame, mean over joints (metres)
+        pos = (pos * mask).sum() / mask.sum()
+        kl = gaussian_kl(mu, logvar, latent_mask_from_frames(mask))
+        loss = rec + cfg.joint_weight * pos + cfg.kl_weight * kl
+        return {"loss": loss, "rec": rec, "joint_m": pos, "kl": kl}
+
+    return train_loop("vae", run_dir, {"vae": vae}, list(vae.parameters()), step, cfg.loop, log)
+
+
+def _freeze(*modules) -> None:
+    for m in modules:
+        m.eval()
+        for p in m.parameters():
+            p.requires_grad_(False)
+
+
+@torch.no_grad()
+def encode_latents(vae, x: torch.Tensor, mask: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """Encoder mean (never a sample, DESIGN.md §4) and the latent frame mask."""
+    mu, _ = vae.encode(x, mask)
+    return mu, latent_mask_from_frames(mask)
+
+
+def _diffusion_inputs(schedule: DDIMSchedule, z0: torch.Tensor, rng: np.random.Generator):
+    b = z0.shape[0]
+    t = torch.from_numpy(rng.integers(0, schedule.num_train_steps, size=b)).long()
+    noise = torch.from_numpy(rng.standard_normal(z0.shape).astype(np.float32))
+    return t, schedule.add_noise(z0, noise, t), schedule.v_target(z0, noise, t)
+
+
+def train_denoiser(denoiser, vae, text_encoder, content: ContentSet, styles: StyleSet | None,
+                   cfg: DenoiserTrainConfig, run_dir: Path, schedule: DDIMSchedule | None = None,
+                   log: Callable[[str], None] = print):
+    """v-prediction loss on VAE latents with text dropout for classifier-free guidance."""
+    schedule = schedule or DDIMSchedule()
+    _freeze(vae)
+
+    def step(rng: np.random.Generator, _: int) -> dict[str, torch.Tensor]:
+        batch = mixed_batch(rng, content, styles, cfg.batch_size, cfg.style_share, cfg.text_dropout)
+        x, mask = _tensor(batch)
+        z0, lmask = encode_latents(vae, x, mask)
+        tokens, tmask = text_encoder.encode(batch.texts)
+        t, z_t, v = _diffusion_inputs(schedule, z0, rng)
+        pred = denoiser(z_t, t, tokens, tmask, lmask)
+        loss = masked_mse(pred, v, lmask)
+        return {"loss": loss}
+
+    return train_loop("denoiser", run_dir, {"denoiser": denoiser}, list(denoiser.parameters()), step, cfg.loop, log)
+
+
+def train_adapter(style_encoder, hyperlora, denoiser, vae, text_encoder, styles: StyleSet, cfg: AdapterTrainConfig,
+                  run_dir: Path, schedule: DDIMSchedule | None = None, log: Callable[[str], None] = print):
+    """HyperLoRA + style encoder with the backbone frozen: L_vel + λ·SupCon on the reference embeddings."""
+    schedule = schedule or DDIMSchedule()
+    _freeze(vae, denoiser)
+
+    def step(rng: np.random.Generator, _: int) -> dict[str, torch.Tensor]:
+        batch = styles.sample(rng, cfg.n_styles, cfg.per_style, cfg.text_dropout)
+        x, mask = _tensor(batch)
+        rx, rmask = _tensor(batch.reference)
+        z0, lmask = encode_latents(vae, x, mask)
+        zr, rlmask = encode_latents(vae, rx, rmask)
+        s = style_encoder(zr, rlmask)
+        tokens, tmask = text_encoder.encode(batch.texts)
+        t, z_t, v = _diffusion_inputs(schedule, z0, rng)
+        film = hyperlora.stylized_film(s, t, denoiser)
+        pred = denoiser(z_t, t, tokens, tmask, lmask, film=film)
+        l_vel = masked_mse(pred, v, lmask)
+        out = {"l_vel": l_vel}
+        loss = l_vel
+        if cfg.supcon:
+            l_sup = supcon_loss(s, torch.from_numpy(batch.labels), cfg.temperature)
+            loss = loss + cfg.supcon_weight * l_sup
+            out["supcon"] = l_sup
+        out["loss"] = loss
+        return out
+
+    params = list(style_encoder.parameters()) + list(hyperlora.parameters())
+    modules = {"style_encoder": style_encoder, "hyperlora": hyperlora}
+    return train_loop("adapter", run_dir, modules, params, step, cfg.loop, log)

@@ -1,0 +1,101 @@
+"""The three training stages on a tiny corpus and tiny models: they learn, freeze what they must, resume."""
+from __future__ import annotations
+
+import dataclasses
+
+import pytest
+import torch
+
+from hyperlora_core.models.bundle import ModelBundle
+from hyperlora_core.models.config import (DenoiserConfig, HyperLoRAConfig, ModelConfig, StyleEncoderConfig,
+                                          TextEncoderConfig, VAEConfig)
+from hyperlora_core.training.data import ContentSet, StyleSet
+from hyperlora_core.training.loop import LoopConfig
+from hyperlora_core.training.recipe import EMBEDDED, Recipe, run_recipe
+from hyperlora_core.training.stages import (AdapterTrainConfig, DenoiserTrainConfig, VAETrainConfig, train_adapter,
+                                            train_denoiser, train_vae)
+
+TINY = ModelConfig(
+    vae=VAEConfig(latent_dim=8, dropout=0.0),
+    denoiser=DenoiserConfig(latent_dim=8, width=16, n_heads=2, ff_dim=32, n_layers=1, dropout=0.0, text_dim=384),
+    style_encoder=StyleEncoderConfig(latent_dim=8, hidden_dim=16, style_dim=16),
+    hyperlora=HyperLoRAConfig(style_dim=16, hidden_dim=32),
+    text_encoder=TextEncoderConfig(kind="minilm", max_tokens=16, dim=384),
+)
+
+
+def _loop(steps, lr=1e-3):
+    return LoopConfig(steps=steps, lr=lr, log_every=max(1, steps // 3), save_every=steps)
+
+
+@pytest.fixture(scope="module")
+def data(tiny_corpus):
+    content = ContentSet(tiny_corpus / "humanml3d")
+    return content, StyleSet(tiny_corpus / "100style", content.mean, content.std)
+
+
+@pytest.fixture(scope="module")
+def bundle(data):
+    content, _ = data
+    return ModelBundle.create(TINY, seed=0, mean=torch.from_numpy(content.mean), std=torch.from_numpy(content.std))
+
+
+def _snapshot(module):
+    return {k: v.detach().clone() for k, v in module.state_dict().items()}
+
+
+def test_vae_reconstruction_improves(data, bundle, tmp_path):
+    content, styles = data
+    cfg = VAETrainConfig(loop=_loop(24, lr=3e-3), batch_size=8)
+    state = train_vae(bundle.vae, content, styles, cfg, tmp_path / "vae", log=lambda _: None)
+    first, last = state.losses[0], state.losses[-1]
+    assert last["loss"] < first["loss"]
+    assert set(first) >= {"rec", "joint_m", "kl"}
+
+
+def test_denoiser_stage_trains_only_the_denoiser(data, bundle, tmp_path):
+    content, styles = data
+    vae_before = _snapshot(bundle.vae)
+    den_before = _snapshot(bundle.denoiser)
+    train_denoiser(bundle.denoiser, bundle.vae, bundle.text_encoder, content, styles,
+                   DenoiserTrainConfig(loop=_loop(3), batch_size=6), tmp_path / "den", log=lambda _: None)
+    assert all(torch.equal(v, bundle.vae.state_dict()[k]) for k, v in vae_before.items())
+    assert any(not torch.equal(v, bundle.denoiser.state_dict()[k]) for k, v in den_before.items())
+
+
+@pytest.mark.parametrize("supcon", [True, False])
+def test_adapter_stage_keeps_the_backbone_frozen(data, bundle, tmp_path, supcon):
+    _, styles = data
+    frozen = {name: _snapshot(m) for name, m in (("vae", bundle.vae), ("denoiser", bundle.denoiser))}
+    hyper_before = _snapshot(bundle.hyperlora)
+    cfg = AdapterTrainConfig(loop=_loop(3), n_styles=4, per_style=2, supcon=supcon)
+    state = train_adapter(bundle.style_encoder, bundle.hyperlora, bundle.denoiser, bundle.vae, bundle.text_encoder,
+                          styles, cfg, tmp_path / f"adapter{supcon}", log=lambda _: None)
+    for name, module in (("vae", bundle.vae), ("denoiser", bundle.denoiser)):
+        assert all(torch.equal(v, module.state_dict()[k]) for k, v in frozen[name].items()), name
+    assert any(not torch.equal(v, bundle.hyperlora.state_dict()[k]) for k, v in hyper_before.items())
+    assert ("supcon" in state.losses[-1]) == supcon
+
+
+def test_a_recipe_run_resumes_and_yields_a_loadable_bundle(tiny_corpus, tmp_path):
+    recipe = dataclasses.replace(
+        EMBEDDED, name="tiny", model=TINY,
+        vae=VAETrainConfig(loop=_loop(2), batch_size=4),
+        denoiser=DenoiserTrainConfig(loop=_loop(2), batch_size=4),
+        adapter=AdapterTrainConfig(loop=_loop(2), n_styles=3, per_style=2),
+    )
+    assert isinstance(recipe, Recipe)
+    bundle, history = run_recipe(recipe, tiny_corpus, tmp_path / "runs", log=lambda _: None)
+    assert [history[k][-1]["step"] for k in ("vae", "denoiser", "adapter")] == [2, 2, 2]
+    lines = []
+    again, _ = run_recipe(recipe, tiny_corpus, tmp_path / "runs", log=lines.append)
+    assert sum("nothing to do" in line for line in lines) == 3
+    assert again.content_hash() == bundle.content_hash()
+    bundle.save(tmp_path / "bundle")
+    assert ModelBundle.load(tmp_path / "bundle").content_hash() == bundle.content_hash()
+
+
+def test_scaled_recipes_keep_everything_but_the_step_counts():
+    quick = EMBEDDED.scaled(0.01)
+    assert quick.denoiser.loop.steps == round(EMBEDDED.denoiser.loop.steps * 0.01)
+    assert quick.model == EMBEDDED.model and quick.adapter.n_styles == EMBEDDED.adapter.n_styles
