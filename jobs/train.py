@@ -11,15 +11,13 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-import time
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
-from hyperlora_core.data.corpus import write_corpus  # noqa: E402
-from hyperlora_core.training.recipe import RECIPES, run_recipe  # noqa: E402
-from hyperlora_core.training.report import style_strip, vae_reconstruction_error  # noqa: E402
+from hyperlora_core.training.recipe import RECIPES  # noqa: E402
+from hyperlora_core.training.run import train_and_report  # noqa: E402
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -35,25 +33,8 @@ def main(argv: list[str] | None = None) -> int:
     if args.scale != 1.0:
         recipe = recipe.scaled(args.scale)
     runs = args.runs or REPO / "out" / "train" / recipe.name
-    out = args.out or runs / "bundle"
-    started = time.perf_counter()
-    if not (args.corpus / "humanml3d").is_dir():
-        print(f"writing the embedded corpus to {args.corpus}")
-        write_corpus(args.corpus)
-    bundle, history = run_recipe(recipe, args.corpus, runs)
-    content_hash = bundle.save(out)
-    report = {
-        "recipe": recipe.name,
-        "scale": args.scale,
-        "bundle": str(out),
-        "content_hash": content_hash,
-        "seconds": round(time.perf_counter() - started, 1),
-        "stage_seconds": {k: round(v, 1) for k, v in history["seconds"].items()},
-        "final_losses": {k: history[k][-1] if history[k] else None for k in ("vae", "denoiser", "adapter")},
-        "vae_reconstruction": vae_reconstruction_error(bundle, args.corpus / "humanml3d"),
-        "style_strip": style_strip(bundle, args.corpus / "100style", out / "style_strip.png"),
-    }
-    (out / "training_report.json").write_text(json.dumps(report, indent=1))
+    report = train_and_report(recipe, args.corpus, runs, args.out or runs / "bundle",
+                              log=lambda line: print(line, flush=True))
     print(json.dumps(report, indent=1))
     return 0
 

@@ -21,6 +21,7 @@ def _register() -> None:
     # Imported for their side effect of adding commands to ``app``.
     from . import render  # noqa: F401
     from . import corpus  # noqa: F401
+    from . import train  # noqa: F401
     from . import inspect  # noqa: F401
 
 

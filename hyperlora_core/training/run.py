@@ -1,0 +1,36 @@
+"""Train from a recipe, save the bundle, and measure what it does: shared by ``jobs/train.py`` and the CLI."""
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+from typing import Callable
+
+from ..data.corpus import write_corpus
+from .recipe import Recipe, run_recipe
+from .report import style_strip, vae_reconstruction_error
+
+
+def train_and_report(recipe: Recipe, corpus: Path, runs: Path, out: Path,
+                     log: Callable[[str], None] = print) -> dict:
+    """Write the corpus if missing, run every stage (resuming), save the bundle to ``out``, and return
+    (and write to ``out/training_report.json``) the timings, final losses, VAE error and style strip."""
+    started = time.perf_counter()
+    if not (corpus / "humanml3d").is_dir():
+        log(f"writing the embedded corpus to {corpus}")
+        write_corpus(corpus)
+    bundle, history = run_recipe(recipe, corpus, runs, log)
+    content_hash = bundle.save(out)
+    report = {
+        "recipe": recipe.name,
+        "bundle": str(out),
+        "content_hash": content_hash,
+        "seconds": round(time.perf_counter() - started, 1),
+        "stage_seconds": {k: round(v, 1) for k, v in history["seconds"].items()},
+        "final_losses": {k: history[k][-1] if history[k] else None for k in ("vae", "denoiser", "adapter")},
+        "vae_reconstruction": vae_reconstruction_error(bundle, corpus / "humanml3d"),
+        "style_strip": style_strip(bundle, corpus / "100style", out / "style_strip.png"),
+    }
+    (out / "training_report.json").write_text(json.dumps(report, indent=1))
+    (out / "loss_history.json").write_text(json.dumps(history, indent=1))
+    return report

@@ -1,0 +1,22 @@
+"""Weights that ship with the package: the embedded bundle trained on the embedded corpus.
+
+Reproduce them with ``python jobs/train.py --recipe embedded`` (see the README for its wall time).
+"""
+from __future__ import annotations
+
+from pathlib import Path
+
+from ..errors import InputError
+
+EMBEDDED_DIR = Path(__file__).resolve().parent / "embedded"
+
+
+def load_embedded_bundle(text_encoder=None):
+    """The shipped :class:`~hyperlora_core.models.bundle.ModelBundle` (hash-checked on load)."""
+    from ..models.bundle import ModelBundle
+
+    if not (EMBEDDED_DIR / "config.json").is_file():
+        raise InputError(str(EMBEDDED_DIR), "the embedded weights are not installed",
+                         expected="config.json and *.safetensors written by jobs/train.py --recipe embedded",
+                         found="no config.json")
+    return ModelBundle.load(EMBEDDED_DIR, text_encoder=text_encoder)
