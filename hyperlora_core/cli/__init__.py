@@ -22,6 +22,7 @@ def _register() -> None:
     from . import render  # noqa: F401
     from . import corpus  # noqa: F401
     from . import train  # noqa: F401
+    from . import generate  # noqa: F401
     from . import inspect  # noqa: F401
 
 

@@ -1,0 +1,53 @@
+"""``hyperlora generate``: sample a prompt under style references with a model bundle, save and draw them."""
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import typer
+
+from . import app
+
+
+@app.command()
+def generate(
+    prompt: str = typer.Option("a person walks forward.", help="what the person does"),
+    style: list[str] = typer.Option(["Crouched", "ArmsAboveHead", "Zombie"], help="style names (repeat the option)"),
+    corpus: Path = typer.Option(Path("out/corpus"), help="corpus with a 100style/ folder of style references"),
+    bundle: Path = typer.Option(None, help="model bundle directory (default: the shipped embedded weights)"),
+    out: Path = typer.Option(Path("out/samples"), help="where .npy clips and PNG strips go"),
+    frames: int = typer.Option(120, min=40, max=196, help="clip length in frames (20 fps)"),
+    steps: int = typer.Option(50, min=1, help="DDIM steps"),
+    seed: int = typer.Option(0, help="noise seed (the same for every style, so rows differ by style alone)"),
+) -> None:
+    """Generate one clip per style (plus an unstylized one) for PROMPT."""
+    from ..data import Style100, safe_name
+    from ..diffusion.config import SamplerConfig
+    from ..diffusion.generate import generate as run
+    from ..models.bundle import ModelBundle
+    from ..motion import clip_metrics
+    from ..motion.skeleton import MAX_FRAMES
+    from ..viz import render_strip
+    from ..weights import load_embedded_bundle
+
+    models = ModelBundle.load(bundle) if bundle else load_embedded_bundle()
+    styles = Style100(corpus / "100style")
+    refs = []
+    for name in style:
+        ids = [i for i in styles.ids_for_style(name) if i in styles]
+        if not ids:
+            raise typer.BadParameter(f"no clip of style {name!r} in {corpus / '100style'}; "
+                                     f"known: {', '.join(styles.styles())}")
+        refs.append(styles.get(ids[0]).features[:MAX_FRAMES])
+    names = ["no_style", *style]
+    result = run(models, [prompt] * len(names), [None, *refs], [frames] * len(names), [seed] * len(names),
+                 SamplerConfig(steps=steps))
+    out.mkdir(parents=True, exist_ok=True)
+    for k, name in enumerate(names):
+        stem = out / safe_name(f"{seed}_{name}")
+        np.save(stem.with_suffix(".joints.npy"), result.joints[k])
+        np.save(stem.with_suffix(".features.npy"), result.features[k])
+        render_strip(result.joints[k], stem.with_suffix(".png"))
+        fsr = clip_metrics(result.joints[k])["foot_skating_ratio"]
+        sim = "" if k == 0 else f", style cosine {float(np.dot(result.style_embeddings[k], result.generated_style_embeddings[k])):.3f}"
+        typer.echo(f"{name}: {stem.with_suffix('.png')} (foot skating {fsr:.3f}{sim})")
