@@ -30,15 +30,15 @@ def generate(
     from ..viz import render_strip
     from ..weights import load_embedded_bundle
 
-    models = ModelBundle.load(bundle) if bundle else load_embedded_bundle()
     styles = Style100(corpus / "100style")
     refs = []
     for name in style:
-        ids = [i for i in styles.ids_for_style(name) if i in styles]
+        ids = [i for i in styles.ids_for_style(name) if i in styles] if name in styles.styles() else []
         if not ids:
             raise typer.BadParameter(f"no clip of style {name!r} in {corpus / '100style'}; "
                                      f"known: {', '.join(styles.styles())}")
         refs.append(styles.get(ids[0]).features[:MAX_FRAMES])
+    models = ModelBundle.load(bundle) if bundle else load_embedded_bundle()
     names = ["no_style", *style]
     result = run(models, [prompt] * len(names), [None, *refs], [frames] * len(names), [seed] * len(names),
                  SamplerConfig(steps=steps))

@@ -33,3 +33,18 @@ def test_render_names_the_file_and_shape_it_cannot_draw(tmp_path):
     result = runner.invoke(app, ["render", str(tmp_path / "bad.npy")])
     assert result.exit_code != 0
     assert "bad.npy" in result.output and "(5, 7)" in result.output
+
+
+def test_generate_draws_a_prompt_under_styles_with_the_shipped_weights(tiny_corpus, tmp_path):
+    result = runner.invoke(app, ["generate", "--corpus", str(tiny_corpus), "--out", str(tmp_path), "--steps", "2",
+                                 "--frames", "40", "--style", "Zombie"])
+    assert result.exit_code == 0, result.output
+    assert (tmp_path / "0_Zombie.png").is_file() and (tmp_path / "0_no_style.png").is_file()
+    assert np.load(tmp_path / "0_Zombie.joints.npy").shape == (40, 22, 3)
+    assert "style cosine" in result.output
+
+
+def test_generate_names_an_unknown_style(tiny_corpus, tmp_path):
+    result = runner.invoke(app, ["generate", "--corpus", str(tiny_corpus), "--out", str(tmp_path), "--style", "Moonwalk"])
+    assert result.exit_code != 0
+    assert "Moonwalk" in result.output
