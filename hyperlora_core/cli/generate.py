@@ -22,22 +22,19 @@ def generate(
 ) -> None:
     """Generate one clip per style (plus an unstylized one) for PROMPT."""
     from ..data import Style100, safe_name
+    from ..errors import InputError
     from ..diffusion.config import SamplerConfig
     from ..diffusion.generate import generate as run
     from ..models.bundle import ModelBundle
     from ..motion import clip_metrics
-    from ..motion.skeleton import MAX_FRAMES
+    from ..training.report import style_references
     from ..viz import render_strip
     from ..weights import load_embedded_bundle
 
-    styles = Style100(corpus / "100style")
-    refs = []
-    for name in style:
-        ids = [i for i in styles.ids_for_style(name) if i in styles] if name in styles.styles() else []
-        if not ids:
-            raise typer.BadParameter(f"no clip of style {name!r} in {corpus / '100style'}; "
-                                     f"known: {', '.join(styles.styles())}")
-        refs.append(styles.get(ids[0]).features[:MAX_FRAMES])
+    try:
+        refs = list(style_references(Style100(corpus / "100style"), style).values())
+    except InputError as exc:
+        raise typer.BadParameter(str(exc)) from None
     models = ModelBundle.load(bundle) if bundle else load_embedded_bundle()
     names = ["no_style", *style]
     result = run(models, [prompt] * len(names), [None, *refs], [frames] * len(names), [seed] * len(names),

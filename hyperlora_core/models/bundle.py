@@ -25,7 +25,7 @@ import torch
 from hyperlora_core.errors import InputError
 from hyperlora_core.motion.skeleton import FEATURE_DIM
 
-from .checkpoint import _write_atomic, file_sha256, load_model, save_model, state_bytes, state_sha256
+from .checkpoint import _write_atomic, file_sha256, load_model, read_json, save_model, state_bytes, state_sha256
 from .config import ModelConfig
 from .denoiser import Denoiser
 from .hyperlora import HyperLoRA
@@ -142,11 +142,7 @@ class ModelBundle:
         if not cfg_path.is_file():
             raise InputError(str(cfg_path), "not a model bundle", expected="a directory written by ModelBundle.save",
                              found="no config.json")
-        try:
-            doc = json.loads(cfg_path.read_text(encoding="utf-8"))
-        except (json.JSONDecodeError, UnicodeDecodeError) as e:
-            raise InputError(str(cfg_path), "unreadable bundle config", expected="a JSON object",
-                             found=f"{type(e).__name__}: {e}") from None
+        doc = read_json(cfg_path, "unreadable bundle config")
         if not isinstance(doc, dict) or not isinstance(doc.get("hashes"), dict):
             raise InputError(str(cfg_path), "unreadable bundle config", field="hashes",
                              expected="an object with config and hashes", found=type(doc).__name__)

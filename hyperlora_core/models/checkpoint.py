@@ -300,6 +300,14 @@ def save_model(module: nn.Module, cfg: Any, directory: str | os.PathLike, name: 
     return digest
 
 
+def read_json(path: Path, problem: str):
+    """Parse a JSON file, or raise an InputError naming it (``problem`` says which file it was meant to be)."""
+    try:
+        return json.loads(Path(path).read_text(encoding="utf-8"))
+    except (json.JSONDecodeError, UnicodeDecodeError) as e:
+        raise InputError(str(path), problem, expected="a JSON object", found=f"{type(e).__name__}: {e}") from None
+
+
 def load_model(directory: str | os.PathLike, name: str, expect_kind: str | None = None) -> nn.Module:
     """Rebuild a module saved by :func:`save_model` (config from the JSON, weights checked by hash)."""
     from safetensors.torch import load_file
@@ -310,11 +318,7 @@ def load_model(directory: str | os.PathLike, name: str, expect_kind: str | None 
         if not p.is_file():
             raise InputError(str(p), "model file not found", expected="a file written by save_model",
                              found="no such file")
-    try:
-        meta = json.loads(meta_path.read_text(encoding="utf-8"))
-    except (json.JSONDecodeError, UnicodeDecodeError) as e:
-        raise InputError(str(meta_path), "unreadable model JSON", expected="a JSON object",
-                         found=f"{type(e).__name__}: {e}") from None
+    meta = read_json(meta_path, "unreadable model JSON")
     kind = meta.get("kind") if isinstance(meta, dict) else None
     if kind not in MODEL_KINDS or (expect_kind is not None and kind != expect_kind):
         raise InputError(str(meta_path), "wrong model kind", field="kind",

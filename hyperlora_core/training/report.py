@@ -8,8 +8,10 @@ import torch
 
 from ..data import HumanML3D, Style100
 from ..motion import features_to_joints
-from ..motion.skeleton import FRAME_UNIT, MAX_FRAMES
+from ..errors import InputError
+from ..motion.skeleton import MAX_FRAMES
 from ..viz import render_strip
+from .data import unit_length
 
 
 @torch.no_grad()
@@ -20,7 +22,7 @@ def vae_reconstruction_error(bundle, humanml3d_dir: str | Path, split: str = "te
     for k, entry in enumerate(ds):
         if k >= limit:
             break
-        n = (min(len(entry.features), MAX_FRAMES) // FRAME_UNIT) * FRAME_UNIT
+        n = unit_length(len(entry.features))
         x = torch.from_numpy(entry.features[:n])[None]
         mu, _ = bundle.vae.encode(bundle.normalize(x), torch.ones(1, n, dtype=torch.bool))
         recon = bundle.denormalize(bundle.vae.decode(mu))[0].numpy()
@@ -29,6 +31,19 @@ def vae_reconstruction_error(bundle, humanml3d_dir: str | Path, split: str = "te
         rel.append(np.linalg.norm((a - a[:, :1]) - (b - b[:, :1]), axis=-1).mean())
     return {"split": split, "clips": len(errs), "mpjpe_m": float(np.mean(errs)),
             "root_relative_mpjpe_m": float(np.mean(rel))}
+
+
+def style_references(ds: Style100, styles, missing_ok: bool = False) -> dict[str, np.ndarray]:
+    """The first clip on disk of each named style (at most 196 frames), as a style reference."""
+    out = {}
+    for style in styles:
+        ids = [i for i in ds.ids_for_style(style) if i in ds] if style in ds.styles() else []
+        if ids:
+            out[style] = ds.get(ids[0]).features[:MAX_FRAMES]
+        elif not missing_ok:
+            raise InputError(str(ds.root), f"no clip of style {style!r}", expected=f"one of {', '.join(ds.styles())}",
+                             found="none on disk")
+    return out
 
 
 def style_strip(bundle, style_dir: str | Path, out_png: str | Path, prompt: str = "a person walks forward.",
@@ -40,13 +55,8 @@ def style_strip(bundle, style_dir: str | Path, out_png: str | Path, prompt: str 
     from ..diffusion.config import SamplerConfig
     from ..diffusion.generate import generate
 
-    ds = Style100(style_dir)
-    refs, names = [], []
-    for style in styles:
-        ids = [i for i in ds.ids_for_style(style) if i in ds]
-        if ids:
-            refs.append(ds.get(ids[0]).features[:MAX_FRAMES])
-            names.append(style)
+    found = style_references(Style100(style_dir), styles, missing_ok=True)
+    names, refs = list(found), list(found.values())
     cfg = cfg or SamplerConfig()
     result = generate(bundle, [prompt] * (len(refs) + 1), [None] + refs, [frames] * (len(refs) + 1),
                       [seed] * (len(refs) + 1), cfg)
