@@ -1,37 +1,87 @@
-"""Arrow schema of one row per generated (or restyled) clip, version 1.
+"""Arrow schema of the output shards: one row per generated (``augment``) or restyled (``transfer``) clip, v2.
 
-Arrays are stored flat (row-major) with their frame count in ``length`` so that any Parquet reader
-can load them: ``features`` is length*263 float32, ``joints`` is length*22*3 float32. The schema
-version is written into the Parquet metadata under ``hyperlora.schema_version``.
+Arrays are stored as flat float32 lists (row-major) with their frame count in ``length``, so that
+plain ``pyarrow.parquet.read_table`` or ``pandas.read_parquet`` can load a shard and get a clip back
+with ``np.asarray(row["joints"]).reshape(row["length"], 22, 3)``. The schema version is written into
+the Parquet metadata under ``hyperlora.schema_version`` (``b"2"``).
+
+Columns, in order (``null`` marks the nullable ones):
+
+=========================  ================  ==========================================================
+column                     type              meaning
+=========================  ================  ==========================================================
+clip_id                    int64             stable id of the (prompt, style, variant) or transfer item
+name                       string            file-safe clip name (``[A-Za-z0-9._-]``), e.g. for exports
+job                        string            ``"augment"`` (text x style) or ``"transfer"`` (restyle)
+prompt_id                  string            id of the prompt (HumanML3D caption id, or the clip name)
+prompt                     string            the prompt text; ``""`` when sampling had no text
+style_id                   string, null      id of the style reference clip; null for unstylized rows
+style_label                string, null      the reference's style name (e.g. ``"Chicken"``); null idem
+source_id                  string, null      transfer only: id of the restyled source clip
+variant                    int32             index of the sample among those of the same (prompt, style)
+seed                       int64             noise seed of the sample; ``-1`` for transfer (no noise)
+length                     int32             number of frames T (20 fps by default, see ``fps``)
+fps                        float32           frame rate of ``joints`` and ``features``
+style_embedding            list<f32>, null   f_theta embedding of the style reference; null if unstylized
+generated_style_embedding  list<f32>         f_theta embedding of the generated clip (empty: not computed)
+joints                     list<f32>         T*22*3 joint positions in metres, y up (flat row-major)
+features                   list<f32>, null   T*263 HumanML3D features; null when not requested
+sampler                    string            JSON object of the sampler settings used for the row
+model_hash                 string            content hash of the model weights that produced the row
+foot_skating_ratio         float32           GMD/SMooDi foot skating ratio (DESIGN.md section 6)
+style_similarity           float32, null     cosine of the two embeddings; null when there is no style
+ground_penetration         float32           mean depth below the floor (m)
+mean_jerk                  float32           mean third derivative magnitude (m/s^3); NaN under 4 frames
+foot_contact_ratio         float32           fraction of frames with a foot on the floor
+root_path_length           float32           distance the root travels on the floor plane (m)
+mean_speed                 float32           mean planar root speed (m/s)
+=========================  ================  ==========================================================
+
+Version 1 (read, never written) had ``prompt``, ``style``, ``style_ref``, ``variant``, ``seed``,
+``length``, ``features`` (required), ``joints`` (nullable) and the six joint metrics.
 """
 from __future__ import annotations
 
 import pyarrow as pa
 
-CLIP_SHARD_VERSION = 1
+CLIP_SHARD_VERSION = 2
 SCHEMA_VERSION_KEY = b"hyperlora.schema_version"
+
+_F32_LIST = pa.list_(pa.float32())
+
+# The metric columns, in schema order; the values of hyperlora_core.motion.clip_metrics plus the
+# style similarity the pipeline computes from the two embeddings.
+METRIC_COLUMNS = ("foot_skating_ratio", "style_similarity", "ground_penetration", "mean_jerk",
+                  "foot_contact_ratio", "root_path_length", "mean_speed")
 
 CLIP_SHARD_SCHEMA = pa.schema(
     [
         pa.field("clip_id", pa.int64(), nullable=False),
         pa.field("name", pa.string(), nullable=False),
-        pa.field("prompt", pa.string()),
-        pa.field("style", pa.string()),
-        pa.field("style_ref", pa.string()),
-        pa.field("variant", pa.int32()),
-        pa.field("seed", pa.int64()),
+        pa.field("job", pa.string(), nullable=False),
+        pa.field("prompt_id", pa.string(), nullable=False),
+        pa.field("prompt", pa.string(), nullable=False),
+        pa.field("style_id", pa.string()),
+        pa.field("style_label", pa.string()),
+        pa.field("source_id", pa.string()),
+        pa.field("variant", pa.int32(), nullable=False),
+        pa.field("seed", pa.int64(), nullable=False),
         pa.field("length", pa.int32(), nullable=False),
-        pa.field("features", pa.list_(pa.float32()), nullable=False),
-        pa.field("joints", pa.list_(pa.float32())),
-        pa.field("foot_skating_ratio", pa.float32()),
-        pa.field("foot_contact_ratio", pa.float32()),
-        pa.field("ground_penetration", pa.float32()),
-        pa.field("mean_jerk", pa.float32()),
-        pa.field("root_path_length", pa.float32()),
-        pa.field("mean_speed", pa.float32()),
-    ],
+        pa.field("fps", pa.float32(), nullable=False),
+        pa.field("style_embedding", _F32_LIST),
+        pa.field("generated_style_embedding", _F32_LIST, nullable=False),
+        pa.field("joints", _F32_LIST, nullable=False),
+        pa.field("features", _F32_LIST),
+        pa.field("sampler", pa.string(), nullable=False),
+        pa.field("model_hash", pa.string(), nullable=False),
+    ]
+    + [pa.field(name, pa.float32(), nullable=name == "style_similarity") for name in METRIC_COLUMNS],
     metadata={SCHEMA_VERSION_KEY: str(CLIP_SHARD_VERSION).encode()},
 )
 
-# What a reader of someone else's shards needs at the least to get a clip back.
-REQUIRED_CLIP_COLUMNS = ("clip_id", "name", "length", "features")
+JOBS = ("augment", "transfer")
+
+# What a reader of someone else's shards (any version) needs at the least to get a clip back:
+# these columns, plus at least one of MOTION_COLUMNS (v1 always has features, v2 always joints).
+REQUIRED_CLIP_COLUMNS = ("clip_id", "name", "length")
+MOTION_COLUMNS = ("joints", "features")

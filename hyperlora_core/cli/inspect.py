@@ -3,28 +3,37 @@
 Both read every file with the project's readers (so they check exactly what a job would load) and
 print counts plus the :class:`~hyperlora_core.data.ReadReport` summary; ``inspect`` also lists the
 first items. With ``--strict`` the first problem stops the read and the exit code is 1.
+
+A pipeline output (kind ``run``: a folder with ``shards/``, ``plan.json`` or ``manifest.json``) is
+read with :mod:`hyperlora_core.pipeline.shards` instead: ``inspect`` prints its summary (counts,
+schema, metric statistics, errors, manifest), ``validate`` checks every shard against the plan and
+exits 1 on any problem. URLs are not probed for that layout; pass ``--kind run`` for them.
 """
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Callable
+from typing import Any, Callable
 
 import typer
 
 from ..data import HumanML3D, ReadReport, Style100, read_clip_library
 from ..errors import InputError
+from ..pipeline.shards import MANIFEST_FILE, PLAN_FILE, SHARD_DIR, summarize_output, validate_output
 from . import app
 
-KINDS = ("humanml3d", "100style", "clips")
+KINDS = ("humanml3d", "100style", "clips", "run")
 
 
 def detect_kind(path: str) -> str:
-    """Guess the layout: a 100STYLE index wins, then HumanML3D (motions and texts), else a clip library."""
+    """Guess the layout: a pipeline output, then a 100STYLE index, then HumanML3D (motions and texts),
+    else a clip library."""
     if "://" in path:
         return "clips"
     root = Path(path)
     if not root.is_dir():
         return "clips"
+    if (root / SHARD_DIR).is_dir() or (root / PLAN_FILE).is_file() or (root / MANIFEST_FILE).is_file():
+        return "run"
     if any(root.glob("100STYLE_name_dict*.txt")) or (
             (root / "new_joint_vecs").is_dir() and any(root.glob("*style*.json"))):
         return "100style"
@@ -73,12 +82,75 @@ def _read_clips(path: str, strict: bool, split: str | None, show: Callable[[str]
 _READERS = {"humanml3d": _read_humanml3d, "100style": _read_style100, "clips": _read_clips}
 
 
-def _run(path: str, kind: str | None, strict: bool, split: str | None, listing: int, problems: int) -> None:
+def _num(value: Any) -> str:
+    return "-" if value is None else f"{value:.4g}"
+
+
+def _counts(counts: dict[str, int]) -> str:
+    return ", ".join(f"{k} {v}" for k, v in counts.items()) or "-"
+
+
+def _inspect_run(path: str, problems: int) -> None:
+    s = summarize_output(path)
+    if not s["shards"] and not s["unreadable"] and s["plan"] is None and s["manifest"] is None:
+        typer.echo(f"error: {path}: no pipeline output; expected {SHARD_DIR}/, {PLAN_FILE} or {MANIFEST_FILE}",
+                   err=True)
+        raise typer.Exit(1)
+    versions = ", ".join(f"v{v}" if isinstance(v, int) else str(v) for v in s["schema_versions"]) or "-"
+    typer.echo(f"shards: {s['shards']}  rows: {s['rows']}  error files: {s['error_shards']}  "
+               f"error rows: {s['error_rows']}  schema: {versions}")
+    if isinstance(s["plan"], dict):
+        typer.echo(f"plan: {s['plan'].get('planned')} clips in {s['plan'].get('shards')} shards")
+    if s["unreadable"]:
+        typer.echo(f"unreadable: {len(s['unreadable'])} files, e.g. {s['unreadable'][0]} (run validate)")
+    typer.echo(f"jobs: {_counts(s['jobs'])}")
+    typer.echo(f"styles: {_counts(s['styles'])}")
+    f = s["frames"]
+    typer.echo(f"frames: mean {_num(f['mean'])}  min {_num(f['min'])}  max {_num(f['max'])}")
+    cols = ("count", "mean", "std", "min", "median", "p95", "max")
+    typer.echo(f"  {'metric':<20}" + "".join(f"{c:>10}" for c in cols))
+    for name, stats in s["metrics"].items():
+        typer.echo(f"  {name:<20}{stats['count']:>10}" + "".join(f"{_num(stats[c]):>10}" for c in cols[1:]))
+    if s["error_rows"]:
+        typer.echo(f"errors by stage: {_counts(s['errors_by_stage'])}")
+        for line in s["error_examples"][:problems]:
+            typer.echo(f"  {line}")
+    m = s["manifest"]
+    if isinstance(m, dict):
+        typer.echo(f"manifest: job {m.get('job')}  model_hash {m.get('model_hash')}  "
+                   f"code_version {m.get('code_version')}  clips/s {_num(m.get('clips_per_s'))}")
+        for key in ("counts", "timings"):
+            if isinstance(m.get(key), dict):
+                typer.echo(f"  {key}: " + ", ".join(f"{k} {v}" for k, v in m[key].items()
+                                                   if not isinstance(v, (dict, list))))
+    for key in ("plan_error", "manifest_error"):
+        if key in s:
+            typer.echo(f"  problem: {s[key]}")
+    if s["columns"]:
+        typer.echo("columns: " + ", ".join(f"{k} {v}" for k, v in s["columns"].items()))
+
+
+def _validate_run(path: str, problems: int) -> None:
+    report = validate_output(path)
+    typer.echo(report.summary(limit=problems))
+    if not report.ok:
+        raise typer.Exit(1)
+
+
+def _run(path: str, kind: str | None, strict: bool, split: str | None, listing: int, problems: int,
+         inspecting: bool = False) -> None:
     if kind is not None and kind not in KINDS:
         raise typer.BadParameter(f"expected one of {', '.join(KINDS)}, found {kind!r}", param_hint="--kind")
     kind = kind or detect_kind(path)
     mode = (f" (split {split})" if split else "") + (" [strict]" if strict else "")
     typer.echo(f"{path}: reading as {kind}{mode}")
+    if kind == "run":
+        try:
+            (_inspect_run if inspecting else _validate_run)(path, problems)
+        except InputError as err:
+            typer.echo(f"error: {err}", err=True)
+            raise typer.Exit(1) from None
+        return
     shown = [0]
 
     def show(line: str) -> None:
@@ -98,8 +170,8 @@ def _run(path: str, kind: str | None, strict: bool, split: str | None, listing: 
         typer.echo(f"  ... and {len(report.skipped) - problems} more")
 
 
-_PATH = typer.Argument(..., help="dataset root, clip folder, .npy/.parquet file or fsspec URL")
-_KIND = typer.Option(None, "--kind", help="humanml3d | 100style | clips (default: detected)")
+_PATH = typer.Argument(..., help="dataset root, clip folder, pipeline output, .npy/.parquet file or fsspec URL")
+_KIND = typer.Option(None, "--kind", help="humanml3d | 100style | clips | run (default: detected)")
 _STRICT = typer.Option(False, "--strict", help="stop at the first problem, exit code 1")
 _SPLIT = typer.Option(None, "--split", help="split to read (HumanML3D train/val/test/all, 100STYLE split)")
 _PROBLEMS = typer.Option(10, "--problems", min=0, help="skipped items to print in full")
@@ -108,7 +180,7 @@ _PROBLEMS = typer.Option(10, "--problems", min=0, help="skipped items to print i
 @app.command()
 def validate(path: str = _PATH, kind: str = _KIND, strict: bool = _STRICT, split: str = _SPLIT,
              problems: int = _PROBLEMS) -> None:
-    """Read every file of a dataset or clip library and report counts and problems."""
+    """Read every file of a dataset, clip library or pipeline output and report counts and problems."""
     _run(path, kind, strict, split, 0, problems)
 
 
@@ -116,5 +188,5 @@ def validate(path: str = _PATH, kind: str = _KIND, strict: bool = _STRICT, split
 def inspect(path: str = _PATH, kind: str = _KIND, strict: bool = _STRICT, split: str = _SPLIT,
             problems: int = _PROBLEMS,
             items: int = typer.Option(10, "--items", min=0, help="items to list")) -> None:
-    """Like ``validate``, and list the first items (name, frames, captions or style)."""
-    _run(path, kind, strict, split, items, problems)
+    """Like ``validate``, and list the first items; for a pipeline output, print its summary."""
+    _run(path, kind, strict, split, items, problems, inspecting=True)

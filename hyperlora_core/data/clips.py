@@ -3,7 +3,9 @@
 Everything goes through ``fsspec``, so a local path and a URL (``memory://``, ``s3://``, ...) read the
 same way. Each clip comes out as a :class:`ClipRecord` with float32 ``(T, 263)`` features, whatever
 the source stored: joint arrays are converted with :func:`hyperlora_core.motion.joints_to_features`.
-:func:`write_clip_shard` writes the project's shard schema, so the pipeline's output reads back here.
+Shards of clip-shard schema v1 (``style``, ``style_ref``, features required) and v2 (the pipeline's
+output, features optional) both read; a pipeline output folder reads through its ``shards/``, so the
+transfer job can restyle what the augment job wrote. :func:`write_clip_shard` writes schema v2.
 """
 from __future__ import annotations
 
@@ -16,11 +18,12 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from schemas.clip_shard import CLIP_SHARD_SCHEMA, CLIP_SHARD_VERSION, REQUIRED_CLIP_COLUMNS, SCHEMA_VERSION_KEY
+from schemas.clip_shard import (CLIP_SHARD_VERSION, METRIC_COLUMNS, MOTION_COLUMNS, REQUIRED_CLIP_COLUMNS,
+                                SCHEMA_VERSION_KEY)
 
 from ..errors import InputError
-from ..motion import joints_to_features
-from ..motion.skeleton import FEATURE_DIM, MIN_FRAMES, NUM_JOINTS
+from ..motion import features_to_joints, joints_to_features
+from ..motion.skeleton import FEATURE_DIM, FPS, MIN_FRAMES, NUM_JOINTS
 from .arrays import (PROBLEM_MISSING, PROBLEM_SHAPE, PROBLEM_UNREADABLE, check_features, check_joints,
                      classify_clip_array, load_npy, safe_name)
 from .report import ReadReport
@@ -31,8 +34,13 @@ KINDS = ("npy", "humanml3d", "parquet")
 PROBLEM_COLUMNS = "missing columns"
 PROBLEM_LENGTH = "length mismatch"
 PROBLEM_NULL = "null value"
-_META_COLUMNS = ("clip_id", "prompt", "style", "style_ref", "variant", "seed", "foot_skating_ratio",
-                 "foot_contact_ratio", "ground_penetration", "mean_jerk", "root_path_length", "mean_speed")
+# Shard columns handed to ClipRecord.meta (v2 names), and the v1 columns renamed to them on read.
+_META_COLUMNS = ("clip_id", "job", "prompt_id", "prompt", "style_id", "style_label", "source_id", "variant",
+                 "seed") + METRIC_COLUMNS
+_V1_NAMES = {"style": "style_label", "style_ref": "style_id"}
+# A pipeline output keeps its shards in this sub-folder (hyperlora_core.pipeline.shards.SHARD_DIR; not
+# imported, since the pipeline package builds on this one).
+_RUN_SHARDS = "shards"
 
 
 @dataclass
@@ -43,7 +51,10 @@ class ClipRecord:
     with ``features`` when the source stores such joints (HumanML3D ``new_joints``, a shard's
     ``joints`` column), else ``None``; a joints ``.npy`` becomes features only, since its raw
     positions are one frame longer and not canonicalised. ``source`` is the file (and row), ``meta``
-    holds any other shard columns (``clip_id``, ``prompt``, ``style``, ...; also read by the writer).
+    holds the other shard columns under their v2 names (``clip_id``, ``job``, ``prompt_id``,
+    ``prompt``, ``style_id``, ``style_label``, ``source_id``, ``variant``, ``seed`` and the metrics;
+    a v1 shard's ``style`` and ``style_ref`` become ``style_label`` and ``style_id``); null or NaN
+    values are left out. The writer reads the same keys back.
     """
 
     name: str
@@ -61,7 +72,8 @@ class ClipLibrary:
     """An iterable over the clips at ``path_or_url``; ``kind`` is detected unless given.
 
     Detection: a ``.parquet`` or ``.npy`` file is read alone; a directory with ``new_joint_vecs/`` is
-    HumanML3D; else its ``*.parquet`` shards; else its ``*.npy`` files. Iterating resets ``report``.
+    HumanML3D; else its ``*.parquet`` shards, or those under ``shards/`` (a pipeline output); else its
+    ``*.npy`` files. Iterating resets ``report``.
     """
 
     def __init__(self, path_or_url: str | os.PathLike[str], strict: bool = False, *, kind: str | None = None,
@@ -98,6 +110,8 @@ class ClipLibrary:
         if kind == "humanml3d":
             raise InputError(self.url, "not a HumanML3D directory", expected="a new_joint_vecs/ folder")
         shards, arrays = self._glob("*.parquet"), self._glob("*.npy")
+        if not shards and kind in (None, "parquet"):
+            shards = self._glob(f"{_RUN_SHARDS}/*.parquet")
         if kind in (None, "parquet") and shards:
             if arrays:
                 self.report.note(f"{len(arrays)} .npy files beside the Parquet shards were not read")
@@ -178,7 +192,8 @@ class ClipLibrary:
             if version is not None and version.isdigit() and int(version) > CLIP_SHARD_VERSION:
                 self.report.note(f"{source} was written with clip-shard schema v{int(version)}; "
                                  f"this reader knows v{CLIP_SHARD_VERSION}")
-            columns = [c for c in ("name", "length", "features", "joints") + _META_COLUMNS if c in schema.names]
+            columns = [c for c in ("name", "length", "features", "joints") + _META_COLUMNS + tuple(_V1_NAMES)
+                       if c in schema.names]
             row = 0
             for batch in pf.iter_batches(columns=columns, batch_size=256):
                 cols = {name: batch.column(name) for name in columns}
@@ -193,26 +208,44 @@ class ClipLibrary:
                     row += 1
 
     def _row(self, cols: dict[str, pa.Array], i: int, where: str) -> ClipRecord:
-        for column in ("name", "length", "features"):
+        for column in ("name", "length"):
             if not cols[column][i].is_valid:
                 raise InputError(where, PROBLEM_NULL, field=column, expected="a value", found="null")
         name, length = cols["name"][i].as_py(), cols["length"][i].as_py()
-        flat = cols["features"][i].values.to_numpy(zero_copy_only=False)
-        if length < 1 or flat.size != length * FEATURE_DIM:
-            raise InputError(where, PROBLEM_LENGTH, field=f"features of {name!r}",
-                             expected=f"length*{FEATURE_DIM} = {max(length, 0) * FEATURE_DIM} values",
-                             found=f"{flat.size}")
-        features = check_features(flat.reshape(length, FEATURE_DIM), where, min_frames=self.min_frames)
-        joints = None
-        if "joints" in cols and cols["joints"][i].is_valid:
-            flat = cols["joints"][i].values.to_numpy(zero_copy_only=False)
-            if flat.size != length * NUM_JOINTS * 3:
-                raise InputError(where, PROBLEM_LENGTH, field=f"joints of {name!r}",
-                                 expected=f"length*{NUM_JOINTS * 3} = {length * NUM_JOINTS * 3} values",
-                                 found=f"{flat.size}")
-            joints = check_joints(flat.reshape(length, NUM_JOINTS, 3), where, min_frames=0)
-        meta = {c: cols[c][i].as_py() for c in _META_COLUMNS if c in cols}
-        return ClipRecord(name, features, joints, where, {k: v for k, v in meta.items() if v is not None})
+        present = [c for c in MOTION_COLUMNS if c in cols and cols[c][i].is_valid]
+        if not present:
+            raise InputError(where, PROBLEM_NULL, field=" or ".join(c for c in MOTION_COLUMNS if c in cols),
+                             expected="a value", found="null")
+        joints = self._flat(cols, "joints", i, where, name, length, (NUM_JOINTS, 3)) if "joints" in present else None
+        if "features" in present:
+            flat = self._flat(cols, "features", i, where, name, length, (FEATURE_DIM,))
+            features = check_features(flat, where, min_frames=self.min_frames)
+            if joints is not None:
+                joints = check_joints(joints, where, min_frames=0)
+        else:
+            # A v2 row without its optional features: convert the joints as for a joints .npy; the
+            # conversion drops a frame, so the joints no longer align and are not kept.
+            joints = check_joints(joints, where, min_frames=self.min_frames + 1)
+            try:
+                features = check_features(joints_to_features(joints), where, min_frames=self.min_frames)
+            except ValueError as exc:
+                if isinstance(exc, InputError):
+                    raise
+                raise InputError(where, "joints could not be converted", found=str(exc)) from None
+            joints = None
+        meta = {_V1_NAMES.get(c, c): cols[c][i].as_py() for c in tuple(_V1_NAMES) + _META_COLUMNS if c in cols}
+        meta = {k: v for k, v in meta.items() if v is not None and not (isinstance(v, float) and np.isnan(v))}
+        return ClipRecord(name, features, joints, where, meta)
+
+    @staticmethod
+    def _flat(cols: dict[str, pa.Array], column: str, i: int, where: str, name: str, length: int,
+              frame_shape: tuple[int, ...]) -> np.ndarray:
+        flat = cols[column][i].values.to_numpy(zero_copy_only=False)
+        per = int(np.prod(frame_shape))
+        if length < 1 or flat.size != length * per:
+            raise InputError(where, PROBLEM_LENGTH, field=f"{column} of {name!r}",
+                             expected=f"length*{per} = {max(length, 0) * per} values", found=f"{flat.size}")
+        return flat.reshape((length,) + frame_shape)
 
 
 def _protocols(fs: fsspec.AbstractFileSystem) -> tuple[str, ...]:
@@ -222,10 +255,13 @@ def _protocols(fs: fsspec.AbstractFileSystem) -> tuple[str, ...]:
 
 def _schema_problem(schema: pa.Schema, source: str) -> InputError | None:
     absent = [c for c in REQUIRED_CLIP_COLUMNS if c not in schema.names]
+    if not any(c in schema.names for c in MOTION_COLUMNS):
+        absent.append(" or ".join(MOTION_COLUMNS))
     if absent:
-        return InputError(source, PROBLEM_COLUMNS, expected=", ".join(REQUIRED_CLIP_COLUMNS),
+        return InputError(source, PROBLEM_COLUMNS,
+                          expected=", ".join(REQUIRED_CLIP_COLUMNS) + " and one of " + ", ".join(MOTION_COLUMNS),
                           found="no " + ", ".join(absent))
-    for column in ("features", "joints"):
+    for column in MOTION_COLUMNS:
         if column not in schema.names:
             continue
         typ = schema.field(column).type
@@ -248,15 +284,53 @@ def read_clip_library(path_or_url: str | os.PathLike[str], strict: bool = False,
     return ClipLibrary(path_or_url, strict, kind=kind, min_frames=min_frames)
 
 
-def write_clip_shard(records: Iterable[ClipRecord], path_or_url: str | os.PathLike[str]) -> str:
-    """Write ``records`` as one Parquet file in :data:`schemas.CLIP_SHARD_SCHEMA`; return where.
+def _v2_meta(meta: dict[str, Any]) -> dict[str, Any]:
+    """``meta`` with v1 keys renamed to their v2 names (a v2 key present as well wins)."""
+    renamed = {_V1_NAMES[k]: v for k, v in meta.items() if k in _V1_NAMES}
+    renamed.update({k: v for k, v in meta.items() if k not in _V1_NAMES})
+    return renamed
 
-    ``clip_id`` comes from ``record.meta["clip_id"]`` or the record's position; other optional
-    columns from ``record.meta``. Features must be finite ``(T, 263)``, joints ``(T, 22, 3)`` with
-    the same ``T``, else ``InputError`` naming the record. Parent folders are created as needed.
+
+def _shard_row(rec: ClipRecord, i: int, features: np.ndarray, joints: np.ndarray | None) -> dict[str, Any]:
+    meta = _v2_meta(rec.meta)
+
+    def get(key: str, default: Any) -> Any:
+        value = meta.get(key)
+        return default if value is None else value
+
+    name = safe_name(rec.name)
+    row = {
+        "clip_id": get("clip_id", i), "name": name, "job": get("job", "augment"), "prompt_id": get("prompt_id", name),
+        "prompt": get("prompt", ""), "style_id": meta.get("style_id"), "style_label": meta.get("style_label"),
+        "source_id": meta.get("source_id"), "variant": get("variant", 0), "seed": get("seed", -1),
+        "length": len(features), "fps": get("fps", float(FPS)), "style_embedding": meta.get("style_embedding"),
+        "generated_style_embedding": get("generated_style_embedding", np.empty(0, np.float32)),
+        # v2 always stores joints; a features-only record gets the joints its features describe.
+        "joints": features_to_joints(features) if joints is None else joints,
+        "features": features, "sampler": get("sampler", "{}"), "model_hash": get("model_hash", ""),
+    }
+    for metric in METRIC_COLUMNS:
+        # Metrics not given are unknown (NaN), not computed here: the writer only stores clips.
+        row[metric] = meta.get(metric) if metric == "style_similarity" else get(metric, float("nan"))
+    return row
+
+
+def write_clip_shard(records: Iterable[ClipRecord], path_or_url: str | os.PathLike[str]) -> str:
+    """Write ``records`` as one Parquet file in :data:`schemas.CLIP_SHARD_SCHEMA` (v2); return where.
+
+    Features must be finite ``(T, 263)``, joints ``(T, 22, 3)`` with the same ``T`` or None (then
+    they are recovered from the features), else ``InputError`` naming the record. The other columns
+    come from ``record.meta`` (v2 names, or v1 ``style``/``style_ref``) or defaults: ``clip_id`` the
+    record's position, ``job`` "augment", ``prompt_id`` the name, ``prompt`` "", ``variant`` 0,
+    ``seed`` -1, ``fps`` 20, empty generated embedding, ``sampler`` "{}", ``model_hash`` "", metrics
+    NaN (``style_similarity`` null). Names are made file-safe with :func:`safe_name`. The file is
+    written atomically; parent folders are created as needed.
     """
+    # Imported here: the pipeline package imports this package's validators at its own import.
+    from ..pipeline.shards import build_shard_table, write_table_atomic
+
     url = str(path_or_url)
-    columns: dict[str, list[Any]] = {name: [] for name in CLIP_SHARD_SCHEMA.names}
+    rows = []
     for i, rec in enumerate(records):
         where = f"record {i} ({rec.name!r})"
         features = check_features(rec.features, where, min_frames=1)
@@ -266,23 +340,5 @@ def write_clip_shard(records: Iterable[ClipRecord], path_or_url: str | os.PathLi
             if len(joints) != len(features):
                 raise InputError(where, PROBLEM_SHAPE, field="joints",
                                  expected=f"{len(features)} frames like its features", found=f"{len(joints)}")
-        for name in _META_COLUMNS:
-            columns[name].append(rec.meta.get(name))
-        if columns["clip_id"][-1] is None:
-            columns["clip_id"][-1] = i
-        columns["name"].append(str(rec.name))
-        columns["length"].append(len(features))
-        columns["features"].append(features.reshape(-1))
-        columns["joints"].append(None if joints is None else joints.reshape(-1))
-    try:
-        table = pa.table({name: pa.array(values, type=CLIP_SHARD_SCHEMA.field(name).type)
-                          for name, values in columns.items()}, schema=CLIP_SHARD_SCHEMA)
-    except (pa.ArrowException, TypeError, ValueError) as exc:
-        raise InputError(url, "cannot build clip shard", found=str(exc)) from None
-    fs, path = fsspec.core.url_to_fs(url)
-    parent = path.rsplit("/", 1)[0] if "/" in path.strip("/") else ""
-    if parent:
-        fs.makedirs(parent, exist_ok=True)
-    with fs.open(path, "wb") as f:
-        pq.write_table(table, f)
-    return url
+        rows.append(_shard_row(rec, i, features, joints))
+    return write_table_atomic(build_shard_table(rows), url)

@@ -231,12 +231,22 @@ def finish(bundle, z0: torch.Tensor, latent_lengths: torch.Tensor, has_style: to
 
 def run_from_noise(bundle, sampler: StylizedSampler, z_T: torch.Tensor, latent_lengths: torch.Tensor,
                    texts: Sequence[str], style_refs, seeds, *, style_embeddings=None, film_tables=None,
-                   constraints: MotionConstraints | None = None) -> GenerationResult:
-    """The shared tail of ``generate`` and ``transfer``: reverse process from ``z_T``, then ``finish``."""
+                   constraints: MotionConstraints | None = None, text_features=None) -> GenerationResult:
+    """The shared tail of ``generate`` and ``transfer``: reverse process from ``z_T``, then ``finish``.
+
+    ``text_features`` = (tokens [B, L, E], mask [B, L], uncond tokens [1, L', E], uncond mask [1, L'])
+    replaces the text encoder (the batch pipeline's precomputed cache).
+    """
     B = z_T.shape[0]
     if len(texts) != B:
         raise ValueError(f"texts: {len(texts)} prompts for {B} clips")
-    tok, mask, u_tok, u_mask = _encode_texts(bundle, texts)
+    if text_features is None:
+        tok, mask, u_tok, u_mask = _encode_texts(bundle, texts)
+    else:
+        tok, mask, u_tok, u_mask = (torch.as_tensor(t) for t in text_features)
+        if tok.shape[0] != B:
+            raise ValueError(f"text_features: {tok.shape[0]} rows for {B} clips")
+        tok, u_tok, mask, u_mask = tok.float(), u_tok.float(), mask.bool(), u_mask.bool()
     has, style, film = _style_inputs(bundle, sampler, B, style_refs, style_embeddings, film_tables)
     lm = lengths_to_mask(latent_lengths, z_T.shape[1])
     out = sampler.sample(z_T, lm, tok, mask, u_tok, u_mask, style=style, has_style=has, film=film,
@@ -260,7 +270,8 @@ def latent_shape(bundle) -> tuple[int, int]:
 
 def generate(bundle, texts: Sequence[str], style_refs: Sequence[StyleRef] | None, lengths: Sequence[int],
              seeds: Sequence[int], cfg: SamplerConfig = SamplerConfig(), *, style_embeddings=None,
-             film_tables=None, constraints: MotionConstraints | None = None) -> GenerationResult:
+             film_tables=None, constraints: MotionConstraints | None = None,
+             text_features=None) -> GenerationResult:
     """Generate one clip per prompt.
 
     texts        B prompts
@@ -272,6 +283,7 @@ def generate(bundle, texts: Sequence[str], style_refs: Sequence[StyleRef] | None
     style_embeddings / film_tables  optional precomputed [B, S] / [B, K, F, 2W] per row (the batch
                  pipeline's cache); given, the references are not encoded (NaN rows = no style)
     constraints  optional per-row root-trajectory / keyframe targets
+    text_features  optional precomputed (tokens, mask, uncond tokens, uncond mask), see ``run_from_noise``
     """
     B = len(texts)
     if len(lengths) != B or len(seeds) != B:
@@ -282,4 +294,5 @@ def generate(bundle, texts: Sequence[str], style_refs: Sequence[StyleRef] | None
     z_T = initial_noise(seeds, lat_len.tolist(), J, D)
     sampler = make_sampler(bundle, cfg)
     return run_from_noise(bundle, sampler, z_T, lat_len, texts, style_refs, seeds,
-                          style_embeddings=style_embeddings, film_tables=film_tables, constraints=constraints)
+                          style_embeddings=style_embeddings, film_tables=film_tables, constraints=constraints,
+                          text_features=text_features)

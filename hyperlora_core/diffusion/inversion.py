@@ -55,11 +55,13 @@ def ddim_invert(denoiser, schedule: DDIMSchedule, z0: torch.Tensor, latent_mask:
 
 def transfer(bundle, sources: Sequence[np.ndarray], texts: Sequence[str], style_refs, cfg: SamplerConfig = SamplerConfig(),
              *, source_texts: Sequence[str] | None = None, style_embeddings=None, film_tables=None,
-             constraints: MotionConstraints | None = None) -> GenerationResult:
+             constraints: MotionConstraints | None = None, text_features=None) -> GenerationResult:
     """Restyle clips: invert each source (T, 263) (denormalised features; cut to a multiple of 4 frames)
     to noise, then sample under ``texts`` and ``style_refs`` (as in ``generate``). ``source_texts`` are
     needed only with ``cfg.inversion_condition == "text"``. The result keeps each source's length;
-    its ``seeds`` are −1 (the start is the inverted source, not seeded noise).
+    its ``seeds`` are −1 (the start is the inverted source, not seeded noise). ``text_features``
+    (precomputed target-text and "" encodings, see ``run_from_noise``) replaces the text encoder for
+    the reverse process and, with ``inversion_condition == "uncond"``, for the inversion too.
     """
     B = len(sources)
     if len(texts) != B:
@@ -71,8 +73,11 @@ def transfer(bundle, sources: Sequence[np.ndarray], texts: Sequence[str], style_
         if source_texts is None or len(source_texts) != B:
             raise ValueError("transfer: inversion_condition='text' needs one source text per source")
         tok, mask, _, _ = _encode_texts(bundle, source_texts)
+    elif text_features is not None:
+        tok, mask = torch.as_tensor(text_features[2]).float(), torch.as_tensor(text_features[3]).bool()
     else:
         _, _, tok, mask = _encode_texts(bundle, [""])
     z_T = ddim_invert(bundle.denoiser, sampler.schedule, z0, lm, tok, mask, cfg.steps)
     return run_from_noise(bundle, sampler, z_T, lat_len, list(texts), style_refs, [-1] * B,
-                          style_embeddings=style_embeddings, film_tables=film_tables, constraints=constraints)
+                          style_embeddings=style_embeddings, film_tables=film_tables, constraints=constraints,
+                          text_features=text_features)

@@ -11,6 +11,7 @@ import pytest
 
 from hyperlora_core.data import ClipRecord, read_clip_library, write_clip_shard
 from hyperlora_core.errors import InputError
+from hyperlora_core.motion import features_to_joints
 from schemas.clip_shard import CLIP_SHARD_SCHEMA, SCHEMA_VERSION_KEY
 
 
@@ -28,8 +29,9 @@ def _records(build, n=3, frames=50):
     out = []
     for i in range(n):
         joints = np.random.default_rng(i).normal(size=(frames + i, 22, 3)).astype(np.float32)
+        meta = {"prompt": f"a person does thing {i}", "style_label": "Chicken", "seed": 100 + i}
         out.append(ClipRecord(f"clip_{i}", build.features(frames + i, seed=i), joints if i % 2 == 0 else None,
-                              "test", {"prompt": f"a person does thing {i}", "style": "Chicken", "seed": 100 + i}))
+                              "test", meta))
     return out
 
 
@@ -100,11 +102,12 @@ def test_shards_round_trip_through_write_and_read(where, tmp_path, mem_url, buil
     assert [r.name for r in back] == ["clip_0", "clip_1", "clip_2"]
     for original, read in zip(records, back):
         np.testing.assert_array_equal(read.features, original.features)
-        if original.joints is None:
-            assert read.joints is None
-        else:
-            np.testing.assert_array_equal(read.joints, original.joints)
-    assert back[1].meta == {"clip_id": 1, "prompt": "a person does thing 1", "style": "Chicken", "seed": 101}
+        # schema v2 always stores joints: a features-only record gets the joints its features describe
+        expected = features_to_joints(original.features) if original.joints is None else original.joints
+        np.testing.assert_array_equal(read.joints, expected)
+    # v2 columns the record did not set come back with the writer's defaults (NaN metrics are left out)
+    assert back[1].meta == {"clip_id": 1, "job": "augment", "prompt_id": "clip_1", "prompt": "a person does thing 1",
+                            "style_label": "Chicken", "variant": 0, "seed": 101}
     assert back[2].source.endswith("shard-00000.parquet, row 2")
 
 
@@ -113,8 +116,42 @@ def test_written_shards_carry_the_project_schema_and_its_version(tmp_path, build
     write_clip_shard(_records(build, n=1), path)
     table = pq.read_table(path)
     assert table.schema.remove_metadata().equals(CLIP_SHARD_SCHEMA.remove_metadata())
-    assert table.schema.metadata[SCHEMA_VERSION_KEY] == b"1"
+    assert table.schema.metadata[SCHEMA_VERSION_KEY] == b"2"
     assert table.column("length").to_pylist() == [50] and len(table.column("features")[0]) == 50 * 263
+    assert len(table.column("joints")[0]) == 50 * 22 * 3
+
+
+def test_version_1_shards_still_read_with_their_style_columns_renamed(tmp_path, build):
+    v1 = pa.schema([("clip_id", pa.int64()), ("name", pa.string()), ("prompt", pa.string()), ("style", pa.string()),
+                    ("style_ref", pa.string()), ("length", pa.int32()), ("features", pa.list_(pa.float32())),
+                    ("joints", pa.list_(pa.float32()))], metadata={SCHEMA_VERSION_KEY: b"1"})
+    pq.write_table(pa.table({"clip_id": [7], "name": ["old"], "prompt": ["walks"], "style": ["Chicken"],
+                             "style_ref": ["ref_3"], "length": [50], "features": [build.features(50).ravel()],
+                             "joints": [None]}, schema=v1), tmp_path / "v1.parquet")
+    (record,) = list(read_clip_library(tmp_path / "v1.parquet"))
+    assert record.joints is None and record.features.shape == (50, 263)
+    assert record.meta == {"clip_id": 7, "prompt": "walks", "style_label": "Chicken", "style_id": "ref_3"}
+    # and it writes back as v2 with those names
+    write_clip_shard([record], tmp_path / "v2.parquet")
+    table = pq.read_table(tmp_path / "v2.parquet")
+    assert table.column("style_label").to_pylist() == ["Chicken"] and table.column("style_id").to_pylist() == ["ref_3"]
+
+
+def test_v2_rows_without_features_read_through_their_joints(tmp_path, synthetic_joints):
+    from hyperlora_core.pipeline.shards import build_shard_table, shard_url, write_table_atomic
+
+    joints = synthetic_joints(3, frames=61).astype(np.float32)
+    row = {"clip_id": 0, "name": "gen_0", "job": "augment", "prompt_id": "p0", "prompt": "walks", "variant": 0,
+           "seed": 5, "length": 61, "fps": 20.0, "generated_style_embedding": np.zeros(4, np.float32),
+           "joints": joints, "sampler": "{}", "model_hash": "h", "foot_skating_ratio": 0.0, "ground_penetration": 0.0,
+           "mean_jerk": 1.0, "foot_contact_ratio": 0.5, "root_path_length": 1.0, "mean_speed": 0.2}
+    write_table_atomic(build_shard_table([row]), shard_url(str(tmp_path / "run"), 0))
+    library = read_clip_library(tmp_path / "run")  # a pipeline output folder reads through shards/
+    assert library.kind == "parquet"
+    (record,) = list(library)
+    # like a joints .npy: converted to features, one frame shorter, so the joints are not kept
+    assert record.features.shape == (60, 263) and record.joints is None
+    assert record.meta["prompt_id"] == "p0" and record.meta["seed"] == 5 and record.meta["mean_jerk"] == 1.0
 
 
 def test_a_directory_of_shards_is_read_in_name_order(mem_url, build):
@@ -151,8 +188,8 @@ def test_shards_without_the_required_columns_or_not_parquet_at_all_are_refused(t
     library = read_clip_library(tmp_path / "a")
     assert list(library) == []
     details = library.report.details()
-    assert details[0] == f"{tmp_path / 'a' / 'cols.parquet'}: missing columns; expected clip_id, name, length, " \
-                         "features; found no clip_id, length"
+    assert details[0] == f"{tmp_path / 'a' / 'cols.parquet'}: missing columns; expected clip_id, name, length " \
+                         "and one of joints, features; found no clip_id, length"
     assert details[1].startswith(f"{tmp_path / 'a' / 'junk.parquet'}: unreadable file; expected a Parquet file")
 
 

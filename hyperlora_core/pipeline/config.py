@@ -1,0 +1,548 @@
+"""Job configuration of the batch pipeline: typed, frozen dataclasses that are the one source of defaults.
+
+A job reads its settings from, in increasing priority: the dataclass defaults, a YAML or TOML file
+(``--config``), and explicit overrides (the command-line flags a user actually typed). Every value is
+checked on the way in; a bad one raises :class:`~hyperlora_core.errors.InputError` naming the file
+(or flag), the key, what was expected and what was found, so a typo never reaches a cluster.
+
+Example file (YAML; TOML takes the same keys, with ``[sampler]`` as a table)::
+
+    out: s3://bucket/augment
+    prompt_source: /data/HumanML3D
+    prompt_split: test
+    style_source: /data/100STYLE
+    variants: 2
+    sampler:
+      w_text: 5.0
+
+:meth:`JobConfig.identity` holds the settings that decide the output bytes; a rerun into an output
+that already holds a run compares identities (:func:`identity_diff`) before touching anything.
+"""
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import difflib
+import functools
+import json
+import math
+import numbers
+import re
+import types
+import typing
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable, Mapping, TypeVar, Union
+
+import yaml
+
+from ..diffusion.config import SamplerConfig
+from ..errors import InputError
+from ..motion.skeleton import MAX_FRAMES, MIN_FRAMES
+
+try:
+    import tomllib
+except ModuleNotFoundError:  # Python 3.10: TOML configs need 3.11's tomllib; YAML works everywhere
+    tomllib = None  # type: ignore[assignment]
+
+__all__ = ["JobConfig", "AugmentConfig", "TransferConfig", "load_config", "add_config_flags",
+           "config_from_args", "config_from_namespace", "flag_names", "identity_diff", "RUNTIME_KEYS", "EMBEDDED"]
+
+EMBEDDED = "embedded"
+SAMPLER = "sampler"
+# Settings that change how a job runs, never what it writes: they stay out of the identity, so a
+# rerun on a bigger cluster (or into a moved output) resumes the same run.
+RUNTIME_KEYS = ("out", "cache", "ray_address", "actors", "cpus_per_actor", "gpus_per_actor", "threads")
+_YAML_SUFFIXES = (".yaml", ".yml")
+_TOML_SUFFIXES = (".toml",)
+_NONE_WORDS = ("none", "null")
+_TRUE_WORDS = ("true", "yes", "on", "1")
+_FALSE_WORDS = ("false", "no", "off", "0")
+
+C = TypeVar("C", bound="JobConfig")
+
+
+def _opt(default: Any, help: str, **checks: Any) -> Any:
+    """A dataclass field carrying its help text and value checks (``min``, ``max``, ``empty_ok``)."""
+    return field(default=default, metadata={"help": help, **checks})
+
+
+@dataclass(frozen=True)
+class JobConfig:
+    """Settings common to every batch job (augment and transfer)."""
+
+    out: str = _opt("out/augment", "where the shards go: a local path or an fsspec URL")
+    weights: str = _opt(EMBEDDED, "a model bundle directory, or 'embedded' for the shipped weights")
+    corpus: str = _opt("out/corpus", "where the embedded corpus lives (written there when a source "
+                                     "says 'embedded' and it is missing)")
+    style_source: str = _opt(EMBEDDED, "style references: 'embedded', a 100STYLE directory (SMooDi layout) "
+                                       "or a clip folder/URL")
+    style_split: str | None = _opt(None, "split of the style source (none: every clip)")
+    styles: int | None = _opt(None, "take only the first M style references (none: all)", min=1)
+    batch_size: int = _opt(16, "clips per sampler batch", min=1)
+    shard_size: int = _opt(64, "clips per output shard", min=1)
+    seed: int = _opt(0, "base seed of every clip's noise", min=0)
+    write_features: bool = _opt(True, "also write the 263-d features column")
+    actors: int = _opt(0, "sampler actors (0: as many as the cluster fits)", min=0)
+    cpus_per_actor: float = _opt(1.0, "CPUs reserved per sampler actor", min=0.0)
+    gpus_per_actor: float | None = _opt(None, "GPUs per sampler actor (none: 1 when the cluster has GPUs, "
+                                              "else 0)", min=0.0)
+    threads: int = _opt(1, "torch threads per actor", min=1)
+    ray_address: str | None = _opt(None, "Ray cluster address (none: the cluster this job runs on, or a "
+                                         "new local one)")
+    cache: str | None = _opt(None, "precompute cache location (none: <out>/cache)")
+    skip_bad_inputs: bool = _opt(False, "record and skip bad style references and sources instead of "
+                                        "refusing to start")
+    min_style_frames: int = _opt(MIN_FRAMES, "shortest usable style reference or source clip, in frames",
+                                 min=1, max=MAX_FRAMES)
+    steps: int | None = _opt(None, "sampler steps; shorthand that overrides sampler.steps", min=1)
+    sampler: SamplerConfig = field(default_factory=SamplerConfig,
+                                   metadata={"help": "sampler settings (hyperlora_core.diffusion.config)"})
+
+    def __post_init__(self) -> None:
+        # Direct construction gets the same checks as a config file; values are normalised in
+        # place (an integral float for an int field becomes an int) so equal settings compare equal.
+        hints = _hints(type(self))
+        for f in dataclasses.fields(self):
+            value = getattr(self, f.name)
+            checked = _check_sampler(value, type(self).__name__) if f.name == SAMPLER else \
+                _check_value(value, hints[f.name], f, f.name, type(self).__name__)
+            if checked is not value:
+                object.__setattr__(self, f.name, checked)
+
+    # ---- views -----------------------------------------------------------------------------
+    def sampler_config(self) -> SamplerConfig:
+        """The sampler settings that run: ``sampler`` with ``steps`` applied when it is set."""
+        return self.sampler if self.steps is None else self.sampler.replace(steps=self.steps)
+
+    def cache_dir(self) -> str:
+        """Where the precompute cache lives: ``cache``, or ``<out>/cache`` by default."""
+        return self.cache if self.cache is not None else self.out.rstrip("/") + "/cache"
+
+    def to_dict(self) -> dict[str, Any]:
+        """Every setting as plain JSON-able values, ``sampler`` as a nested mapping."""
+        return dataclasses.asdict(self)
+
+    def identity(self) -> dict[str, Any]:
+        """The settings that determine the output bytes (everything but :data:`RUNTIME_KEYS`).
+
+        ``steps`` is folded into ``sampler.steps`` (the steps that run), so ``steps: 20`` and
+        ``sampler: {steps: 20}`` are the same run.
+        """
+        data = {k: v for k, v in self.to_dict().items() if k not in RUNTIME_KEYS and k != "steps"}
+        data[SAMPLER] = self.sampler_config().to_dict()
+        return {"config": type(self).__name__, **data}
+
+    def replace(self: C, **changes: Any) -> C:
+        return dataclasses.replace(self, **changes)
+
+    @classmethod
+    def from_dict(cls: type[C], data: Mapping[str, Any], source: str = "<config>") -> C:
+        """A config from a mapping shaped like a config file (e.g. a manifest's ``config``)."""
+        return _build(cls, [(data, lambda key: source)])
+
+
+@dataclass(frozen=True)
+class AugmentConfig(JobConfig):
+    """An augment job: every prompt × every style reference × ``variants`` seeds."""
+
+    prompt_source: str = _opt(EMBEDDED, "prompts: 'embedded', a HumanML3D directory, or a text file "
+                                        "(one prompt per line, optional '<TAB>frames')")
+    prompt_split: str | None = _opt(None, "HumanML3D split of the prompt source (none: every clip; for "
+                                          "'embedded' the corpus's test split)")
+    prompts: int | None = _opt(None, "take only the first N prompts (none: all)", min=1)
+    variants: int = _opt(1, "clips per prompt × style, each from its own seed", min=1)
+    frames: int | None = _opt(None, "clip length in frames (none: the prompt's source length, else "
+                                    "default_frames)", min=MIN_FRAMES, max=MAX_FRAMES)
+    default_frames: int = _opt(120, "clip length when neither frames nor the prompt gives one",
+                               min=MIN_FRAMES, max=MAX_FRAMES)
+    include_unstylized: bool = _opt(False, "also write one unstylized clip per prompt × variant (style_id null)")
+
+
+@dataclass(frozen=True)
+class TransferConfig(JobConfig):
+    """A transfer job: every source clip restyled by every style reference (DDIM inversion)."""
+
+    out: str = _opt("out/transfer", "where the shards go: a local path or an fsspec URL")
+    source: str = _opt(EMBEDDED, "clips to restyle: a HumanML3D directory, a .npy folder, Parquet shards "
+                                 "(any clip library), or 'embedded' (the corpus's HumanML3D test split)")
+    source_split: str | None = _opt(None, "HumanML3D split of the source (none: every clip; for 'embedded' "
+                                          "the test split)")
+    sources: int | None = _opt(None, "take only the first N source clips (none: all)", min=1)
+    text: str | None = _opt(None, "target text for every clip (none: the clip's own caption where known, "
+                                  "else '')", empty_ok=True)
+
+
+# ---------------------------------------------------------------------------------------------- checks
+
+@functools.lru_cache(maxsize=None)
+def _hints(cls: type) -> dict[str, Any]:
+    # The annotations are strings (postponed evaluation); resolve them once per class.
+    return typing.get_type_hints(cls)
+
+
+def _split_optional(hint: Any) -> tuple[Any, bool]:
+    """``int | None`` -> ``(int, True)``; ``int`` -> ``(int, False)``."""
+    if typing.get_origin(hint) in (Union, types.UnionType):
+        args = [a for a in typing.get_args(hint) if a is not type(None)]
+        return args[0], len(args) < len(typing.get_args(hint))
+    return hint, False
+
+
+def _describe(value: Any) -> str:
+    return f"{value!r} ({type(value).__name__})"
+
+
+def _type_words(base: Any, optional: bool) -> str:
+    words = {int: "an integer", float: "a number", bool: "true or false", str: "a string"}[base]
+    return words + (" or null" if optional else "")
+
+
+def _check_value(value: Any, hint: Any, f: dataclasses.Field | None, key: str, source: str) -> Any:
+    """``value`` checked against a field's type and bounds, normalised; else ``InputError``.
+
+    Ints may come as integral floats (``2.0``: YAML and TOML users write them), floats as ints;
+    booleans must be booleans (``1`` is not ``true``); ``None`` only where the field is optional.
+    """
+    base, optional = _split_optional(hint)
+    meta = f.metadata if f is not None else {}
+    expected = _type_words(base, optional)
+
+    def bad(what: str = expected) -> InputError:
+        return InputError(source, "bad config value", field=key, expected=what, found=_describe(value))
+
+    if value is None:
+        if optional:
+            return None
+        raise bad()
+    if base is bool:
+        if not isinstance(value, bool):
+            raise bad()
+        return value
+    if base is str:
+        if not isinstance(value, str):
+            raise bad()
+        if not value and not meta.get("empty_ok", False):
+            raise bad(what="a non-empty string" + (" or null" if optional else ""))
+        return value
+    if isinstance(value, bool) or not isinstance(value, numbers.Real):
+        raise bad()
+    if not math.isfinite(value):
+        raise bad(what="a finite " + expected.removeprefix("an ").removeprefix("a "))
+    if base is int:
+        # numpy integers and integral floats are ints; 2.5 is not.
+        if not isinstance(value, numbers.Integral) and not float(value).is_integer():
+            raise bad()
+        value = int(value)
+    elif base is float:
+        value = float(value)
+    low, high = meta.get("min"), meta.get("max")
+    if (low is not None and value < low) or (high is not None and value > high):
+        bounds = f">= {low}" if high is None else f"in [{low}, {high}]"
+        raise bad(what=f"{expected.removesuffix(' or null')} {bounds}")
+    return value
+
+
+def _check_sampler(value: Any, source: str) -> SamplerConfig:
+    if not isinstance(value, SamplerConfig):
+        raise InputError(source, "bad config value", field=SAMPLER, expected="a SamplerConfig",
+                         found=type(value).__name__)
+    return value
+
+
+_SAMPLER_KEY = re.compile(r"SamplerConfig\.(\w+)")
+
+
+def _sampler_error(exc: ValueError, values: Mapping[str, Any], origin: Callable[[str], str]) -> InputError:
+    """SamplerConfig's own ``ValueError`` as an ``InputError`` naming the sampler key it is about."""
+    text = str(exc)
+    match = _SAMPLER_KEY.search(text)
+    if match:
+        key = match.group(1)
+    elif "guidance window" in text:
+        key = "guidance_start" if "guidance_start" in values else "guidance_end"
+    else:
+        key = next(iter(values), "steps")
+    return InputError(origin(f"{SAMPLER}.{key}"), "bad sampler setting", field=f"{SAMPLER}.{key}",
+                      expected="a value SamplerConfig accepts", found=text)
+
+
+# ---------------------------------------------------------------------------------------------- building
+
+Layer = tuple[Mapping[str, Any], Callable[[str], str]]
+
+
+def _unknown(key: object, valid: list[str], source: str, where: str = "") -> InputError:
+    close = difflib.get_close_matches(str(key), valid, n=1)
+    hint = f" (did you mean {close[0]!r}?)" if close else ""
+    return InputError(source, f"unknown {where}key{hint}", field=str(key),
+                      expected="one of " + ", ".join(valid), found=repr(key))
+
+
+def _flatten(layer: Layer, names: list[str], sampler_names: list[str]) -> tuple[dict, dict]:
+    """Split one layer into top-level values and sampler values (from ``sampler: {...}`` or ``sampler.k``)."""
+    data, origin = layer
+    top: dict[str, Any] = {}
+    sampler: dict[str, Any] = {}
+    for key, value in data.items():
+        if key == SAMPLER:
+            if isinstance(value, SamplerConfig):
+                value = value.to_dict()
+            if not isinstance(value, Mapping):
+                raise InputError(origin(SAMPLER), "bad config value", field=SAMPLER,
+                                 expected="a mapping of sampler settings", found=_describe(value))
+            for sub, sub_value in value.items():
+                if sub not in sampler_names:
+                    raise _unknown(sub, sampler_names, origin(f"{SAMPLER}.{sub}"), "sampler ")
+                sampler[sub] = sub_value
+        elif isinstance(key, str) and key.startswith(SAMPLER + "."):
+            sub = key[len(SAMPLER) + 1:]
+            if sub not in sampler_names:
+                raise _unknown(sub, sampler_names, origin(key), "sampler ")
+            sampler[sub] = value
+        elif key in names:
+            top[key] = value
+        else:
+            raise _unknown(key, names + [SAMPLER], origin(str(key)))
+    return top, sampler
+
+
+def _build(cls: type[C], layers: list[Layer]) -> C:
+    """Merge layers (later wins, the sampler key by key), check every value, construct ``cls``."""
+    fields = {f.name: f for f in dataclasses.fields(cls) if f.name != SAMPLER}
+    names = list(fields)
+    sampler_fields = {f.name: f for f in dataclasses.fields(SamplerConfig)}
+    sampler_names = list(sampler_fields)
+    hints, sampler_hints = _hints(cls), _hints(SamplerConfig)
+    top: dict[str, Any] = {}
+    sampler: dict[str, Any] = {}
+    origins: dict[str, str] = {}
+    for layer in layers:
+        layer_top, layer_sampler = _flatten(layer, names, sampler_names)
+        origin = layer[1]
+        for key, value in layer_top.items():
+            top[key] = _check_value(value, hints[key], fields[key], key, origin(key))
+            origins[key] = origin(key)
+        for key, value in layer_sampler.items():
+            dotted = f"{SAMPLER}.{key}"
+            sampler[key] = _check_value(value, sampler_hints[key], None, dotted, origin(dotted))
+            origins[dotted] = origin(dotted)
+    try:
+        sampler_cfg = SamplerConfig(**sampler)
+    except ValueError as exc:
+        raise _sampler_error(exc, sampler, lambda k: origins.get(k, cls.__name__)) from None
+    return cls(**top, sampler=sampler_cfg)
+
+
+def _read_file(path: str) -> Mapping[str, Any]:
+    """The top-level mapping of a YAML or TOML config file; ``InputError`` naming the file otherwise."""
+    p = Path(path)
+    suffix = p.suffix.lower()
+    if suffix not in _YAML_SUFFIXES + _TOML_SUFFIXES:
+        raise InputError(path, "unsupported config file", expected="a .yaml, .yml or .toml file",
+                         found=f"a {suffix or 'suffix-less'} file")
+    try:
+        raw = p.read_bytes()
+    except FileNotFoundError:
+        raise InputError(path, "missing config file") from None
+    except OSError as exc:
+        raise InputError(path, "unreadable config file", found=exc.strerror or str(exc)) from None
+    try:
+        text = raw.decode("utf-8-sig")
+    except UnicodeDecodeError as exc:
+        raise InputError(path, "config file is not UTF-8", expected="UTF-8 text",
+                         found=f"byte 0x{raw[exc.start]:02x} at offset {exc.start}") from None
+    if suffix in _TOML_SUFFIXES:
+        if tomllib is None:
+            raise InputError(path, "TOML configs need Python 3.11 or newer", expected="a .yaml file here")
+        try:
+            data: Any = tomllib.loads(text)
+        except tomllib.TOMLDecodeError as exc:
+            raise InputError(path, "malformed TOML", found=str(exc)) from None
+    else:
+        try:
+            data = yaml.safe_load(text)
+        except yaml.YAMLError as exc:
+            raise InputError(path, "malformed YAML", found=" ".join(str(exc).split())) from None
+    if data is None:  # an empty (or all-comment) YAML file: every default
+        return {}
+    if not isinstance(data, Mapping):
+        raise InputError(path, "bad config file", expected="a mapping of settings at the top level",
+                         found=type(data).__name__)
+    return data
+
+
+def load_config(cls: type[C], path: str | None = None, overrides: Mapping[str, Any] | None = None, *,
+                override_source: Callable[[str], str] | None = None) -> C:
+    """``cls`` from its defaults, the YAML/TOML file at ``path`` (optional) and ``overrides`` (win).
+
+    ``overrides`` uses the file's keys; sampler settings go either under ``"sampler"`` (a mapping,
+    merged key by key into the file's) or as ``"sampler.<key>"``. ``override_source`` names where
+    an override came from in errors (default: ``"overrides"``).
+    """
+    if not (isinstance(cls, type) and issubclass(cls, JobConfig)):
+        raise TypeError(f"load_config: expected a JobConfig class, found {cls!r}")
+    layers: list[Layer] = []
+    if path is not None:
+        source = str(path)
+        layers.append((_read_file(source), lambda key: source))
+    if overrides:
+        layers.append((overrides, override_source or (lambda key: "overrides")))
+    return _build(cls, layers)
+
+
+# ---------------------------------------------------------------------------------------------- flags
+
+def _flag(name: str) -> str:
+    return "--" + name.replace("_", "-")
+
+
+def _help(text: str, default: Any) -> str:
+    # None is shown as the word a flag takes for it.
+    shown = "none" if default is None else default if isinstance(default, str) else json.dumps(default)
+    # argparse %-formats help strings; a literal '%' would break --help.
+    return f"{text} (default: {shown})".replace("%", "%%")
+
+
+def add_config_flags(parser: argparse.ArgumentParser, cls: type[JobConfig]) -> argparse.ArgumentParser:
+    """Add ``--config FILE``, one flag per field of ``cls`` and ``--sampler.KEY VALUE`` per sampler setting.
+
+    Flags are ``--prompt-source`` for ``prompt_source``; booleans get ``--x/--no-x``; optional
+    fields take ``none`` to mean null. Every flag defaults to ``argparse.SUPPRESS``, so a parsed
+    namespace holds only what was typed (the file's values are not overwritten by defaults).
+    Values stay text here; :func:`config_from_namespace` converts and checks them.
+    """
+    parser.add_argument("--config", metavar="FILE", default=argparse.SUPPRESS,
+                        help="a YAML (.yaml/.yml) or TOML (.toml) file of settings; flags override it")
+    hints = _hints(cls)
+    for f in dataclasses.fields(cls):
+        if f.name == SAMPLER:
+            continue
+        default = f.default
+        base = _split_optional(hints[f.name])[0]
+        help_text = _help(f.metadata.get("help", f.name), default)
+        if base is bool:
+            parser.add_argument(_flag(f.name), dest=f.name, action=argparse.BooleanOptionalAction,
+                                default=argparse.SUPPRESS, help=help_text)
+        else:
+            metavar = {int: "N", float: "X", str: "TEXT"}[base]
+            parser.add_argument(_flag(f.name), dest=f.name, metavar=metavar, default=argparse.SUPPRESS,
+                                help=help_text)
+    group = parser.add_argument_group("sampler settings (hyperlora_core.diffusion.config.SamplerConfig)")
+    for f in dataclasses.fields(SamplerConfig):
+        names = [f"--{SAMPLER}.{f.name}"]
+        if "_" in f.name:
+            names.append(f"--{SAMPLER}.{f.name.replace('_', '-')}")
+        group.add_argument(*names, dest=f"{SAMPLER}.{f.name}", metavar="VALUE", default=argparse.SUPPRESS,
+                           help=_help(f"sampler {f.name}", f.default))
+    return parser
+
+
+def flag_names(cls: type[JobConfig]) -> list[str]:
+    """Every flag :func:`add_config_flags` adds for ``cls`` (the main spelling of each), in field order."""
+    names = ["--config"]
+    for f in dataclasses.fields(cls):
+        if f.name != SAMPLER:
+            names.append(_flag(f.name))
+            if _split_optional(_hints(cls)[f.name])[0] is bool:
+                names.append("--no-" + f.name.replace("_", "-"))
+    return names + [f"--{SAMPLER}.{f.name}" for f in dataclasses.fields(SamplerConfig)]
+
+
+def _flag_name(key: str) -> str:
+    if key.startswith(SAMPLER + "."):
+        return "--" + key
+    return _flag(key)
+
+
+def _from_text(text: Any, hint: Any, key: str) -> Any:
+    """A flag's text as the field's type (``none`` -> None for optional fields); bad text -> ``InputError``."""
+    if not isinstance(text, str):  # BooleanOptionalAction already gives a bool
+        return text
+    base, optional = _split_optional(hint)
+    word = text.strip().lower()
+    if optional and word in _NONE_WORDS:
+        return None
+    source = f"command line ({_flag_name(key)})"
+    try:
+        if base is bool:
+            if word in _TRUE_WORDS:
+                return True
+            if word in _FALSE_WORDS:
+                return False
+            raise ValueError(text)
+        if base is int:
+            try:
+                return int(text)
+            except ValueError:
+                return float(text)  # '2.0' is accepted like in a file; _check_value wants it integral
+        if base is float:
+            return float(text)
+    except ValueError:
+        raise InputError(source, "bad flag value", field=key, expected=_type_words(base, optional),
+                         found=repr(text)) from None
+    return text
+
+
+def config_from_namespace(cls: type[C], namespace: argparse.Namespace) -> C:
+    """The config that a namespace parsed with :func:`add_config_flags` describes (file, then flags)."""
+    given = dict(vars(namespace))
+    path = given.pop("config", None)
+    hints = {**_hints(cls), **{f"{SAMPLER}.{k}": v for k, v in _hints(SamplerConfig).items()}}
+    known = {f.name for f in dataclasses.fields(cls)}
+    known |= {f"{SAMPLER}.{f.name}" for f in dataclasses.fields(SamplerConfig)}
+    overrides = {key: _from_text(value, hints[key], key) for key, value in given.items() if key in known}
+    return load_config(cls, path, overrides, override_source=lambda key: f"command line ({_flag_name(key)})")
+
+
+def config_from_args(cls: type[C], argv: list[str]) -> C:
+    """Parse ``argv`` (``--config FILE`` plus field flags) into ``cls``; only typed flags override the file.
+
+    ``--help`` prints every flag with its default and exits, as argparse does; any other problem
+    (an unknown flag, a missing or bad value) raises ``InputError`` naming the flag.
+    """
+    parser = argparse.ArgumentParser(description=(cls.__doc__ or "").strip(), allow_abbrev=False,
+                                     exit_on_error=False)
+    add_config_flags(parser, cls)
+    try:
+        namespace, extra = parser.parse_known_args(list(argv))
+    except argparse.ArgumentError as exc:
+        raise InputError("command line", f"bad flag: {exc.message}", field=exc.argument_name) from None
+    if extra:
+        flags = flag_names(cls)
+        close = difflib.get_close_matches(extra[0], flags, n=1)
+        hint = f" (did you mean {close[0]}?)" if close else ""
+        raise InputError("command line", f"unknown argument{hint}", expected="one of " + ", ".join(flags),
+                         found=" ".join(extra))
+    return config_from_namespace(cls, namespace)
+
+
+# ---------------------------------------------------------------------------------------------- identity
+
+def _flat(data: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for key, value in data.items():
+        if isinstance(value, Mapping):
+            out.update(_flat(value, f"{prefix}{key}."))
+        else:
+            out[f"{prefix}{key}"] = value
+    return out
+
+
+_ABSENT = "<absent>"
+
+
+def identity_diff(a: Mapping[str, Any], b: Mapping[str, Any]) -> list[str]:
+    """What differs between two identities, one ``"key: old -> new"`` line per key (nested keys dotted).
+
+    Values are shown as JSON (``"prompts: 10 -> 20"``, ``'prompt_split: "test" -> null'``); a key only
+    one side has shows ``<absent>`` on the other. Empty when the identities agree.
+    """
+    fa, fb = _flat(a), _flat(b)
+    lines = []
+    for key in list(fa) + [k for k in fb if k not in fa]:
+        if key not in fb or key not in fa or fa[key] != fb[key]:
+            old = json.dumps(fa[key]) if key in fa else _ABSENT
+            new = json.dumps(fb[key]) if key in fb else _ABSENT
+            lines.append(f"{key}: {old} -> {new}")
+    return lines

@@ -1,0 +1,194 @@
+"""The driver side of a batch job, without Ray: validate and plan before any work, record the run.
+
+:func:`prepare` does everything that can fail on bad input before a cluster is touched — the output
+URL is writable, the weights load, every prompt / style reference / source clip is read and checked,
+and an output that already holds a run is the same run (same config identity and models) — then
+returns the plan and the shards still to do. :func:`write_manifest` records what a run did.
+"""
+from __future__ import annotations
+
+import json
+import platform
+import subprocess
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable
+
+import fsspec
+
+from schemas.clip_shard import CLIP_SHARD_VERSION
+from schemas.manifest import MANIFEST_VERSION
+
+from ..errors import InputError
+from .cache import style_key
+from .config import AugmentConfig, JobConfig, TransferConfig, identity_diff
+from .plan import AugmentPlan, Plan, TransferPlan
+from .precompute import load_bundle
+from .shards import check_writable, finished_shards, list_shards
+from .sources import StyleRef, load_prompts, load_sources, load_styles
+
+PLAN_FILE = "plan.json"
+MANIFEST_FILE = "manifest.json"
+REPO = Path(__file__).resolve().parents[2]
+
+
+def join(url: str, name: str) -> str:
+    return f"{str(url).rstrip('/')}/{name}"
+
+
+def cache_url(cfg: JobConfig) -> str:
+    return cfg.cache or join(cfg.out, "cache")
+
+
+def code_version() -> str:
+    """The package version, plus the git commit when the code runs from a checkout."""
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        v = version("hyperlora")
+    except PackageNotFoundError:
+        v = "unknown"
+    try:
+        sha = subprocess.run(["git", "-C", str(REPO), "rev-parse", "--short=12", "HEAD"], capture_output=True,
+                             text=True, timeout=5, check=True).stdout.strip()
+        dirty = subprocess.run(["git", "-C", str(REPO), "status", "--porcelain", "--untracked-files=no"],
+                               capture_output=True, text=True, timeout=5, check=True).stdout.strip()
+        return f"{v}+g{sha}" + (".dirty" if dirty else "")
+    except (OSError, subprocess.SubprocessError):
+        return v
+
+
+def read_json_url(url: str) -> Any | None:
+    fs, path = fsspec.core.url_to_fs(url)
+    if not fs.exists(path):
+        return None
+    try:
+        with fs.open(path, "rb") as f:
+            return json.loads(f.read().decode("utf-8"))
+    except (ValueError, UnicodeDecodeError) as exc:
+        raise InputError(url, "unreadable JSON", expected="a JSON object written by a hyperlora job",
+                         found=str(exc)) from None
+
+
+def write_json_url(url: str, doc: Any) -> None:
+    fs, path = fsspec.core.url_to_fs(url)
+    parent = path.rsplit("/", 1)[0]
+    fs.makedirs(parent, exist_ok=True)
+    tmp = f"{parent}/.{path.rsplit('/', 1)[-1]}.tmp"
+    with fs.open(tmp, "wb") as f:
+        f.write((json.dumps(doc, indent=1, sort_keys=True) + "\n").encode("utf-8"))
+    fs.mv(tmp, path)
+
+
+@dataclass
+class PreparedJob:
+    kind: str
+    cfg: JobConfig
+    plan: Plan
+    styles: list[StyleRef]
+    model_hash: str
+    record: dict[str, Any]
+    pending: list[int]
+    finished: set[int]
+    skipped_inputs: list[InputError] = field(default_factory=list)
+    seconds: float = 0.0
+
+    @property
+    def cache(self) -> str:
+        return cache_url(self.cfg)
+
+
+def prepare(cfg: JobConfig, log: Callable[[str], None] = print) -> PreparedJob:
+    """Validate everything, build the plan, reconcile with what ``cfg.out`` already holds."""
+    started = time.perf_counter()
+    kind = "augment" if isinstance(cfg, AugmentConfig) else "transfer"
+    if not isinstance(cfg, (AugmentConfig, TransferConfig)):
+        raise TypeError(f"prepare: expected an AugmentConfig or TransferConfig, found {type(cfg).__name__}")
+    sampler = cfg.sampler_config()
+    check_writable(cfg.out)
+    check_writable(cache_url(cfg))
+    model_hash = load_bundle(cfg.weights).content_hash()
+    styles, bad = load_styles(cfg.style_source, cfg.style_split, cfg.styles, corpus=cfg.corpus,
+                              min_frames=cfg.min_style_frames, skip_bad=cfg.skip_bad_inputs, log=log)
+    keys = [style_key(model_hash, s.features, sampler.steps, sampler.steps_offset) for s in styles]
+    counts: dict[str, int]
+    if isinstance(cfg, AugmentConfig):
+        prompts = load_prompts(cfg.prompt_source, cfg.prompt_split, cfg.prompts, corpus=cfg.corpus, log=log)
+        plan: Plan = AugmentPlan(prompts, styles, cfg.variants, seed=cfg.seed, frames=cfg.frames,
+                                 default_frames=cfg.default_frames, include_unstylized=cfg.include_unstylized,
+                                 shard_size=cfg.shard_size, style_keys=keys)
+        counts = {"prompts": len(prompts), "styles": len(plan.styles), "variants": cfg.variants}
+    else:
+        sources, bad_sources = load_sources(cfg.source, cfg.source_split, cfg.sources, corpus=cfg.corpus,
+                                            min_frames=cfg.min_style_frames, skip_bad=cfg.skip_bad_inputs, log=log)
+        bad = list(bad) + list(bad_sources)
+        plan = TransferPlan(sources, styles, text=cfg.text, shard_size=cfg.shard_size, style_keys=keys)
+        counts = {"sources": len(sources), "styles": len(plan.styles)}
+    record = {"schema_version": CLIP_SHARD_VERSION, "job": kind, "identity": cfg.identity(),
+              "model_hash": model_hash, "planned": len(plan), "shards": plan.n_shards,
+              "shard_size": plan.shard_size, **counts, "skipped_inputs": [str(e) for e in bad]}
+    plan_url = join(cfg.out, PLAN_FILE)
+    existing = read_json_url(plan_url)
+    if existing is not None:
+        diff = identity_diff(existing.get("identity", {}), record["identity"])
+        if existing.get("job") != kind:
+            diff.insert(0, f"job: {existing.get('job')} -> {kind}")
+        if existing.get("model_hash") != model_hash:
+            diff.append(f"model_hash: {existing.get('model_hash')} -> {model_hash}")
+        if diff:
+            raise InputError(plan_url, "the output already holds a different run",
+                             expected="the same config and models to resume, or a new --out",
+                             found="; ".join(diff))
+    else:
+        write_json_url(plan_url, record)
+    finished = finished_shards(cfg.out)
+    stray = sorted(k for k in finished if k >= plan.n_shards)
+    if stray:
+        raise InputError(join(cfg.out, "shards"), "shards outside the plan", expected=f"indices < {plan.n_shards}",
+                         found=", ".join(map(str, stray[:5])))
+    pending = [k for k in range(plan.n_shards) if k not in finished]
+    for err in bad:
+        log(f"skipped input: {err}")
+    return PreparedJob(kind, cfg, plan, styles, model_hash, record, pending, finished, list(bad),
+                       time.perf_counter() - started)
+
+
+def count_rows(url: str) -> int:
+    """Rows of every Parquet file under ``url`` (footers only)."""
+    import pyarrow.parquet as pq
+
+    fs, path = fsspec.core.url_to_fs(url)
+    if not fs.exists(path):
+        return 0
+    total = 0
+    for p in sorted(fs.glob(f"{path.rstrip('/')}/shard-*.parquet")):
+        with fs.open(p, "rb") as f:
+            total += pq.ParquetFile(f).metadata.num_rows
+    return total
+
+
+def write_manifest(job: PreparedJob, summaries: list[dict[str, Any]], timings: dict[str, float],
+                   cluster: dict[str, Any]) -> dict[str, Any]:
+    """Write ``manifest.json``: config, model hash, code version, counts over the whole output, timings."""
+    out = job.cfg.out
+    written = count_rows(join(out, "shards"))
+    errors = count_rows(join(out, "errors"))
+    sampled = sum(s["rows"] for s in summaries)
+    sample_s = timings.get("sample_s") or 0.0
+    doc = {
+        "schema_version": MANIFEST_VERSION, "clip_shard_version": CLIP_SHARD_VERSION, "job": job.kind,
+        "config": job.cfg.to_dict(), "model_hash": job.model_hash, "code_version": code_version(),
+        "python": platform.python_version(),
+        "counts": {"planned": job.record["planned"], "written": written, "errors": errors,
+                   "shards": job.plan.n_shards, "shards_skipped": len(job.finished),
+                   "shards_run": len(summaries), "clips_this_run": sampled,
+                   "skipped_inputs": len(job.skipped_inputs)},
+        "timings": {k: round(v, 3) for k, v in timings.items()},
+        "clips_per_s": round(sampled / sample_s, 3) if sample_s > 0 else None,
+        "cluster": cluster,
+        "shards_this_run": summaries,
+        "skipped_inputs": [str(e) for e in job.skipped_inputs],
+    }
+    write_json_url(join(out, MANIFEST_FILE), doc)
+    return doc

@@ -1,0 +1,13 @@
+# The embedded default of jobs/augment.py: prompts from the embedded procedural corpus (its test
+# split), style references from its 100STYLE-layout set, the shipped weights. Sized to finish in about
+# a minute on 2 CPUs; drop the counts to run the whole cross product.
+out: out/augment
+prompt_source: embedded
+style_source: embedded
+weights: embedded
+prompts: 6
+styles: 4
+variants: 2
+steps: 20
+batch_size: 16
+shard_size: 16

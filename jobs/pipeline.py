@@ -1,0 +1,144 @@
+"""Ray wiring shared by ``augment.py`` and ``transfer.py``: precompute tasks, the sampling actor pool, the manifest.
+
+Everything that is not Ray lives in ``hyperlora_core.pipeline``: this module only decides where
+work runs. Stages (DESIGN.md §5):
+
+1. plan on the driver (``prepare``: validation, ids, seeds, the shards still to do);
+2. precompute with Ray tasks: text features per chunk of prompts, style embedding + FiLM tables per
+   reference, into the content-addressed safetensors cache (entries already there are reused);
+3. sample with a Ray Data actor pool: one row per pending shard, each actor loads the models once,
+   runs whole shards and writes each one's Parquet file (the shard file is the unit of resume);
+4. write the run manifest.
+"""
+from __future__ import annotations
+
+import os
+import sys
+import time
+from pathlib import Path
+from typing import Any, Callable
+
+REPO = Path(__file__).resolve().parents[1]
+if str(REPO) not in sys.path:
+    sys.path.insert(0, str(REPO))
+
+import ray  # noqa: E402
+
+from hyperlora_core.errors import InputError  # noqa: E402
+from hyperlora_core.pipeline.job import PreparedJob, prepare, write_manifest  # noqa: E402
+from hyperlora_core.pipeline.precompute import UNCOND_KEY_TEXTS, style_task, text_chunks, text_task  # noqa: E402
+from hyperlora_core.pipeline.worker import ShardActor, WorkerSettings  # noqa: E402
+
+TEXT_CHUNK = 256  # prompts per cached text-feature file
+STYLES_PER_TASK = 32
+
+
+def connect(address: str | None, log: Callable[[str], None]) -> None:
+    """Join the cluster: ``address``, else the one this job was submitted to (RAY_ADDRESS), else a new local Ray."""
+    if ray.is_initialized():
+        return
+    address = address or os.environ.get("RAY_ADDRESS") or None
+    env = {"env_vars": {"PYTHONPATH": os.pathsep.join(filter(None, [str(REPO), os.environ.get("PYTHONPATH")])),
+                        "RAY_USAGE_STATS_ENABLED": "0"}}
+    if address:
+        ray.init(address=address, log_to_driver=True)
+        log(f"ray: connected to {address}")
+    else:
+        # address="local" always starts a private instance, never joins someone else's cluster.
+        ray.init(address="local", include_dashboard=False, runtime_env=env, log_to_driver=True)
+        log("ray: started a local instance")
+
+
+def placement(cfg, n_pending: int) -> dict[str, Any]:
+    """Actor count and per-actor CPUs/GPUs for this cluster; refuses a GPU request a cluster cannot meet."""
+    res = ray.cluster_resources()
+    cpus, gpus = float(res.get("CPU", 0)), float(res.get("GPU", 0))
+    gpa = cfg.gpus_per_actor
+    if gpa is None:
+        gpa = 1.0 if gpus >= 1 else 0.0
+    elif gpa > 0 and gpus < gpa:
+        raise InputError("ray cluster", "GPU requested but not available", field="gpus_per_actor",
+                         expected=f"a cluster with at least {gpa:g} GPU(s)", found=f"{gpus:g} GPUs")
+    cpa = float(cfg.cpus_per_actor)
+    if cpa > max(cpus - 1, 0) and gpa == 0:
+        raise InputError("ray cluster", "not enough CPUs for an actor and the read/write tasks",
+                         field="cpus_per_actor", expected=f"at most {max(cpus - 1, 0):g} (one CPU stays free)",
+                         found=f"{cpa:g} of {cpus:g} CPUs")
+    if cfg.actors:
+        actors = int(cfg.actors)
+    elif gpa > 0:
+        actors = max(1, int(gpus // gpa))
+    else:
+        # One CPU stays free: an actor pool that reserves every CPU starves Ray Data's own tasks and hangs.
+        actors = max(1, int((cpus - 1) // cpa))
+    if gpa == 0 and actors * cpa > cpus - 1:
+        raise InputError("ray cluster", "the actor pool would reserve every CPU", field="actors",
+                         expected=f"actors × cpus_per_actor ≤ {cpus - 1:g}", found=f"{actors} × {cpa:g}")
+    actors = max(1, min(actors, n_pending))
+    return {"cpus": cpus, "gpus": gpus, "actors": actors, "cpus_per_actor": cpa, "gpus_per_actor": gpa,
+            "device": "cuda" if gpa > 0 else "cpu"}
+
+
+_text_task = ray.remote(num_cpus=1)(text_task)
+_style_task = ray.remote(num_cpus=1)(style_task)
+
+
+def precompute(job: PreparedJob, log: Callable[[str], None]) -> dict[str, int]:
+    cfg, sampler = job.cfg, job.cfg.sampler_config()
+    chunks = [texts for _, texts in text_chunks(job.plan.texts(), TEXT_CHUNK)] + [list(UNCOND_KEY_TEXTS)]
+    n_tasks = max(1, min(len(chunks), int(ray.cluster_resources().get("CPU", 1)) - 1))
+    per_task = -(-len(chunks) // n_tasks)
+    refs = [_text_task.remote(cfg.weights, job.model_hash, chunks[i:i + per_task], job.cache, cfg.threads)
+            for i in range(0, len(chunks), per_task)]
+    styles = [(s.id, s.features) for s in job.styles]
+    refs += [_style_task.remote(cfg.weights, job.model_hash, styles[i:i + STYLES_PER_TASK], sampler, job.cache,
+                                cfg.threads) for i in range(0, len(styles), STYLES_PER_TASK)]
+    ray.get(refs)
+    log(f"precompute: {len(chunks)} text chunks, {len(styles)} style references cached under {job.cache}")
+    return {"text_chunks": len(chunks), "styles": len(styles)}
+
+
+def sample(job: PreparedJob, where: dict[str, Any], log: Callable[[str], None]) -> list[dict[str, Any]]:
+    cfg = job.cfg
+    settings = WorkerSettings(out=cfg.out, cache=job.cache, weights=cfg.weights, sampler=cfg.sampler_config(),
+                              batch_size=cfg.batch_size, write_features=cfg.write_features, text_chunk=TEXT_CHUNK,
+                              threads=cfg.threads, device=where["device"])
+    ctx = ray.data.DataContext.get_current()
+    ctx.enable_progress_bars = False
+    ds = ray.data.from_items([{"shard": k} for k in job.pending], override_num_blocks=len(job.pending))
+    ds = ds.map_batches(ShardActor, fn_constructor_kwargs={"plan": job.plan, "settings": settings}, batch_size=1,
+                        compute=ray.data.ActorPoolStrategy(size=where["actors"]), num_cpus=where["cpus_per_actor"],
+                        num_gpus=where["gpus_per_actor"] or None)
+    summaries = []
+    for row in ds.iter_rows():
+        summary = {k: (v.item() if hasattr(v, "item") else v) for k, v in row.items()}
+        summaries.append(summary)
+        log(f"shard {summary['shard']}: {summary['rows']} clips, {summary['errors']} errors, "
+            f"{summary['seconds']:.1f} s ({len(summaries)}/{len(job.pending)} shards)")
+    return sorted(summaries, key=lambda s: s["shard"])
+
+
+def run(cfg, log: Callable[[str], None] = print) -> dict[str, Any]:
+    """Plan, precompute, sample and record one job; returns the manifest (or the plan record when nothing was left)."""
+    t0 = time.perf_counter()
+    job = prepare(cfg, log)
+    log(f"plan: {job.record['planned']} clips in {job.plan.n_shards} shards "
+        f"({len(job.finished)} already written, {len(job.pending)} to do) -> {cfg.out}")
+    if not job.pending:
+        log(f"nothing to do: every shard of {cfg.out} is written")
+        return {"nothing_to_do": True, **job.record}
+    connect(cfg.ray_address, log)
+    where = placement(cfg, len(job.pending))
+    log(f"cluster: {where['cpus']:g} CPUs, {where['gpus']:g} GPUs; {where['actors']} actor(s) on {where['device']}")
+    t1 = time.perf_counter()
+    pre = precompute(job, log)
+    t2 = time.perf_counter()
+    summaries = sample(job, where, log)
+    t3 = time.perf_counter()
+    timings = {"plan_s": job.seconds, "connect_s": t1 - t0 - job.seconds, "precompute_s": t2 - t1,
+               "sample_s": t3 - t2, "total_s": t3 - t0}
+    manifest = write_manifest(job, summaries, timings, {**where, "precompute": pre})
+    c = manifest["counts"]
+    log(f"done: {c['written']} clips written, {c['errors']} errors, {c['shards']} shards in {cfg.out} "
+        f"({timings['total_s']:.1f} s, {manifest['clips_per_s']} clips/s sampling)")
+    return manifest

@@ -1,0 +1,138 @@
+"""A shard end to end without Ray: prepare → precompute → ShardWorker → Parquet, as an actor would run it."""
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from hyperlora_core.pipeline.cache import STYLE, TensorCache
+from hyperlora_core.pipeline.config import AugmentConfig, TransferConfig
+from hyperlora_core.pipeline.job import prepare
+from hyperlora_core.pipeline.precompute import UNCOND_KEY_TEXTS, style_task, text_chunks, text_task
+from hyperlora_core.pipeline.shards import errors_url, read_shard, shard_url
+from hyperlora_core.pipeline.worker import ShardWorker, WorkerSettings
+
+pytestmark = pytest.mark.filterwarnings("ignore::DeprecationWarning")
+
+
+def _config(tmp_path, corpus, **kw):
+    base = dict(out=str(tmp_path / "out"), corpus=str(corpus), prompts=2, styles=2, variants=2, steps=3,
+                batch_size=4, shard_size=5)
+    base.update(kw)
+    return AugmentConfig(**base)
+
+
+def _precomputed(job, chunk=256):
+    sampler = job.cfg.sampler_config()
+    chunks = [t for _, t in text_chunks(job.plan.texts(), chunk)] + [list(UNCOND_KEY_TEXTS)]
+    text_task(job.cfg.weights, job.model_hash, chunks, job.cache)
+    style_task(job.cfg.weights, job.model_hash, [(s.id, s.features) for s in job.styles], sampler, job.cache)
+    return WorkerSettings(out=job.cfg.out, cache=job.cache, weights=job.cfg.weights, sampler=sampler,
+                          batch_size=job.cfg.batch_size, write_features=job.cfg.write_features, text_chunk=chunk)
+
+
+@pytest.fixture(scope="module")
+def augment_run(tmp_path_factory, tiny_corpus):
+    tmp = tmp_path_factory.mktemp("aug")
+    job = prepare(_config(tmp, tiny_corpus), log=lambda _: None)
+    settings = _precomputed(job)
+    worker = ShardWorker(job.plan, settings)
+    summaries = [worker.run_shard(k) for k in job.pending]
+    return job, settings, worker, summaries
+
+
+def test_a_shard_holds_every_planned_clip_with_joints_embeddings_and_metrics(augment_run):
+    job, settings, _, summaries = augment_run
+    assert len(job.plan) == 8 and job.plan.n_shards == 2
+    assert [s["rows"] for s in summaries] == [5, 3] and all(s["errors"] == 0 for s in summaries)
+    arrays = read_shard(shard_url(settings.out, 0))
+    assert [int(i) for i in arrays.clip_id] == [t.clip_id for t in job.plan.shard_tasks(0)]
+    for t, joints in zip(job.plan.shard_tasks(0), arrays.joints):
+        assert joints.shape == (t.frames, 22, 3) and np.isfinite(joints).all()
+    assert np.isfinite(arrays.style_embedding).all() and np.isfinite(arrays.generated_style_embedding).all()
+    for name in ("foot_skating_ratio", "style_similarity", "ground_penetration", "mean_jerk"):
+        assert np.isfinite(arrays.metrics[name]).all(), name
+    sim = arrays.metrics["style_similarity"]
+    expect = np.sum(arrays.style_embedding * arrays.generated_style_embedding, 1) / (
+        np.linalg.norm(arrays.style_embedding, axis=1) * np.linalg.norm(arrays.generated_style_embedding, axis=1))
+    np.testing.assert_allclose(sim, expect, atol=1e-5)
+    assert all(f is not None and f.shape == (j.shape[0], 263) for f, j in zip(arrays.features, arrays.joints))
+
+
+def test_a_shard_is_byte_identical_when_rerun_and_does_not_depend_on_the_worker(augment_run, tmp_path):
+    job, settings, _, _ = augment_run
+    other = dataclasses.replace(settings, out=str(tmp_path / "again"))
+    ShardWorker(job.plan, other).run_shard(1)
+    a, b = read_shard(shard_url(settings.out, 1)), read_shard(shard_url(other.out, 1))
+    for x, y in zip(a.joints, b.joints):
+        assert x.tobytes() == y.tobytes()
+
+
+def test_a_clip_does_not_depend_on_its_batch(augment_run, tmp_path):
+    job, settings, _, _ = augment_run
+    single = dataclasses.replace(settings, out=str(tmp_path / "single"), batch_size=1)
+    ShardWorker(job.plan, single).run_shard(0)
+    a, b = read_shard(shard_url(settings.out, 0)), read_shard(shard_url(single.out, 0))
+    for x, y in zip(a.joints, b.joints):
+        np.testing.assert_allclose(x, y, atol=1e-4)
+
+
+def test_a_bad_clip_is_recorded_and_the_rest_is_written(augment_run, tmp_path):
+    job, settings, _, _ = augment_run
+    cache = tmp_path / "cache"
+    import shutil
+
+    shutil.copytree(settings.cache, cache)
+    broken = job.plan.styles[1].cache_key
+    (cache / STYLE / f"{broken}.safetensors").write_bytes(b"not a safetensors file")
+    bad = dataclasses.replace(settings, out=str(tmp_path / "bad"), cache=str(cache))
+    summary = ShardWorker(job.plan, bad).run_shard(0)
+    tasks = job.plan.shard_tasks(0)
+    failing = [t for t in tasks if t.style == 1]
+    assert summary["rows"] == len(tasks) - len(failing) and summary["errors"] == len(failing) > 0
+    errs = __import__("pyarrow.parquet", fromlist=["read_table"]).read_table(errors_url(bad.out, 0)).to_pylist()
+    assert {e["clip_id"] for e in errs} == {t.clip_id for t in failing}
+    assert all(e["stage"] == "input" and broken in e["error"] for e in errs)
+
+
+def test_a_batch_that_raises_is_retried_clip_by_clip(augment_run, tmp_path, monkeypatch):
+    job, settings, _, _ = augment_run
+    worker = ShardWorker(job.plan, dataclasses.replace(settings, out=str(tmp_path / "retry")))
+    poison = job.plan.task(2).seed
+    real = worker._sample
+
+    def flaky(tasks, inputs):  # stands in for a clip whose sampling fails (e.g. out of memory on its length)
+        if any(t.seed == poison and t.variant == job.plan.task(2).variant for t in tasks):
+            if len(tasks) > 1 or tasks[0].index == 2:
+                raise RuntimeError("simulated failure")
+        return real(tasks, inputs)
+
+    monkeypatch.setattr(worker, "_sample", flaky)
+    summary = worker.run_shard(0)
+    assert summary["errors"] == 1 and summary["rows"] == 4
+
+
+def test_prepare_refuses_an_output_holding_a_different_run(augment_run):
+    job, _, _, _ = augment_run
+    from hyperlora_core.errors import InputError
+
+    changed = dataclasses.replace(job.cfg, variants=3)
+    with pytest.raises(InputError) as err:
+        prepare(changed, log=lambda _: None)
+    assert "variants" in str(err.value) and "plan.json" in str(err.value)
+    again = prepare(job.cfg, log=lambda _: None)
+    assert again.pending == [] and again.finished == {0, 1}
+
+
+def test_transfer_restyles_source_clips(tmp_path, tiny_corpus):
+    cfg = TransferConfig(out=str(tmp_path / "tr"), corpus=str(tiny_corpus), sources=2, styles=2, steps=3,
+                         batch_size=4, shard_size=4)
+    job = prepare(cfg, log=lambda _: None)
+    settings = _precomputed(job)
+    summary = ShardWorker(job.plan, settings).run_shard(0)
+    assert summary["rows"] == 4 and summary["errors"] == 0
+    arrays = read_shard(shard_url(settings.out, 0))
+    assert list(arrays.source_ids) == [s.id for s in job.plan.sources for _ in range(2)]
+    assert all(int(s) == -1 for s in arrays.seeds)
+    assert [j.shape[0] for j in arrays.joints] == [t.frames for t in job.plan.shard_tasks(0)]
