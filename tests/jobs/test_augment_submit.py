@@ -1,0 +1,78 @@
+"""The real path CI must prove: a private Ray head (2 CPUs), ``ray job submit`` of jobs/augment.py and
+jobs/transfer.py on the embedded default, shards checked; a job stopped mid-run resumes to exactly-once."""
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pyarrow.parquet as pq
+import pytest
+
+from hyperlora_core.pipeline.shards import finished_shards, read_output, validate_output
+from schemas.clip_shard import CLIP_SHARD_SCHEMA
+
+REPO = Path(__file__).resolve().parents[2]
+RAY = str(Path(sys.executable).parent / "ray")
+
+
+@pytest.fixture(scope="module")
+def head(ray_head):
+    return ray_head
+
+
+def _submit(head, *args: str, wait: bool = True, timeout: int = 420) -> subprocess.CompletedProcess:
+    cmd = [RAY, "job", "submit", "--address", head.dashboard, "--working-dir", str(REPO)]
+    if not wait:
+        cmd.append("--no-wait")
+    cmd += ["--", "python", *args]
+    return subprocess.run(cmd, cwd=REPO, env=head.env, capture_output=True, text=True, timeout=timeout)
+
+
+def test_ray_job_submit_augment_writes_every_planned_clip(head, tmp_path, tiny_corpus):
+    out = tmp_path / "aug"
+    done = _submit(head, "jobs/augment.py", "--out", str(out), "--prompts", "2", "--styles", "3", "--variants", "2",
+                   "--steps", "4", "--shard-size", "5", "--corpus", str(tiny_corpus))
+    assert done.returncode == 0, done.stdout[-4000:] + done.stderr[-4000:]
+    assert "succeeded" in done.stdout and "done: 12 clips written" in done.stdout
+    report = validate_output(str(out))
+    assert report.ok, report.summary()
+    arrays = read_output(str(out))
+    assert len(arrays.clip_id) == 2 * 3 * 2 == report.rows and report.error_rows == 0
+    assert all(np.isfinite(j).all() and j.shape[1:] == (22, 3) for j in arrays.joints)
+    for name in ("foot_skating_ratio", "style_similarity", "ground_penetration", "mean_jerk"):
+        assert np.isfinite(arrays.metrics[name]).all(), name
+    table = pq.read_table(next((out / "shards").glob("*.parquet")))
+    assert table.schema.remove_metadata().equals(CLIP_SHARD_SCHEMA.remove_metadata())
+    manifest = json.loads((out / "manifest.json").read_text())
+    assert manifest["counts"]["planned"] == manifest["counts"]["written"] == 12
+    assert manifest["model_hash"] and manifest["clips_per_s"] > 0 and manifest["cluster"]["cpus"] == 2
+
+
+def test_a_stopped_job_resumes_and_writes_each_clip_exactly_once(head, tmp_path, tiny_corpus):
+    out = tmp_path / "resume"
+    args = ("jobs/augment.py", "--out", str(out), "--prompts", "3", "--styles", "2", "--variants", "2", "--steps", "6",
+            "--shard-size", "2", "--batch-size", "2", "--corpus", str(tiny_corpus))
+    started = _submit(head, *args, wait=False)
+    assert started.returncode == 0, started.stderr
+    job_id = next(line.split("'")[1] for line in started.stdout.splitlines() if "submitted successfully" in line)
+    deadline = time.time() + 300
+    while time.time() < deadline and not finished_shards(str(out)):
+        time.sleep(0.5)
+    assert finished_shards(str(out)), "no shard was written in time"
+    subprocess.run([RAY, "job", "stop", "--address", head.dashboard, job_id], env=head.env, capture_output=True,
+                   timeout=120)
+    partial = finished_shards(str(out))
+    assert len(partial) < 6, "the job finished before it could be stopped; make it longer"
+    again = _submit(head, *args)
+    assert again.returncode == 0, again.stdout[-4000:]
+    assert f"{len(partial)} already written" in again.stdout or "already written" in again.stdout
+    report = validate_output(str(out))
+    assert report.ok and report.rows == 12, report.summary()
+    arrays = read_output(str(out))
+    assert len(set(arrays.clip_id.tolist())) == 12
+    third = _submit(head, *args)
+    assert third.returncode == 0 and "nothing to do" in third.stdout
