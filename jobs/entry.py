@@ -27,7 +27,7 @@ def main_for(cls, default_config: Path, doc: str | None, argv: list[str] | None 
     except InputError as err:
         print(f"error: {err}", file=sys.stderr, flush=True)
         return 2
-    out = cfg.out
+    out = (manifest.get("config") or {}).get("out", cfg.out)
     if not manifest.get("nothing_to_do"):
         print(f"output: {out}\n  look at it:  hyperlora inspect {out}\n  check it:    hyperlora validate {out}\n"
               f"  in Python:   from hyperlora_core.pipeline.shards import read_output; read_output({out!r})",

@@ -25,7 +25,7 @@ if str(REPO) not in sys.path:
 import ray  # noqa: E402
 
 from hyperlora_core.errors import InputError  # noqa: E402
-from hyperlora_core.pipeline.job import PreparedJob, prepare, write_manifest  # noqa: E402
+from hyperlora_core.pipeline.job import PreparedJob, for_cluster, prepare, write_manifest  # noqa: E402
 from hyperlora_core.pipeline.precompute import UNCOND_KEY_TEXTS, style_task, text_chunks, text_task  # noqa: E402
 from hyperlora_core.pipeline.worker import ShardActor, WorkerSettings  # noqa: E402
 
@@ -121,6 +121,7 @@ def sample(job: PreparedJob, where: dict[str, Any], log: Callable[[str], None]) 
 def run(cfg, log: Callable[[str], None] = print) -> dict[str, Any]:
     """Plan, precompute, sample and record one job; returns the manifest (or the plan record when nothing was left)."""
     t0 = time.perf_counter()
+    cfg = for_cluster(cfg)
     job = prepare(cfg, log)
     log(f"plan: {job.record['planned']} clips in {job.plan.n_shards} shards "
         f"({len(job.finished)} already written, {len(job.pending)} to do) -> {cfg.out}")

@@ -5,7 +5,7 @@ import typer
 
 app = typer.Typer(
     name="hyperlora",
-    help="Stylized text-to-motion datasets with HyperLoRA: corpus, render, inspect, and (later) augment, transfer, train, eval.",
+    help="Stylized text-to-motion datasets with HyperLoRA: augment, transfer, inspect, validate, corpus, train, generate, render.",
     no_args_is_help=True,
     add_completion=False,
 )
@@ -24,6 +24,7 @@ def _register() -> None:
     from . import train  # noqa: F401
     from . import generate  # noqa: F401
     from . import inspect  # noqa: F401
+    from . import jobs  # noqa: F401
 
 
 def main() -> None:

@@ -38,7 +38,27 @@ def join(url: str, name: str) -> str:
 
 
 def cache_url(cfg: JobConfig) -> str:
-    return cfg.cache or join(cfg.out, "cache")
+    return cfg.cache_dir()
+
+
+_PATH_KEYS = ("out", "cache", "corpus", "weights", "style_source", "prompt_source", "source")
+
+
+def for_cluster(cfg: JobConfig) -> JobConfig:
+    """The config as every Ray process must see it: local paths made absolute (workers may run in
+    another directory), and ``memory://`` refused (each process has its own, so shards would vanish)."""
+    changes = {}
+    for key in _PATH_KEYS:
+        value = getattr(cfg, key, None)
+        if not isinstance(value, str) or value == "embedded":
+            continue
+        if value.startswith("memory://"):
+            raise InputError(value, "memory:// cannot be shared between Ray processes", field=key,
+                             expected="a local path or a shared filesystem URL (s3://, gs://, file://...)",
+                             found="an in-process memory filesystem")
+        if "://" not in value and not Path(value).is_absolute():
+            changes[key] = str(Path(value).resolve())
+    return cfg.replace(**changes) if changes else cfg
 
 
 def code_version() -> str:
