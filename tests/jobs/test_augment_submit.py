@@ -50,6 +50,11 @@ def test_ray_job_submit_augment_writes_every_planned_clip(head, tmp_path, tiny_c
     manifest = json.loads((out / "manifest.json").read_text())
     assert manifest["counts"]["planned"] == manifest["counts"]["written"] == 12
     assert manifest["model_hash"] and manifest["clips_per_s"] > 0 and manifest["cluster"]["cpus"] == 2
+    code = ("import ray, sys; ray.init(address=sys.argv[1], log_to_driver=False); "
+            "ds = ray.data.read_parquet(sys.argv[2]); print('rows', ds.count(), ds.schema().names[:3])")
+    reader = subprocess.run([sys.executable, "-c", code, head.address, str(out / "shards")], env=head.env,
+                            capture_output=True, text=True, timeout=300)
+    assert "rows 12" in reader.stdout, reader.stderr[-3000:]
 
 
 def test_a_stopped_job_resumes_and_writes_each_clip_exactly_once(head, tmp_path, tiny_corpus):
