@@ -6,7 +6,7 @@ import sys
 from pathlib import Path
 
 from hyperlora_core.errors import InputError
-from hyperlora_core.pipeline.config import add_config_flags, config_from_args
+from hyperlora_core.pipeline.config_io import add_config_flags, config_from_args
 
 
 def main_for(cls, default_config: Path, doc: str | None, argv: list[str] | None = None) -> int:
@@ -30,6 +30,6 @@ def main_for(cls, default_config: Path, doc: str | None, argv: list[str] | None 
     out = (manifest.get("config") or {}).get("out", cfg.out)
     if not manifest.get("nothing_to_do"):
         print(f"output: {out}\n  look at it:  hyperlora inspect {out}\n  check it:    hyperlora validate {out}\n"
-              f"  in Python:   from hyperlora_core.pipeline.shards import read_output; read_output({out!r})",
+              f"  in Python:   from hyperlora_core.pipeline.shard_read import read_output; read_output({out!r})",
               flush=True)
     return 0

@@ -1,26 +1,20 @@
 """Job configuration of the batch pipeline: typed, frozen dataclasses that are the one source of defaults.
 
-A job reads its settings from, in increasing priority: the dataclass defaults, a YAML or TOML file
-(``--config``), and explicit overrides (the command-line flags a user actually typed). Every value is
-checked on the way in; a bad one raises :class:`~hyperlora_core.errors.InputError` naming the file
-(or flag), the key, what was expected and what was found, so a typo never reaches a cluster.
-
-Example file (YAML; TOML takes the same keys, with ``[sampler]`` as a table)::
-
-    out: s3://bucket/augment
-    prompt_source: /data/HumanML3D
-    prompt_split: test
-    style_source: /data/100STYLE
-    variants: 2
-    sampler:
-      w_text: 5.0
+A job's settings are :class:`AugmentConfig` or :class:`TransferConfig` (both :class:`JobConfig`). Their
+field defaults are the only defaults there are: a config file and the command-line flags
+(:mod:`~hyperlora_core.pipeline.config_io`) only ever override them. Every value is checked on the way
+in, whether a config is constructed directly, built from a mapping (:meth:`JobConfig.from_dict`) or
+read from a file or flags; a bad one raises :class:`~hyperlora_core.errors.InputError` naming where it
+came from, the key, what was expected and what was found, so a typo never reaches a cluster.
 
 :meth:`JobConfig.identity` holds the settings that decide the output bytes; a rerun into an output
 that already holds a run compares identities (:func:`identity_diff`) before touching anything.
+
+:func:`build_config` merges layers of settings (later wins) into a checked config; it, with
+:func:`field_hints`, :func:`split_optional` and :func:`type_words`, is what ``config_io`` builds on.
 """
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import difflib
 import functools
@@ -31,33 +25,19 @@ import re
 import types
 import typing
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Any, Callable, Mapping, TypeVar, Union
-
-import yaml
 
 from ..diffusion.config import SamplerConfig
 from ..errors import InputError
 from ..motion.skeleton import MAX_FRAMES, MIN_FRAMES
 
-try:
-    import tomllib
-except ModuleNotFoundError:  # Python 3.10: TOML configs need 3.11's tomllib; YAML works everywhere
-    tomllib = None  # type: ignore[assignment]
-
-__all__ = ["JobConfig", "AugmentConfig", "TransferConfig", "load_config", "add_config_flags",
-           "config_from_args", "config_from_namespace", "flag_names", "identity_diff", "RUNTIME_KEYS", "EMBEDDED"]
+__all__ = ["JobConfig", "AugmentConfig", "TransferConfig", "identity_diff", "RUNTIME_KEYS", "EMBEDDED"]
 
 EMBEDDED = "embedded"
 SAMPLER = "sampler"
 # Settings that change how a job runs, never what it writes: they stay out of the identity, so a
 # rerun on a bigger cluster (or into a moved output) resumes the same run.
 RUNTIME_KEYS = ("out", "cache", "ray_address", "actors", "cpus_per_actor", "gpus_per_actor", "threads")
-_YAML_SUFFIXES = (".yaml", ".yml")
-_TOML_SUFFIXES = (".toml",)
-_NONE_WORDS = ("none", "null")
-_TRUE_WORDS = ("true", "yes", "on", "1")
-_FALSE_WORDS = ("false", "no", "off", "0")
 
 C = TypeVar("C", bound="JobConfig")
 
@@ -102,7 +82,7 @@ class JobConfig:
     def __post_init__(self) -> None:
         # Direct construction gets the same checks as a config file; values are normalised in
         # place (an integral float for an int field becomes an int) so equal settings compare equal.
-        hints = _hints(type(self))
+        hints = field_hints(type(self))
         for f in dataclasses.fields(self):
             value = getattr(self, f.name)
             checked = _check_sampler(value, type(self).__name__) if f.name == SAMPLER else \
@@ -139,7 +119,7 @@ class JobConfig:
     @classmethod
     def from_dict(cls: type[C], data: Mapping[str, Any], source: str = "<config>") -> C:
         """A config from a mapping shaped like a config file (e.g. a manifest's ``config``)."""
-        return _build(cls, [(data, lambda key: source)])
+        return build_config(cls, [(data, lambda key: source)])
 
 
 @dataclass(frozen=True)
@@ -176,12 +156,13 @@ class TransferConfig(JobConfig):
 # ---------------------------------------------------------------------------------------------- checks
 
 @functools.lru_cache(maxsize=None)
-def _hints(cls: type) -> dict[str, Any]:
+def field_hints(cls: type) -> dict[str, Any]:
+    """Each field's type of a config (or ``SamplerConfig``) class, resolved."""
     # The annotations are strings (postponed evaluation); resolve them once per class.
     return typing.get_type_hints(cls)
 
 
-def _split_optional(hint: Any) -> tuple[Any, bool]:
+def split_optional(hint: Any) -> tuple[Any, bool]:
     """``int | None`` -> ``(int, True)``; ``int`` -> ``(int, False)``."""
     if typing.get_origin(hint) in (Union, types.UnionType):
         args = [a for a in typing.get_args(hint) if a is not type(None)]
@@ -193,7 +174,8 @@ def _describe(value: Any) -> str:
     return f"{value!r} ({type(value).__name__})"
 
 
-def _type_words(base: Any, optional: bool) -> str:
+def type_words(base: Any, optional: bool) -> str:
+    """What a field of type ``base`` takes, in words (``"an integer or null"``), for error messages."""
     words = {int: "an integer", float: "a number", bool: "true or false", str: "a string"}[base]
     return words + (" or null" if optional else "")
 
@@ -204,9 +186,9 @@ def _check_value(value: Any, hint: Any, f: dataclasses.Field | None, key: str, s
     Ints may come as integral floats (``2.0``: YAML and TOML users write them), floats as ints;
     booleans must be booleans (``1`` is not ``true``); ``None`` only where the field is optional.
     """
-    base, optional = _split_optional(hint)
+    base, optional = split_optional(hint)
     meta = f.metadata if f is not None else {}
-    expected = _type_words(base, optional)
+    expected = type_words(base, optional)
 
     def bad(what: str = expected) -> InputError:
         return InputError(source, "bad config value", field=key, expected=what, found=_describe(value))
@@ -269,6 +251,7 @@ def _sampler_error(exc: ValueError, values: Mapping[str, Any], origin: Callable[
 
 # ---------------------------------------------------------------------------------------------- building
 
+# One layer of settings (defaults < file < overrides): the mapping, and where each key came from.
 Layer = tuple[Mapping[str, Any], Callable[[str], str]]
 
 
@@ -307,13 +290,13 @@ def _flatten(layer: Layer, names: list[str], sampler_names: list[str]) -> tuple[
     return top, sampler
 
 
-def _build(cls: type[C], layers: list[Layer]) -> C:
+def build_config(cls: type[C], layers: list[Layer]) -> C:
     """Merge layers (later wins, the sampler key by key), check every value, construct ``cls``."""
     fields = {f.name: f for f in dataclasses.fields(cls) if f.name != SAMPLER}
     names = list(fields)
     sampler_fields = {f.name: f for f in dataclasses.fields(SamplerConfig)}
     sampler_names = list(sampler_fields)
-    hints, sampler_hints = _hints(cls), _hints(SamplerConfig)
+    hints, sampler_hints = field_hints(cls), field_hints(SamplerConfig)
     top: dict[str, Any] = {}
     sampler: dict[str, Any] = {}
     origins: dict[str, str] = {}
@@ -332,189 +315,6 @@ def _build(cls: type[C], layers: list[Layer]) -> C:
     except ValueError as exc:
         raise _sampler_error(exc, sampler, lambda k: origins.get(k, cls.__name__)) from None
     return cls(**top, sampler=sampler_cfg)
-
-
-def _read_file(path: str) -> Mapping[str, Any]:
-    """The top-level mapping of a YAML or TOML config file; ``InputError`` naming the file otherwise."""
-    p = Path(path)
-    suffix = p.suffix.lower()
-    if suffix not in _YAML_SUFFIXES + _TOML_SUFFIXES:
-        raise InputError(path, "unsupported config file", expected="a .yaml, .yml or .toml file",
-                         found=f"a {suffix or 'suffix-less'} file")
-    try:
-        raw = p.read_bytes()
-    except FileNotFoundError:
-        raise InputError(path, "missing config file") from None
-    except OSError as exc:
-        raise InputError(path, "unreadable config file", found=exc.strerror or str(exc)) from None
-    try:
-        text = raw.decode("utf-8-sig")
-    except UnicodeDecodeError as exc:
-        raise InputError(path, "config file is not UTF-8", expected="UTF-8 text",
-                         found=f"byte 0x{raw[exc.start]:02x} at offset {exc.start}") from None
-    if suffix in _TOML_SUFFIXES:
-        if tomllib is None:
-            raise InputError(path, "TOML configs need Python 3.11 or newer", expected="a .yaml file here")
-        try:
-            data: Any = tomllib.loads(text)
-        except tomllib.TOMLDecodeError as exc:
-            raise InputError(path, "malformed TOML", found=str(exc)) from None
-    else:
-        try:
-            data = yaml.safe_load(text)
-        except yaml.YAMLError as exc:
-            raise InputError(path, "malformed YAML", found=" ".join(str(exc).split())) from None
-    if data is None:  # an empty (or all-comment) YAML file: every default
-        return {}
-    if not isinstance(data, Mapping):
-        raise InputError(path, "bad config file", expected="a mapping of settings at the top level",
-                         found=type(data).__name__)
-    return data
-
-
-def load_config(cls: type[C], path: str | None = None, overrides: Mapping[str, Any] | None = None, *,
-                override_source: Callable[[str], str] | None = None) -> C:
-    """``cls`` from its defaults, the YAML/TOML file at ``path`` (optional) and ``overrides`` (win).
-
-    ``overrides`` uses the file's keys; sampler settings go either under ``"sampler"`` (a mapping,
-    merged key by key into the file's) or as ``"sampler.<key>"``. ``override_source`` names where
-    an override came from in errors (default: ``"overrides"``).
-    """
-    if not (isinstance(cls, type) and issubclass(cls, JobConfig)):
-        raise TypeError(f"load_config: expected a JobConfig class, found {cls!r}")
-    layers: list[Layer] = []
-    if path is not None:
-        source = str(path)
-        layers.append((_read_file(source), lambda key: source))
-    if overrides:
-        layers.append((overrides, override_source or (lambda key: "overrides")))
-    return _build(cls, layers)
-
-
-# ---------------------------------------------------------------------------------------------- flags
-
-def _flag(name: str) -> str:
-    return "--" + name.replace("_", "-")
-
-
-def _help(text: str, default: Any) -> str:
-    # None is shown as the word a flag takes for it.
-    shown = "none" if default is None else default if isinstance(default, str) else json.dumps(default)
-    # argparse %-formats help strings; a literal '%' would break --help.
-    return f"{text} (default: {shown})".replace("%", "%%")
-
-
-def add_config_flags(parser: argparse.ArgumentParser, cls: type[JobConfig]) -> argparse.ArgumentParser:
-    """Add ``--config FILE``, one flag per field of ``cls`` and ``--sampler.KEY VALUE`` per sampler setting.
-
-    Flags are ``--prompt-source`` for ``prompt_source``; booleans get ``--x/--no-x``; optional
-    fields take ``none`` to mean null. Every flag defaults to ``argparse.SUPPRESS``, so a parsed
-    namespace holds only what was typed (the file's values are not overwritten by defaults).
-    Values stay text here; :func:`config_from_namespace` converts and checks them.
-    """
-    parser.add_argument("--config", metavar="FILE", default=argparse.SUPPRESS,
-                        help="a YAML (.yaml/.yml) or TOML (.toml) file of settings; flags override it")
-    hints = _hints(cls)
-    for f in dataclasses.fields(cls):
-        if f.name == SAMPLER:
-            continue
-        default = f.default
-        base = _split_optional(hints[f.name])[0]
-        help_text = _help(f.metadata.get("help", f.name), default)
-        if base is bool:
-            parser.add_argument(_flag(f.name), dest=f.name, action=argparse.BooleanOptionalAction,
-                                default=argparse.SUPPRESS, help=help_text)
-        else:
-            metavar = {int: "N", float: "X", str: "TEXT"}[base]
-            parser.add_argument(_flag(f.name), dest=f.name, metavar=metavar, default=argparse.SUPPRESS,
-                                help=help_text)
-    group = parser.add_argument_group("sampler settings (hyperlora_core.diffusion.config.SamplerConfig)")
-    for f in dataclasses.fields(SamplerConfig):
-        names = [f"--{SAMPLER}.{f.name}"]
-        if "_" in f.name:
-            names.append(f"--{SAMPLER}.{f.name.replace('_', '-')}")
-        group.add_argument(*names, dest=f"{SAMPLER}.{f.name}", metavar="VALUE", default=argparse.SUPPRESS,
-                           help=_help(f"sampler {f.name}", f.default))
-    return parser
-
-
-def flag_names(cls: type[JobConfig]) -> list[str]:
-    """Every flag :func:`add_config_flags` adds for ``cls`` (the main spelling of each), in field order."""
-    names = ["--config"]
-    for f in dataclasses.fields(cls):
-        if f.name != SAMPLER:
-            names.append(_flag(f.name))
-            if _split_optional(_hints(cls)[f.name])[0] is bool:
-                names.append("--no-" + f.name.replace("_", "-"))
-    return names + [f"--{SAMPLER}.{f.name}" for f in dataclasses.fields(SamplerConfig)]
-
-
-def _flag_name(key: str) -> str:
-    if key.startswith(SAMPLER + "."):
-        return "--" + key
-    return _flag(key)
-
-
-def _from_text(text: Any, hint: Any, key: str) -> Any:
-    """A flag's text as the field's type (``none`` -> None for optional fields); bad text -> ``InputError``."""
-    if not isinstance(text, str):  # BooleanOptionalAction already gives a bool
-        return text
-    base, optional = _split_optional(hint)
-    word = text.strip().lower()
-    if optional and word in _NONE_WORDS:
-        return None
-    source = f"command line ({_flag_name(key)})"
-    try:
-        if base is bool:
-            if word in _TRUE_WORDS:
-                return True
-            if word in _FALSE_WORDS:
-                return False
-            raise ValueError(text)
-        if base is int:
-            try:
-                return int(text)
-            except ValueError:
-                return float(text)  # '2.0' is accepted like in a file; _check_value wants it integral
-        if base is float:
-            return float(text)
-    except ValueError:
-        raise InputError(source, "bad flag value", field=key, expected=_type_words(base, optional),
-                         found=repr(text)) from None
-    return text
-
-
-def config_from_namespace(cls: type[C], namespace: argparse.Namespace) -> C:
-    """The config that a namespace parsed with :func:`add_config_flags` describes (file, then flags)."""
-    given = dict(vars(namespace))
-    path = given.pop("config", None)
-    hints = {**_hints(cls), **{f"{SAMPLER}.{k}": v for k, v in _hints(SamplerConfig).items()}}
-    known = {f.name for f in dataclasses.fields(cls)}
-    known |= {f"{SAMPLER}.{f.name}" for f in dataclasses.fields(SamplerConfig)}
-    overrides = {key: _from_text(value, hints[key], key) for key, value in given.items() if key in known}
-    return load_config(cls, path, overrides, override_source=lambda key: f"command line ({_flag_name(key)})")
-
-
-def config_from_args(cls: type[C], argv: list[str]) -> C:
-    """Parse ``argv`` (``--config FILE`` plus field flags) into ``cls``; only typed flags override the file.
-
-    ``--help`` prints every flag with its default and exits, as argparse does; any other problem
-    (an unknown flag, a missing or bad value) raises ``InputError`` naming the flag.
-    """
-    parser = argparse.ArgumentParser(description=(cls.__doc__ or "").strip(), allow_abbrev=False,
-                                     exit_on_error=False)
-    add_config_flags(parser, cls)
-    try:
-        namespace, extra = parser.parse_known_args(list(argv))
-    except argparse.ArgumentError as exc:
-        raise InputError("command line", f"bad flag: {exc.message}", field=exc.argument_name) from None
-    if extra:
-        flags = flag_names(cls)
-        close = difflib.get_close_matches(extra[0], flags, n=1)
-        hint = f" (did you mean {close[0]}?)" if close else ""
-        raise InputError("command line", f"unknown argument{hint}", expected="one of " + ", ".join(flags),
-                         found=" ".join(extra))
-    return config_from_namespace(cls, namespace)
 
 
 # ---------------------------------------------------------------------------------------------- identity

@@ -1,4 +1,4 @@
-"""Output shards of a pipeline run: names, building, atomic writing, reading back, validation, summary.
+"""Output shards of a pipeline run, the write side: names and URLs, validated tables, atomic writing, listing.
 
 An output ``out`` (a local path or any fsspec URL: ``memory://``, ``s3://``, ...) looks like::
 
@@ -8,39 +8,34 @@ An output ``out`` (a local path or any fsspec URL: ``memory://``, ``s3://``, ...
     out/manifest.json                 schemas.manifest, written last
 
 A shard file appears under its final name only once it is complete (:func:`write_table_atomic`), so
-"the file exists" is what marks a shard as finished and lets a rerun skip it. Nothing here imports
-Ray: the job's actors call these functions, and so do the CLI and tests.
+"the file exists" is what marks a shard as finished and lets a rerun skip it. Reading shards back is
+:mod:`.shard_read`; validating and summarising a whole output is :mod:`.shard_check`. Nothing here
+imports Ray: the job's actors call these functions, and so do the CLI and tests.
 """
 from __future__ import annotations
 
 import json
 import math
-import re
 import uuid
-from collections import Counter
-from dataclasses import dataclass, field
-from typing import Any, Iterable, Mapping, Sequence
+from typing import Any, Mapping, Sequence
 
-import fsspec
 import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from schemas.clip_shard import (CLIP_SHARD_SCHEMA, CLIP_SHARD_VERSION, JOBS, METRIC_COLUMNS,
-                                SCHEMA_VERSION_KEY)
-from schemas.errors_table import ERROR_STAGES, ERRORS_SCHEMA, ERRORS_VERSION, ERRORS_VERSION_KEY
-from schemas.manifest import check_manifest
+from schemas.clip_shard import CLIP_SHARD_SCHEMA, JOBS
+from schemas.errors_table import ERROR_STAGES, ERRORS_SCHEMA
 
-from ..data.arrays import PROBLEM_DTYPE, PROBLEM_NON_FINITE, PROBLEM_SHAPE, PROBLEM_UNREADABLE, is_safe_id
+from ..data.arrays import PROBLEM_DTYPE, PROBLEM_NON_FINITE, PROBLEM_SHAPE, is_safe_id
 from ..errors import InputError
 from ..motion.skeleton import FEATURE_DIM, NUM_JOINTS
+from ._shard_common import _EMBEDDINGS, _TMP_MARK, PROBLEM_LENGTH, PROBLEM_NULL, _filesystem, _join, _scan, _split
 
 __all__ = [
     "SHARD_DIR", "ERRORS_DIR", "PLAN_FILE", "MANIFEST_FILE",
     "shard_name", "shard_url", "errors_url",
     "build_shard_table", "build_errors_table", "write_table_atomic", "check_writable",
-    "finished_shards", "list_shards", "ShardArrays", "read_shard", "read_output",
-    "ValidationReport", "validate_output", "summarize_output",
+    "finished_shards", "list_shards",
 ]
 
 SHARD_DIR = "shards"
@@ -48,19 +43,12 @@ ERRORS_DIR = "errors"
 PLAN_FILE = "plan.json"
 MANIFEST_FILE = "manifest.json"
 
-PROBLEM_LENGTH = "length mismatch"
-PROBLEM_NULL = "null value"
 PROBLEM_MISSING_FIELD = "missing field"
 
-JOINT_VALUES = NUM_JOINTS * 3
-_SHARD_RE = re.compile(r"^shard-(\d{6,})\.parquet$")
-_TMP_MARK = ".tmp-"
 _ARRAY_COLUMNS = ("style_embedding", "generated_style_embedding", "joints", "features")
-_EMBEDDINGS = ("style_embedding", "generated_style_embedding")
 # Inclusive bounds of the integer columns; -1 is the seed of a transfer row (no noise is drawn).
 _INT_RANGES = {"clip_id": (0, 2**63 - 1), "seed": (-1, 2**63 - 1), "variant": (0, 2**31 - 1),
                "length": (1, 2**31 - 1)}
-_EXAMPLES = 5  # how many ids / names a problem message lists before "..."
 
 
 # ---- names ----------------------------------------------------------------------------------------
@@ -71,11 +59,6 @@ def shard_name(index: int) -> str:
     return f"shard-{int(index):06d}.parquet"
 
 
-def _join(out: str, *parts: str) -> str:
-    # fsspec URLs and local paths both take "/"; os.path.join would break "s3://" on Windows-style rules.
-    return "/".join([str(out).rstrip("/")] + list(parts))
-
-
 def shard_url(out: str, index: int) -> str:
     """Where shard ``index`` of the output ``out`` lives: ``out/shards/shard-<index>.parquet``."""
     return _join(out, SHARD_DIR, shard_name(index))
@@ -84,15 +67,6 @@ def shard_url(out: str, index: int) -> str:
 def errors_url(out: str, index: int) -> str:
     """Where the error rows of shard ``index`` live: ``out/errors/shard-<index>.parquet``."""
     return _join(out, ERRORS_DIR, shard_name(index))
-
-
-def _filesystem(url: str) -> tuple[fsspec.AbstractFileSystem, str]:
-    try:
-        fs, path = fsspec.core.url_to_fs(str(url))
-    except (ValueError, ImportError) as exc:  # unknown protocol, or its package is not installed
-        raise InputError(str(url), "unsupported URL", expected="a local path or an fsspec URL",
-                         found=str(exc)) from None
-    return fs, path.rstrip("/") or "/"
 
 
 # ---- building tables --------------------------------------------------------------------------------
@@ -321,11 +295,6 @@ def build_errors_table(rows: Sequence[Mapping[str, Any]]) -> pa.Table:
 
 
 # ---- writing ------------------------------------------------------------------------------------------
-def _split(path: str) -> tuple[str, str]:
-    parent, _, name = path.rstrip("/").rpartition("/")
-    return parent, name
-
-
 def write_table_atomic(table: pa.Table, url: str) -> str:
     """Write ``table`` as Parquet to ``url`` so the final name only ever holds a complete file; return ``url``.
 
@@ -370,31 +339,6 @@ def check_writable(out: str) -> None:
 
 
 # ---- listing ------------------------------------------------------------------------------------------
-@dataclass
-class _Listing:
-    final: dict[int, str]  # shard index -> path on the filesystem
-    tmp: list[str]
-    other: list[str]
-
-
-def _scan(out: str, sub: str) -> _Listing:
-    fs, root = _filesystem(out)
-    folder = f"{root}/{sub}"
-    listing = _Listing({}, [], [])
-    if not fs.isdir(folder):
-        return listing
-    for path in sorted(fs.ls(folder, detail=False)):
-        name = _split(path)[1]
-        match = _SHARD_RE.match(name)
-        if match:
-            listing.final[int(match.group(1))] = path
-        elif _TMP_MARK in name and name.startswith("."):
-            listing.tmp.append(name)
-        else:
-            listing.other.append(name)
-    return listing
-
-
 def finished_shards(out: str) -> set[int]:
     """Indices of the shard files present under ``out/shards/`` (temporary files do not count)."""
     return set(_scan(out, SHARD_DIR).final)
@@ -403,559 +347,3 @@ def finished_shards(out: str) -> set[int]:
 def list_shards(out: str) -> list[str]:
     """URLs (or local paths) of the finished shards of ``out``, in index order."""
     return [shard_url(out, i) for i in sorted(finished_shards(out))]
-
-
-# ---- reading ------------------------------------------------------------------------------------------
-def _read_table(url: str, columns: list[str] | None = None) -> pa.Table:
-    fs, path = _filesystem(url)
-    try:
-        with fs.open(path, "rb") as f:
-            return pq.read_table(f, columns=columns)
-    except FileNotFoundError:
-        raise InputError(str(url), "missing file", expected="a Parquet file") from None
-    except (pa.ArrowException, OSError) as exc:
-        raise InputError(str(url), PROBLEM_UNREADABLE, expected="a Parquet file", found=str(exc)) from None
-
-
-def _read_schema(url: str) -> pa.Schema:
-    """The Arrow schema (with metadata) from a Parquet footer, without reading any data."""
-    fs, path = _filesystem(url)
-    try:
-        with fs.open(path, "rb") as f:
-            return pq.ParquetFile(f).schema_arrow
-    except (pa.ArrowException, OSError) as exc:
-        raise InputError(str(url), PROBLEM_UNREADABLE, expected="a Parquet file", found=str(exc)) from None
-
-
-def _type_text(typ: pa.DataType) -> str:
-    # Parquet round trips rename a list's item field ("item" / "element"); only the value type matters.
-    if pa.types.is_list(typ) or pa.types.is_large_list(typ):
-        return f"{'large_' if pa.types.is_large_list(typ) else ''}list<{_type_text(typ.value_type)}>"
-    return str(typ)
-
-
-def _schema_version(schema: pa.Schema, key: bytes) -> int | None:
-    raw = (schema.metadata or {}).get(key)
-    return int(raw) if raw is not None and raw.isdigit() else None
-
-
-def _schema_problems(found: pa.Schema, url: str, expected: pa.Schema, key: bytes, current: int) -> list[InputError]:
-    """Version metadata present and not newer than ours; every expected column present with its type."""
-    problems = []
-    raw = (found.metadata or {}).get(key)
-    if raw is None or not raw.isdigit():
-        problems.append(InputError(url, "missing schema version", field=key.decode(),
-                                   expected=f"a version <= {current} in the Parquet metadata",
-                                   found="none" if raw is None else repr(raw.decode(errors="replace"))))
-    elif int(raw) > current:
-        problems.append(InputError(url, "unsupported schema version", field=key.decode(),
-                                   expected=f"<= {current}", found=raw.decode()))
-    for f in expected:
-        index = found.get_field_index(f.name)
-        if index < 0:
-            why = "duplicate column" if f.name in found.names else "missing column"
-            problems.append(InputError(url, why, field=f.name, expected=_type_text(f.type),
-                                       found=f"{found.names.count(f.name)} such columns"))
-        elif found.field(index).type != f.type:
-            problems.append(InputError(url, "wrong column type", field=f.name, expected=_type_text(f.type),
-                                       found=_type_text(found.field(index).type)))
-    return problems
-
-
-def _null_problems(table: pa.Table, url: str, schema: pa.Schema) -> list[InputError]:
-    problems = []
-    for f in schema:
-        nulls = table.column(f.name).null_count
-        if not f.nullable and nulls:
-            problems.append(InputError(url, PROBLEM_NULL, field=f.name, expected="no nulls", found=f"{nulls} nulls"))
-    return problems
-
-
-@dataclass
-class _Lists:
-    """A list<float32> column as one float32 buffer plus offsets (row i is values[offsets[i]:offsets[i+1]])."""
-
-    values: np.ndarray
-    offsets: np.ndarray
-    valid: np.ndarray
-
-    @classmethod
-    def of(cls, column: pa.ChunkedArray) -> "_Lists":
-        arr = column.combine_chunks()
-        offsets = arr.offsets.to_numpy().astype(np.int64)
-        # One copy of the whole buffer: arrays handed out are then writable and independent of Arrow.
-        values = np.array(arr.values.to_numpy(zero_copy_only=False), dtype=np.float32)
-        valid = ~np.asarray(arr.is_null().to_numpy(zero_copy_only=False), dtype=bool)
-        return cls(values, offsets, valid)
-
-    @property
-    def sizes(self) -> np.ndarray:
-        return np.diff(self.offsets)
-
-    def row(self, i: int) -> np.ndarray:
-        return self.values[self.offsets[i]:self.offsets[i + 1]]
-
-    def non_finite_rows(self) -> np.ndarray:
-        bad = np.flatnonzero(~np.isfinite(self.values))
-        rows = np.searchsorted(self.offsets, bad, side="right") - 1
-        rows = np.unique(rows[(rows >= 0) & (rows < len(self.valid))])
-        return rows[self.valid[rows]]
-
-    def matrix(self) -> tuple[np.ndarray, list[int]]:
-        """(N, S) float32 with NaN rows for null or empty entries; also the distinct non-empty sizes."""
-        sizes = self.sizes
-        present = self.valid & (sizes > 0)
-        widths = sorted({int(s) for s in sizes[present]})
-        width = widths[0] if len(widths) == 1 else 0
-        out = np.full((len(sizes), width), np.nan, dtype=np.float32)
-        if width:
-            rows = np.flatnonzero(present)
-            out[rows] = self.values[self.offsets[rows, None] + np.arange(width)]
-        return out, widths
-
-
-def _rows_problem(url: str, rows: np.ndarray, names: list[str], problem: str, column: str, expected: str,
-                  found_first: str) -> InputError:
-    first = int(rows[0])
-    more = f" (and {len(rows) - 1} more rows)" if len(rows) > 1 else ""
-    return InputError(f"{url}, row {first}", problem, field=f"{column} of {names[first]!r}", expected=expected,
-                      found=found_first + more)
-
-
-def _clip_row_problems(table: pa.Table, url: str) -> list[InputError]:
-    """Per-row checks of a clip shard whose schema is right and required columns hold no nulls."""
-    problems: list[InputError] = []
-    names = table.column("name").to_pylist()
-    lengths = table.column("length").to_numpy().astype(np.int64)
-    short = np.flatnonzero(lengths < 1)
-    if short.size:
-        problems.append(_rows_problem(url, short, names, "too few frames", "length", "at least 1 frame",
-                                      str(lengths[short[0]])))
-    for column, per in (("joints", JOINT_VALUES), ("features", FEATURE_DIM)):
-        lists = _Lists.of(table.column(column))
-        wrong = np.flatnonzero(lists.valid & (lists.sizes != lengths * per))
-        if wrong.size:
-            r = wrong[0]
-            problems.append(_rows_problem(url, wrong, names, PROBLEM_LENGTH, column,
-                                          f"length*{per} = {lengths[r] * per} values", f"{lists.sizes[r]}"))
-        bad = lists.non_finite_rows()
-        if bad.size:
-            problems.append(_rows_problem(url, bad, names, PROBLEM_NON_FINITE, column, "finite numbers",
-                                          "NaN or inf values"))
-    for column in _EMBEDDINGS:
-        _, widths = _Lists.of(table.column(column)).matrix()
-        if len(widths) > 1:
-            problems.append(InputError(url, "inconsistent embedding sizes", field=column, expected="one size",
-                                       found=", ".join(map(str, widths))))
-    jobs = set(table.column("job").unique().to_pylist())
-    if not jobs <= set(JOBS):
-        problems.append(InputError(url, "unknown value", field="job", expected=" | ".join(JOBS),
-                                   found=", ".join(sorted(map(repr, jobs - set(JOBS))))))
-    unsafe = [i for i, n in enumerate(names) if not is_safe_id(n)]
-    if unsafe:
-        problems.append(_rows_problem(url, np.array(unsafe), names, "unsafe name", "name",
-                                      "a file-safe name of [A-Za-z0-9._-]", repr(names[unsafe[0]])))
-    return problems
-
-
-def _shard_problems(table: pa.Table, url: str) -> list[InputError]:
-    problems = _schema_problems(table.schema, url, CLIP_SHARD_SCHEMA, SCHEMA_VERSION_KEY, CLIP_SHARD_VERSION)
-    if any(p.field != SCHEMA_VERSION_KEY.decode() for p in problems):
-        return problems  # row checks need every column with its type; a version problem alone does not stop them
-    nulls = _null_problems(table, url, CLIP_SHARD_SCHEMA)
-    if nulls:
-        return problems + nulls
-    return problems + _clip_row_problems(table, url)
-
-
-@dataclass
-class ShardArrays:
-    """The rows of one or more shards as numpy arrays and lists, in row order.
-
-    Scalars are arrays (``clip_id`` int64, ``variants`` int32, ``seeds`` int64, ``lengths`` int32,
-    ``fps`` float32); strings are lists (None where null). ``joints[i]`` is float32 ``(T_i, 22, 3)``,
-    ``features[i]`` float32 ``(T_i, 263)`` or None. Embeddings are ``(N, S)`` float32 with NaN rows
-    where the shard holds null (or an empty list). ``metrics`` maps each metric column to a float32
-    array, NaN for null. ``sampler`` holds the parsed sampler settings of every row.
-    """
-
-    clip_id: np.ndarray
-    names: list[str]
-    jobs: list[str]
-    prompt_ids: list[str]
-    prompts: list[str]
-    style_ids: list[str | None]
-    style_labels: list[str | None]
-    source_ids: list[str | None]
-    variants: np.ndarray
-    seeds: np.ndarray
-    lengths: np.ndarray
-    fps: np.ndarray
-    joints: list[np.ndarray]
-    features: list[np.ndarray | None]
-    style_embedding: np.ndarray
-    generated_style_embedding: np.ndarray
-    metrics: dict[str, np.ndarray]
-    sampler: list[dict[str, Any]]
-    model_hash: list[str]
-
-    def __len__(self) -> int:
-        return int(self.clip_id.shape[0])
-
-    @classmethod
-    def concat(cls, parts: Sequence["ShardArrays"], sources: Sequence[str] | None = None) -> "ShardArrays":
-        """Rows of ``parts`` one after the other; embeddings of width 0 (all null) widen to NaN rows."""
-        sources = list(sources) if sources is not None else [f"part {i}" for i in range(len(parts))]
-        if not parts:
-            return _empty_arrays()
-        out: dict[str, Any] = {}
-        for name in _LIST_FIELDS:
-            out[name] = [x for p in parts for x in getattr(p, name)]
-        for name in _ARRAY_FIELDS:
-            out[name] = np.concatenate([getattr(p, name) for p in parts])
-        for name in _EMBEDDINGS:
-            out[name] = _stack_embeddings([getattr(p, name) for p in parts], sources, name)
-        out["metrics"] = {m: np.concatenate([p.metrics[m] for p in parts]) for m in METRIC_COLUMNS}
-        return cls(**out)
-
-
-_LIST_FIELDS = ("names", "jobs", "prompt_ids", "prompts", "style_ids", "style_labels", "source_ids", "joints",
-                "features", "sampler", "model_hash")
-_ARRAY_FIELDS = ("clip_id", "variants", "seeds", "lengths", "fps")
-
-
-def _stack_embeddings(mats: list[np.ndarray], sources: list[str], name: str) -> np.ndarray:
-    sized = [(s, m.shape[1]) for s, m in zip(sources, mats) if m.shape[1] and len(m)]
-    width = sized[0][1] if sized else 0
-    odd = next(((s, w) for s, w in sized if w != width), None)
-    if odd is not None:
-        raise InputError(odd[0], "inconsistent embedding sizes", field=name,
-                         expected=f"{width} values like {sized[0][0]}", found=f"{odd[1]}")
-    return np.concatenate([m if m.shape[1] == width else np.full((len(m), width), np.nan, np.float32)
-                           for m in mats]) if mats else np.empty((0, 0), np.float32)
-
-
-def _empty_arrays() -> ShardArrays:
-    return ShardArrays(
-        clip_id=np.empty(0, np.int64), names=[], jobs=[], prompt_ids=[], prompts=[], style_ids=[], style_labels=[],
-        source_ids=[], variants=np.empty(0, np.int32), seeds=np.empty(0, np.int64), lengths=np.empty(0, np.int32),
-        fps=np.empty(0, np.float32), joints=[], features=[], style_embedding=np.empty((0, 0), np.float32),
-        generated_style_embedding=np.empty((0, 0), np.float32),
-        metrics={m: np.empty(0, np.float32) for m in METRIC_COLUMNS}, sampler=[], model_hash=[])
-
-
-def _floats(column: pa.ChunkedArray) -> np.ndarray:
-    return np.asarray(column.to_numpy(), dtype=np.float32)  # nulls come out as NaN
-
-
-def _parse_sampler(text: str, where: str) -> dict[str, Any]:
-    try:
-        value = json.loads(text)
-    except ValueError as exc:
-        raise InputError(where, "bad JSON", field="sampler", expected="a JSON object", found=str(exc)) from None
-    if not isinstance(value, dict):
-        raise InputError(where, "bad JSON", field="sampler", expected="a JSON object", found=type(value).__name__)
-    return value
-
-
-def _arrays(table: pa.Table, url: str) -> ShardArrays:
-    lengths = table.column("length").to_numpy().astype(np.int32)
-    joints = _Lists.of(table.column("joints"))
-    features = _Lists.of(table.column("features"))
-    embeddings = {name: _Lists.of(table.column(name)).matrix()[0] for name in _EMBEDDINGS}
-    return ShardArrays(
-        clip_id=table.column("clip_id").to_numpy().astype(np.int64),
-        names=table.column("name").to_pylist(),
-        jobs=table.column("job").to_pylist(),
-        prompt_ids=table.column("prompt_id").to_pylist(),
-        prompts=table.column("prompt").to_pylist(),
-        style_ids=table.column("style_id").to_pylist(),
-        style_labels=table.column("style_label").to_pylist(),
-        source_ids=table.column("source_id").to_pylist(),
-        variants=table.column("variant").to_numpy().astype(np.int32),
-        seeds=table.column("seed").to_numpy().astype(np.int64),
-        lengths=lengths,
-        fps=_floats(table.column("fps")),
-        joints=[joints.row(i).reshape(int(t), NUM_JOINTS, 3) for i, t in enumerate(lengths)],
-        features=[features.row(i).reshape(int(t), FEATURE_DIM) if features.valid[i] else None
-                  for i, t in enumerate(lengths)],
-        style_embedding=embeddings["style_embedding"],
-        generated_style_embedding=embeddings["generated_style_embedding"],
-        metrics={m: _floats(table.column(m)) for m in METRIC_COLUMNS},
-        sampler=[_parse_sampler(s, f"{url}, row {i}") for i, s in enumerate(table.column("sampler").to_pylist())],
-        model_hash=table.column("model_hash").to_pylist(),
-    )
-
-
-def read_shard(url: str) -> ShardArrays:
-    """Read one v2 clip shard into :class:`ShardArrays`; the first problem found raises :class:`InputError`.
-
-    The checks are those of :func:`validate_output` for one file (readable, version, columns and
-    types, no nulls in required columns, array sizes matching ``length``, finite arrays).
-    """
-    table = _read_table(url)
-    problems = _shard_problems(table, str(url))
-    if problems:
-        raise problems[0]
-    return _arrays(table, str(url))
-
-
-def read_output(out: str) -> ShardArrays:
-    """Every finished shard of ``out`` read with :func:`read_shard` and concatenated in shard-index order."""
-    urls = list_shards(out)
-    return ShardArrays.concat([read_shard(u) for u in urls], urls)
-
-
-# ---- validation ---------------------------------------------------------------------------------------
-@dataclass
-class ValidationReport:
-    """What :func:`validate_output` found: counts, ``problems`` (each an :class:`InputError`) and ``notes``
-    (remarks that do not make the output bad, such as temporary files left by an interrupted writer)."""
-
-    out: str
-    shards: int = 0
-    rows: int = 0
-    error_shards: int = 0
-    error_rows: int = 0
-    planned: int | None = None
-    planned_shards: int | None = None
-    problems: list[InputError] = field(default_factory=list)
-    notes: list[str] = field(default_factory=list)
-
-    @property
-    def ok(self) -> bool:
-        return not self.problems
-
-    def summary(self, limit: int | None = None) -> str:
-        """A few lines for a terminal: the counts, then the problems (the first ``limit``) and notes."""
-        plan = "" if self.planned is None else f" of {self.planned} planned in {self.planned_shards} shards"
-        head = (f"{self.out}: {self.shards} shards, {self.rows} rows, {self.error_rows} error rows "
-                f"({self.error_shards} error files){plan}: ")
-        head += "ok" if self.ok else f"{len(self.problems)} problems"
-        shown = self.problems if limit is None else self.problems[:limit]
-        lines = [head] + [f"  problem: {p}" for p in shown]
-        if len(shown) < len(self.problems):
-            lines.append(f"  ... and {len(self.problems) - len(shown)} more problems")
-        return "\n".join(lines + [f"  note: {n}" for n in self.notes])
-
-
-def _read_json(out: str, name: str) -> tuple[str, Any]:
-    """(url, parsed JSON) of ``out/name``; (url, None) when absent; InputError when unreadable."""
-    url = _join(out, name)
-    fs, path = _filesystem(url)
-    if not fs.isfile(path):
-        return url, None
-    try:
-        with fs.open(path, "rb") as f:
-            return url, json.loads(f.read().decode("utf-8"))
-    except (OSError, ValueError) as exc:
-        raise InputError(url, PROBLEM_UNREADABLE, expected="a JSON file", found=str(exc)) from None
-
-
-def _plan(out: str) -> tuple[str, int, int] | None:
-    url, plan = _read_json(out, PLAN_FILE)
-    if plan is None:
-        return None
-    if not isinstance(plan, dict):
-        raise InputError(url, "bad plan", expected="a JSON object", found=type(plan).__name__)
-    for key in ("planned", "shards"):
-        value = plan.get(key)
-        if isinstance(value, bool) or not isinstance(value, int) or value < 0:
-            raise InputError(url, "bad plan", field=key, expected="an integer >= 0", found=repr(value))
-    return url, plan["planned"], plan["shards"]
-
-
-def _names(indices: Iterable[int]) -> str:
-    items = sorted(indices)
-    text = ", ".join(shard_name(i) for i in items[:_EXAMPLES])
-    return text + (f", ... ({len(items)} in all)" if len(items) > _EXAMPLES else "")
-
-
-def _check_ids(ids: np.ndarray, url: str, seen: dict[int, str], report: ValidationReport) -> None:
-    unique, counts = np.unique(ids, return_counts=True)
-    within = unique[counts > 1]
-    if within.size:
-        report.problems.append(InputError(url, "duplicate clip_id", field="clip_id", expected="unique ids",
-                                          found=f"{within.size} ids repeated in this file, first {int(within[0])}"))
-    across = [int(i) for i in unique if int(i) in seen]
-    if across:
-        report.problems.append(InputError(url, "duplicate clip_id", field="clip_id",
-                                          expected="ids unique across shards and error tables",
-                                          found=f"{len(across)} ids also in {seen[across[0]]}, first {across[0]}"))
-    for i in unique:
-        seen.setdefault(int(i), url)
-
-
-def _validate_files(out: str, sub: str, report: ValidationReport, seen: dict[int, str]) -> set[int]:
-    listing = _scan(out, sub)
-    if listing.tmp:
-        report.notes.append(f"{_join(out, sub)}: {len(listing.tmp)} temporary files of interrupted writes "
-                            f"(ignored), e.g. {listing.tmp[0]}")
-    if listing.other:
-        report.notes.append(f"{_join(out, sub)}: {len(listing.other)} files that are not shards (ignored), "
-                            f"e.g. {listing.other[0]}")
-    clips = sub == SHARD_DIR
-    for index in sorted(listing.final):
-        url = (shard_url if clips else errors_url)(out, index)
-        try:
-            table = _read_table(url)
-        except InputError as err:
-            report.problems.append(err)
-            continue
-        if clips:
-            problems = _shard_problems(table, url)
-        else:
-            problems = _schema_problems(table.schema, url, ERRORS_SCHEMA, ERRORS_VERSION_KEY, ERRORS_VERSION)
-            if not problems:
-                problems = _null_problems(table, url, ERRORS_SCHEMA)
-                stages = set(table.column("stage").unique().to_pylist()) - set(ERROR_STAGES) - {None}
-                if stages:
-                    problems.append(InputError(url, "unknown value", field="stage", expected=" | ".join(ERROR_STAGES),
-                                               found=", ".join(sorted(map(repr, stages)))))
-        report.problems.extend(problems)
-        if clips:
-            report.rows += table.num_rows
-        else:
-            report.error_rows += table.num_rows
-        if "clip_id" in table.column_names and pa.types.is_integer(table.schema.field("clip_id").type):
-            ids = table.column("clip_id").drop_null().to_numpy()
-            _check_ids(np.asarray(ids, dtype=np.int64), url, seen, report)
-    return set(listing.final)
-
-
-def validate_output(out: str) -> ValidationReport:
-    """Check a pipeline output (see the module docstring) without trusting anything in it.
-
-    Per shard: readable Parquet, schema version present and not newer than this code's, every
-    column present with its type, no nulls in required columns, ``joints``/``features`` sizes equal
-    ``length`` times 66/263, finite arrays; ``clip_id`` unique within and across shards and error
-    tables; error tables checked against their schema. With ``plan.json``: written plus error rows
-    equal ``planned``, no shard index at or beyond ``shards``, and each missing shard reported. A
-    ``manifest.json`` must pass :func:`schemas.manifest.check_manifest`.
-    """
-    report = ValidationReport(out=str(out))
-    fs, root = _filesystem(out)
-    if not fs.isdir(root):
-        report.problems.append(InputError(str(out), "missing output", expected="a pipeline output folder",
-                                          found="nothing" if not fs.exists(root) else "a file"))
-        return report
-    seen: dict[int, str] = {}
-    shards = _validate_files(out, SHARD_DIR, report, seen)
-    errors = _validate_files(out, ERRORS_DIR, report, seen)
-    report.shards, report.error_shards = len(shards), len(errors)
-    try:
-        plan = _plan(out)
-    except InputError as err:
-        report.problems.append(err)
-        plan = None
-    if plan is not None:
-        url, planned, n_shards = plan
-        report.planned, report.planned_shards = planned, n_shards
-        missing = set(range(n_shards)) - shards
-        if missing:
-            report.problems.append(InputError(_join(out, SHARD_DIR), "missing shards",
-                                              expected=f"{n_shards} shards ({PLAN_FILE})",
-                                              found=f"{len(missing)} missing: {_names(missing)}"))
-        for sub, indices in ((SHARD_DIR, shards), (ERRORS_DIR, errors)):
-            extra = {i for i in indices if i >= n_shards}
-            if extra:
-                report.problems.append(InputError(_join(out, sub), "shards outside the plan",
-                                                  expected=f"indices below {n_shards} ({PLAN_FILE})",
-                                                  found=_names(extra)))
-        if report.rows + report.error_rows != planned:
-            report.problems.append(InputError(url, "count mismatch", field="planned",
-                                              expected=f"{planned} planned clips = rows + error rows",
-                                              found=f"{report.rows} rows + {report.error_rows} error rows = "
-                                                    f"{report.rows + report.error_rows}"))
-    elif not shards:
-        report.problems.append(InputError(_join(out, SHARD_DIR), "no shards", expected="shard-*.parquet files",
-                                          found="none (and no plan.json)"))
-    try:
-        url, manifest = _read_json(out, MANIFEST_FILE)
-        if manifest is not None:
-            check_manifest(manifest, url)
-    except InputError as err:
-        report.problems.append(err)
-    return report
-
-
-# ---- summary --------------------------------------------------------------------------------------------
-def _stats(values: np.ndarray) -> dict[str, float | int | None]:
-    x = np.asarray(values, dtype=np.float64)
-    x = x[~np.isnan(x)]
-    if not x.size:
-        return {"count": 0, "mean": None, "std": None, "min": None, "median": None, "p95": None, "max": None}
-    return {"count": int(x.size), "mean": float(x.mean()), "std": float(x.std()), "min": float(x.min()),
-            "median": float(np.median(x)), "p95": float(np.percentile(x, 95)), "max": float(x.max())}
-
-
-def summarize_output(out: str, examples: int = _EXAMPLES) -> dict[str, Any]:
-    """Counts and statistics of a pipeline output, for ``hyperlora inspect`` and reports.
-
-    Keys: ``out``, ``shards``, ``error_shards``, ``rows``, ``error_rows``, ``errors_by_stage``,
-    ``error_examples`` (the first ``examples`` "stage: name: error" lines), ``schema_versions``,
-    ``columns`` (name -> type of the first readable shard), ``jobs`` and ``styles`` (row counts;
-    unstylized rows under ``"(none)"``), ``metrics`` (per metric: count, mean, std, min, median, p95,
-    max, NaN ignored), ``frames`` (mean, min, max), ``unreadable`` (files that could not be read),
-    ``plan`` and ``manifest`` (the JSON documents, or None). Only the small columns are read.
-    """
-    wanted = ["job", "style_label", "length", *METRIC_COLUMNS]
-    summary: dict[str, Any] = {"out": str(out), "shards": 0, "error_shards": 0, "rows": 0, "error_rows": 0,
-                               "errors_by_stage": {}, "error_examples": [], "schema_versions": [], "columns": {},
-                               "jobs": {}, "styles": {}, "metrics": {}, "frames": {}, "unreadable": [],
-                               "plan": None, "manifest": None}
-    versions: set[int | None] = set()
-    jobs: Counter[str] = Counter()
-    styles: Counter[str] = Counter()
-    lengths: list[np.ndarray] = []
-    metrics: dict[str, list[np.ndarray]] = {m: [] for m in METRIC_COLUMNS}
-    for url in list_shards(out):
-        try:
-            schema = _read_schema(url)
-            table = _read_table(url, columns=[c for c in wanted if c in schema.names])
-        except InputError:
-            summary["unreadable"].append(url)
-            continue
-        summary["shards"] += 1
-        summary["rows"] += table.num_rows
-        versions.add(_schema_version(schema, SCHEMA_VERSION_KEY))
-        if not summary["columns"]:
-            summary["columns"] = {f.name: _type_text(f.type) for f in schema}
-        if "job" in table.column_names:
-            jobs.update(table.column("job").to_pylist())
-        if "style_label" in table.column_names:
-            styles.update("(none)" if s is None else s for s in table.column("style_label").to_pylist())
-        if "length" in table.column_names:
-            lengths.append(np.asarray(table.column("length").to_numpy(), dtype=np.float64))
-        for m in METRIC_COLUMNS:
-            if m in table.column_names:
-                metrics[m].append(np.asarray(table.column(m).to_numpy(), dtype=np.float64))
-    stages: Counter[str] = Counter()
-    for index in sorted(_scan(out, ERRORS_DIR).final):
-        url = errors_url(out, index)
-        try:
-            table = _read_table(url)
-        except InputError:
-            summary["unreadable"].append(url)
-            continue
-        summary["error_shards"] += 1
-        summary["error_rows"] += table.num_rows
-        if {"stage", "name", "error"} <= set(table.column_names):
-            for stage, name, error in zip(*(table.column(c).to_pylist() for c in ("stage", "name", "error"))):
-                stages[str(stage)] += 1
-                if len(summary["error_examples"]) < examples:
-                    summary["error_examples"].append(f"{stage}: {name}: {error}")
-    summary["errors_by_stage"] = dict(stages.most_common())
-    summary["schema_versions"] = sorted(v for v in versions if v is not None) + (["none"] if None in versions else [])
-    summary["jobs"] = dict(jobs.most_common())
-    summary["styles"] = dict(styles.most_common())
-    summary["metrics"] = {m: _stats(np.concatenate(v) if v else np.empty(0)) for m, v in metrics.items()}
-    frames = _stats(np.concatenate(lengths) if lengths else np.empty(0))
-    summary["frames"] = {"mean": frames["mean"], "min": frames["min"], "max": frames["max"]}
-    for key, name in (("plan", PLAN_FILE), ("manifest", MANIFEST_FILE)):
-        try:
-            summary[key] = _read_json(out, name)[1]
-        except InputError as err:
-            summary[key] = None
-            summary[f"{key}_error"] = str(err)
-    return summary

@@ -10,7 +10,8 @@ from hyperlora_core.pipeline.cache import STYLE, TensorCache
 from hyperlora_core.pipeline.config import AugmentConfig, TransferConfig
 from hyperlora_core.pipeline.job import prepare
 from hyperlora_core.pipeline.precompute import UNCOND_KEY_TEXTS, style_task, text_chunks, text_task
-from hyperlora_core.pipeline.shards import errors_url, read_shard, shard_url
+from hyperlora_core.pipeline.shard_read import read_shard
+from hyperlora_core.pipeline.shards import errors_url, shard_url
 from hyperlora_core.pipeline.worker import ShardWorker, WorkerSettings
 
 pytestmark = pytest.mark.filterwarnings("ignore::DeprecationWarning")

@@ -1,0 +1,73 @@
+"""Output shards, the read side: a written shard back as arrays, and a whole output concatenated in order.
+
+Rows are synthetic (see ``conftest.py``): no model is needed.
+"""
+from __future__ import annotations
+
+import json
+
+import fsspec
+import numpy as np
+
+from hyperlora_core.pipeline.shard_check import validate_output
+from hyperlora_core.pipeline.shard_read import read_output, read_shard
+from hyperlora_core.pipeline.shards import (build_errors_table, build_shard_table, errors_url, finished_shards,
+                                            list_shards, shard_url, write_table_atomic)
+from schemas import CLIP_SHARD_SCHEMA, METRIC_COLUMNS
+
+from .conftest import FRAMES, make_error, make_row
+
+
+# ---- round trip -------------------------------------------------------------------------------------
+def test_rows_round_trip_through_table_file_and_arrays(out):
+    rows = [make_row(0), make_row(1, style=False, features=False), make_row(2)]
+    rows[2]["joints"] = rows[2]["joints"].reshape(-1)  # flat joints are accepted as well
+    table = build_shard_table(rows)
+    assert table.schema.equals(CLIP_SHARD_SCHEMA, check_metadata=True)
+    url = write_table_atomic(table, shard_url(out, 3))
+    assert url == shard_url(out, 3) and finished_shards(out) == {3}
+    back = read_shard(url)
+    assert len(back) == 3
+    np.testing.assert_array_equal(back.clip_id, [0, 1, 2])
+    assert back.clip_id.dtype == np.int64 and back.lengths.dtype == np.int32
+    assert back.names == ["clip_000", "clip_001", "clip_002"] and back.jobs == ["augment"] * 3
+    assert back.prompts == [r["prompt"] for r in rows] and back.prompt_ids == [r["prompt_id"] for r in rows]
+    assert back.style_ids == ["ref_0", None, "ref_0"] and back.style_labels == ["Chicken", None, "Chicken"]
+    assert back.source_ids == [None] * 3
+    np.testing.assert_array_equal(back.variants, [0, 1, 0])
+    np.testing.assert_array_equal(back.seeds, [1000, 1001, 1002])
+    np.testing.assert_array_equal(back.fps, np.full(3, 20, np.float32))
+    for i, row in enumerate(rows):
+        assert back.joints[i].dtype == np.float32 and back.joints[i].shape == (FRAMES, 22, 3)
+        np.testing.assert_array_equal(back.joints[i], np.reshape(row["joints"], (FRAMES, 22, 3)))
+        np.testing.assert_array_equal(back.generated_style_embedding[i], row["generated_style_embedding"])
+    np.testing.assert_array_equal(back.features[0], rows[0]["features"])
+    assert back.features[1] is None
+    assert back.style_embedding.shape == (3, 64) and np.isnan(back.style_embedding[1]).all()
+    np.testing.assert_array_equal(back.style_embedding[0], rows[0]["style_embedding"])
+    for m in METRIC_COLUMNS:
+        expected = np.array([np.nan if r[m] is None else r[m] for r in rows], np.float32)
+        np.testing.assert_array_equal(back.metrics[m], expected)  # NaN where null
+    assert back.sampler == [{"steps": 50, "w_text": 7.5}] * 3 and back.model_hash == ["abc123"] * 3
+
+
+def test_an_empty_shard_is_a_valid_finished_shard(out):
+    # A shard whose clips all failed is still written, so that a rerun sees it as done.
+    write_table_atomic(build_shard_table([]), shard_url(out, 0))
+    write_table_atomic(build_errors_table([make_error(0), make_error(1, "decode")]), errors_url(out, 0))
+    with fsspec.open(f"{out}/plan.json", "w") as f:
+        json.dump({"planned": 2, "shards": 1}, f)
+    assert len(read_shard(shard_url(out, 0))) == 0
+    report = validate_output(out)
+    assert report.ok, report.summary()
+    assert (report.rows, report.error_rows) == (0, 2)
+
+
+def test_read_output_concatenates_shards_in_index_order(out):
+    write_table_atomic(build_shard_table([make_row(5), make_row(6)]), shard_url(out, 1))
+    write_table_atomic(build_shard_table([make_row(0, style=False)]), shard_url(out, 0))
+    both = read_output(out)
+    np.testing.assert_array_equal(both.clip_id, [0, 5, 6])
+    assert both.style_embedding.shape == (3, 64) and np.isnan(both.style_embedding[0]).all()
+    assert [j.shape for j in both.joints] == [(FRAMES, 22, 3)] * 3
+    assert list_shards(out) == [shard_url(out, 0), shard_url(out, 1)]
