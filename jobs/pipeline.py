@@ -93,9 +93,13 @@ def precompute(job: PreparedJob, log: Callable[[str], None]) -> dict[str, int]:
     styles = [(s.id, s.features) for s in job.styles]
     refs += [_style_task.remote(cfg.weights, job.model_hash, styles[i:i + STYLES_PER_TASK], sampler, job.cache,
                                 cfg.threads) for i in range(0, len(styles), STYLES_PER_TASK)]
-    ray.get(refs)
-    log(f"precompute: {len(chunks)} text chunks, {len(styles)} style references cached under {job.cache}")
-    return {"text_chunks": len(chunks), "styles": len(styles)}
+    results = ray.get(refs)
+    n_text = len(range(0, len(chunks), per_task))
+    text = {k: sum(r[k] for r in results[:n_text]) for k in ("computed", "reused")}
+    style = {k: sum(r[k] for r in results[n_text:]) for k in ("computed", "reused")}
+    log(f"precompute: text chunks {text['computed']} computed, {text['reused']} reused; style references "
+        f"{style['computed']} computed, {style['reused']} reused (cache {job.cache})")
+    return {"text_chunks": text, "styles": style}
 
 
 def sample(job: PreparedJob, where: dict[str, Any], log: Callable[[str], None]) -> list[dict[str, Any]]:

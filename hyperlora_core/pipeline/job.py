@@ -206,6 +206,8 @@ def write_manifest(job: PreparedJob, summaries: list[dict[str, Any]], timings: d
                    "skipped_inputs": len(job.skipped_inputs)},
         "timings": {k: round(v, 3) for k, v in timings.items()},
         "clips_per_s": round(sampled / sample_s, 3) if sample_s > 0 else None,
+        # Busy time only (sum over shards of each shard's own wall time): throughput without actor start-up.
+        "clips_per_actor_s": round(sampled / busy, 3) if (busy := sum(s["seconds"] for s in summaries)) > 0 else None,
         "cluster": cluster,
         "shards_this_run": summaries,
         "skipped_inputs": [str(e) for e in job.skipped_inputs],

@@ -35,46 +35,55 @@ def text_chunks(texts: Sequence[str], chunk_size: int) -> list[tuple[int, list[s
 
 
 @torch.no_grad()
-def precompute_text_chunk(bundle, model_hash: str, texts: Sequence[str], cache: TensorCache) -> str:
-    """Encode one chunk of prompts (tokens [n, L, E], mask [n, L]) into the cache; returns its key."""
+def precompute_text_chunk(bundle, model_hash: str, texts: Sequence[str], cache: TensorCache) -> tuple[str, bool]:
+    """Encode one chunk of prompts (tokens [n, L, E], mask [n, L]) into the cache; returns (key, computed)."""
     key = text_key(model_hash, texts)
-    if not cache.has(TEXT, key):
-        tok, mask = bundle.text_encoder.encode(list(texts))
-        cache.put(TEXT, key, {"tokens": torch.as_tensor(tok).float(), "mask": torch.as_tensor(mask).bool()},
-                  {"texts": str(len(texts)), "model_hash": model_hash})
-    return key
+    if cache.has(TEXT, key):
+        return key, False
+    tok, mask = bundle.text_encoder.encode(list(texts))
+    cache.put(TEXT, key, {"tokens": torch.as_tensor(tok).float(), "mask": torch.as_tensor(mask).bool()},
+              {"texts": str(len(texts)), "model_hash": model_hash})
+    return key, True
 
 
 @torch.no_grad()
 def precompute_style(bundle, model_hash: str, ref_id: str, features: np.ndarray, sampler: SamplerConfig,
-                     cache: TensorCache) -> str:
-    """f_θ embedding [S] and stylized FiLM tables [K, F, 2W] of one reference into the cache; returns its key."""
+                     cache: TensorCache) -> tuple[str, bool]:
+    """f_θ embedding [S] and stylized FiLM tables [K, F, 2W] of one reference into the cache; returns (key, computed)."""
     key = style_key(model_hash, features, sampler.steps, sampler.steps_offset)
-    if not cache.has(STYLE, key):
-        try:
-            emb = encode_style_refs(bundle, [features])
-        except ValueError as exc:
-            raise InputError(f"style reference {ref_id!r}", "cannot encode", found=str(exc)) from None
-        table = make_sampler(bundle, sampler).film_tables(emb)
-        cache.put(STYLE, key, {"embedding": emb[0].float(), "film": table[0].float()},
-                  {"id": ref_id, "model_hash": model_hash, "steps": str(sampler.steps)})
-    return key
+    if cache.has(STYLE, key):
+        return key, False
+    try:
+        emb = encode_style_refs(bundle, [features])
+    except ValueError as exc:
+        raise InputError(f"style reference {ref_id!r}", "cannot encode", found=str(exc)) from None
+    table = make_sampler(bundle, sampler).film_tables(emb)
+    cache.put(STYLE, key, {"embedding": emb[0].float(), "film": table[0].float()},
+              {"id": ref_id, "model_hash": model_hash, "steps": str(sampler.steps)})
+    return key, True
 
 
-def text_task(weights: str, model_hash: str, chunks: list[list[str]], cache: str, threads: int = 1) -> int:
-    """Body of one text precompute task: load the bundle, cache each chunk; returns the chunks done."""
+def _tally(flags: list[bool]) -> dict[str, int]:
+    return {"computed": sum(flags), "reused": len(flags) - sum(flags)}
+
+
+def text_task(weights: str, model_hash: str, chunks: list[list[str]], cache: str, threads: int = 1) -> dict[str, int]:
+    """Body of one text precompute task: cache each chunk; returns how many were computed and reused."""
     torch.set_num_threads(max(1, int(threads)))
-    bundle, store = load_bundle(weights), TensorCache(cache)
-    for texts in chunks:
-        precompute_text_chunk(bundle, model_hash, texts, store)
-    return len(chunks)
+    store = TensorCache(cache)
+    if all(store.has(TEXT, text_key(model_hash, texts)) for texts in chunks):
+        return _tally([False] * len(chunks))  # a rerun: no need to load the models at all
+    bundle = load_bundle(weights)
+    return _tally([precompute_text_chunk(bundle, model_hash, texts, store)[1] for texts in chunks])
 
 
 def style_task(weights: str, model_hash: str, refs: list[tuple[str, np.ndarray]], sampler: SamplerConfig,
-               cache: str, threads: int = 1) -> int:
-    """Body of one style precompute task: cache each (id, features) reference; returns the references done."""
+               cache: str, threads: int = 1) -> dict[str, int]:
+    """Body of one style precompute task: cache each (id, features) reference; returns computed / reused counts."""
     torch.set_num_threads(max(1, int(threads)))
-    bundle, store = load_bundle(weights), TensorCache(cache)
-    for ref_id, features in refs:
-        precompute_style(bundle, model_hash, ref_id, features, sampler, store)
-    return len(refs)
+    store = TensorCache(cache)
+    keys = [style_key(model_hash, f, sampler.steps, sampler.steps_offset) for _, f in refs]
+    if all(store.has(STYLE, k) for k in keys):
+        return _tally([False] * len(refs))
+    bundle = load_bundle(weights)
+    return _tally([precompute_style(bundle, model_hash, ref_id, f, sampler, store)[1] for ref_id, f in refs])

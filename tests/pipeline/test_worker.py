@@ -114,6 +114,16 @@ def test_a_batch_that_raises_is_retried_clip_by_clip(augment_run, tmp_path, monk
     assert summary["errors"] == 1 and summary["rows"] == 4
 
 
+def test_precompute_reuses_what_the_cache_holds(augment_run):
+    job, settings, _, _ = augment_run
+    chunks = [t for _, t in text_chunks(job.plan.texts(), 256)] + [list(UNCOND_KEY_TEXTS)]
+    assert text_task(job.cfg.weights, job.model_hash, chunks, job.cache) == {"computed": 0, "reused": 2}
+    refs = [(s.id, s.features) for s in job.styles]
+    assert style_task(job.cfg.weights, job.model_hash, refs, settings.sampler, job.cache) == {"computed": 0, "reused": 2}
+    other_steps = dataclasses.replace(settings.sampler, steps=4)  # FiLM tables are per sampler timestep
+    assert style_task(job.cfg.weights, job.model_hash, refs, other_steps, job.cache) == {"computed": 2, "reused": 0}
+
+
 def test_prepare_refuses_an_output_holding_a_different_run(augment_run):
     job, _, _, _ = augment_run
     from hyperlora_core.errors import InputError
