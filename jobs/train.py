@@ -2,6 +2,7 @@
 
     python jobs/train.py --recipe embedded            # reproduces the shipped embedded weights
     python jobs/train.py --recipe embedded --scale 0.05 --out /tmp/quick   # a quick smoke run
+    python jobs/train.py --recipe embedded-nosupcon --backbone-runs out/train/embedded   # adapter ablation
 
 Runs in this process (the stages are sequential and small); each stage resumes from its last checkpoint
 under ``--runs``. The corpus is written first when ``--corpus`` has none.
@@ -10,6 +11,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import shutil
 import sys
 from pathlib import Path
 
@@ -27,12 +29,21 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--runs", type=Path, default=None, help="checkpoints (default: out/train/<recipe>)")
     p.add_argument("--out", type=Path, default=None, help="bundle directory (default: out/train/<recipe>/bundle)")
     p.add_argument("--scale", type=float, default=1.0, help="multiply every stage's step count")
+    p.add_argument("--backbone-runs", type=Path, default=None,
+                   help="reuse the finished VAE and denoiser checkpoints of another run (ablations of the adapter)")
     args = p.parse_args(argv)
 
     recipe = RECIPES[args.recipe]
     if args.scale != 1.0:
         recipe = recipe.scaled(args.scale)
     runs = args.runs or REPO / "out" / "train" / recipe.name
+    if args.backbone_runs is not None:
+        for stage in ("vae", "denoiser"):
+            src, dst = args.backbone_runs / stage, runs / stage
+            if not (src / "last").is_dir():
+                p.error(f"--backbone-runs: {src / 'last'} does not exist (train that backbone first)")
+            if not dst.exists():
+                shutil.copytree(src, dst)
     report = train_and_report(recipe, args.corpus, runs, args.out or runs / "bundle",
                               log=lambda line: print(line, flush=True))
     print(json.dumps(report, indent=1))

@@ -55,8 +55,10 @@ class JobConfig:
     weights: str = _opt(EMBEDDED, "a model bundle directory, or 'embedded' for the shipped weights")
     corpus: str = _opt("out/corpus", "where the embedded corpus lives (written there when a source "
                                      "says 'embedded' and it is missing)")
-    style_source: str = _opt(EMBEDDED, "style references: 'embedded', a 100STYLE directory (SMooDi layout) "
-                                       "or a clip folder/URL")
+    style_source: str = _opt(EMBEDDED, "style references: 'embedded', a 100STYLE directory (SMooDi layout), "
+                                       "a clip folder/URL, or 'none' (text only: the unstylized backbone)")
+    style_labels: str | None = _opt(None, "keep only these styles: comma-separated style names, or 'seen' / "
+                                          "'unseen' (the 100STYLE source's unseen_styles.txt); none: all")
     style_split: str | None = _opt(None, "split of the style source (none: every clip)")
     styles: int | None = _opt(None, "take only the first M style references (none: all)", min=1)
     batch_size: int = _opt(16, "clips per sampler batch", min=1)
@@ -137,6 +139,9 @@ class AugmentConfig(JobConfig):
     default_frames: int = _opt(120, "clip length when neither frames nor the prompt gives one",
                                min=MIN_FRAMES, max=MAX_FRAMES)
     include_unstylized: bool = _opt(False, "also write one unstylized clip per prompt × variant (style_id null)")
+    pairing: str = _opt("product", "'product': every prompt × every style reference; 'random': each prompt × "
+                                   "variant with one style reference drawn from the seed (the paper's "
+                                   "evaluation pairing)", choices=("product", "random"))
 
 
 @dataclass(frozen=True)
@@ -206,6 +211,8 @@ def _check_value(value: Any, hint: Any, f: dataclasses.Field | None, key: str, s
             raise bad()
         if not value and not meta.get("empty_ok", False):
             raise bad(what="a non-empty string" + (" or null" if optional else ""))
+        if meta.get("choices") and value not in meta["choices"]:
+            raise bad(what="one of " + ", ".join(repr(c) for c in meta["choices"]))
         return value
     if isinstance(value, bool) or not isinstance(value, numbers.Real):
         raise bad()

@@ -28,6 +28,7 @@ from .precompute import load_bundle
 from .shards import check_writable, finished_shards, list_shards
 from .sources import StyleRef, load_prompts, load_sources, load_styles
 
+NO_STYLES = "none"  # style_source that means: text only, the unstylized backbone
 PLAN_FILE = "plan.json"
 MANIFEST_FILE = "manifest.json"
 REPO = Path(__file__).resolve().parents[2]
@@ -50,7 +51,7 @@ def for_cluster(cfg: JobConfig) -> JobConfig:
     changes = {}
     for key in _PATH_KEYS:
         value = getattr(cfg, key, None)
-        if not isinstance(value, str) or value == "embedded":
+        if not isinstance(value, str) or value in ("embedded", NO_STYLES):
             continue
         if value.startswith("memory://"):
             raise InputError(value, "memory:// cannot be shared between Ray processes", field=key,
@@ -119,6 +120,27 @@ class PreparedJob:
         return cache_url(self.cfg)
 
 
+def style_labels(cfg: JobConfig) -> list[str] | None:
+    """``cfg.style_labels`` resolved: named styles, or the seen / unseen styles of a 100STYLE-layout source."""
+    spec = cfg.style_labels
+    if spec is None:
+        return None
+    if spec not in ("seen", "unseen"):
+        return [name.strip() for name in spec.split(",") if name.strip()]
+    from ..data import Style100
+
+    root = Path(cfg.corpus) / "100style" if cfg.style_source == "embedded" else Path(cfg.style_source)
+    if not root.is_dir():
+        raise InputError(str(root), "no 100STYLE directory for style_labels", field="style_labels",
+                         expected="a 100STYLE-layout style source with unseen_styles.txt", found=spec)
+    data = Style100(root)
+    unseen = set(data.unseen_styles())
+    if not unseen:
+        raise InputError(str(root), "no unseen styles listed", field="style_labels",
+                         expected="unseen_styles.txt naming the held-out styles", found="none")
+    return sorted(unseen) if spec == "unseen" else [s for s in data.styles() if s not in unseen]
+
+
 def prepare(cfg: JobConfig, log: Callable[[str], None] = print) -> PreparedJob:
     """Validate everything, build the plan, reconcile with what ``cfg.out`` already holds."""
     started = time.perf_counter()
@@ -129,21 +151,27 @@ def prepare(cfg: JobConfig, log: Callable[[str], None] = print) -> PreparedJob:
     check_writable(cfg.out)
     check_writable(cache_url(cfg))
     model_hash = load_bundle(cfg.weights).content_hash()
-    styles, bad = load_styles(cfg.style_source, cfg.style_split, cfg.styles, corpus=cfg.corpus,
-                              min_frames=cfg.min_style_frames, skip_bad=cfg.skip_bad_inputs, log=log)
+    if cfg.style_source == NO_STYLES:
+        styles, bad = [], []
+    else:
+        styles, bad = load_styles(cfg.style_source, cfg.style_split, cfg.styles, corpus=cfg.corpus,
+                                  min_frames=cfg.min_style_frames, skip_bad=cfg.skip_bad_inputs, log=log,
+                                  labels=style_labels(cfg))
     keys = [style_key(model_hash, s.features, sampler.steps, sampler.steps_offset) for s in styles]
     counts: dict[str, int]
     if isinstance(cfg, AugmentConfig):
         prompts = load_prompts(cfg.prompt_source, cfg.prompt_split, cfg.prompts, corpus=cfg.corpus, log=log)
         plan: Plan = AugmentPlan(prompts, styles, cfg.variants, seed=cfg.seed, frames=cfg.frames,
-                                 default_frames=cfg.default_frames, include_unstylized=cfg.include_unstylized,
-                                 shard_size=cfg.shard_size, style_keys=keys)
+                                 default_frames=cfg.default_frames,
+                                 include_unstylized=cfg.include_unstylized or not styles,
+                                 shard_size=cfg.shard_size, style_keys=keys, pairing=cfg.pairing)
         counts = {"prompts": len(prompts), "styles": len(plan.styles), "variants": cfg.variants}
     else:
         sources, bad_sources = load_sources(cfg.source, cfg.source_split, cfg.sources, corpus=cfg.corpus,
                                             min_frames=cfg.min_style_frames, skip_bad=cfg.skip_bad_inputs, log=log)
         bad = list(bad) + list(bad_sources)
-        plan = TransferPlan(sources, styles, text=cfg.text, shard_size=cfg.shard_size, style_keys=keys)
+        plan = TransferPlan(sources, styles, text=cfg.text, shard_size=cfg.shard_size, style_keys=keys,
+                            include_unstylized=not styles)
         counts = {"sources": len(sources), "styles": len(plan.styles)}
     record = {"schema_version": CLIP_SHARD_VERSION, "job": kind, "identity": cfg.identity(),
               "model_hash": model_hash, "planned": len(plan), "shards": plan.n_shards,

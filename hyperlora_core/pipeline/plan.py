@@ -122,15 +122,20 @@ def _clip_name(*parts: object) -> str:
 
 
 class AugmentPlan(Plan):
-    """Every prompt × every style slot × ``variants`` seeds."""
+    """Every prompt × every style slot × ``variants`` seeds (``pairing="product"``), or every prompt ×
+    ``variants`` with one style slot each, drawn from (seed, prompt id, variant) (``pairing="random"``:
+    the paper's evaluation pairs each test prompt with a random test style)."""
 
     job = "augment"
 
     def __init__(self, prompts: Sequence[Prompt], styles: Sequence[StyleRef], variants: int, *, seed: int = 0,
                  frames: int | None = None, default_frames: int = 120, include_unstylized: bool = False,
-                 shard_size: int = 64, style_keys: Sequence[str] | None = None):
+                 shard_size: int = 64, style_keys: Sequence[str] | None = None, pairing: str = "product"):
         if variants < 1:
             raise ValueError(f"variants: expected >= 1, found {variants}")
+        if pairing not in ("product", "random"):
+            raise ValueError(f"pairing: expected 'product' or 'random', found {pairing!r}")
+        self.pairing = pairing
         self.prompts = [Prompt(p.id, p.text, p.frames, p.origin) for p in prompts]
         self.styles = _slots(styles, style_keys, include_unstylized)
         if not self.prompts or not self.styles:
@@ -139,7 +144,8 @@ class AugmentPlan(Plan):
         self.seed = int(seed)
         self.frames = frames
         self.default_frames = int(default_frames)
-        super().__init__(len(self.prompts) * len(self.styles) * self.variants, shard_size)
+        per_prompt = self.variants * (len(self.styles) if pairing == "product" else 1)
+        super().__init__(len(self.prompts) * per_prompt, shard_size)
 
     def texts(self) -> list[str]:
         """Prompt texts in prompt order (a clip's ``text_index`` is its prompt's index)."""
@@ -148,9 +154,12 @@ class AugmentPlan(Plan):
     def task(self, i: int) -> ClipTask:
         if not 0 <= i < self.n_clips:
             raise IndexError(f"clip {i} outside 0..{self.n_clips - 1}")
-        per_prompt = len(self.styles) * self.variants
-        p, rest = divmod(i, per_prompt)
-        s, v = divmod(rest, self.variants)
+        if self.pairing == "product":
+            p, rest = divmod(i, len(self.styles) * self.variants)
+            s, v = divmod(rest, self.variants)
+        else:
+            p, v = divmod(i, self.variants)
+            s = stable_int("pair", self.seed, self.prompts[p].id, v) % len(self.styles)
         prompt, slot = self.prompts[p], self.styles[s]
         style_part = slot.id if slot.id is not None else "-"
         wanted = self.frames if self.frames is not None else prompt.frames

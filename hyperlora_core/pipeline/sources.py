@@ -205,7 +205,7 @@ def _prompt(record: PromptRecord) -> Prompt:
 
 def load_styles(spec: str, split: str | None = None, limit: int | None = None, *,
                 corpus: str | os.PathLike[str], min_frames: int = MIN_FRAMES, skip_bad: bool = False,
-                log: Log = print) -> tuple[list[StyleRef], list[InputError]]:
+                log: Log = print, labels: Sequence[str] | None = None) -> tuple[list[StyleRef], list[InputError]]:
     """The style references of ``spec`` and the bad ones skipped (``[]`` unless ``skip_bad``).
 
     A 100STYLE directory (SMooDi layout; ``"embedded"`` = ``corpus/100style``) gives one reference per
@@ -213,7 +213,8 @@ def load_styles(spec: str, split: str | None = None, limit: int | None = None, *
     ``id`` = its clip id, ``label`` = the style name (styles without a clip on disk are logged and
     left out). Any other clip library gives one reference per clip, ``id`` = its file-safe name,
     ``label`` = the record's ``style_label`` or ``style`` where it has one. Every reference must be
-    finite ``(T, 263)`` with ``T >= min_frames``; ``limit`` keeps the first M good ones.
+    finite ``(T, 263)`` with ``T >= min_frames``; ``labels`` keeps only references with one of those
+    style labels (before ``limit``), ``limit`` keeps the first M good ones.
     """
     _check_limit(limit, "styles")
     where = source_label(spec, split)
@@ -225,6 +226,10 @@ def load_styles(spec: str, split: str | None = None, limit: int | None = None, *
         clips = style100_clips(Path(spec), split, min_frames, log)
     else:
         clips = library_clips(spec, split, min_frames, log)
+    if labels is not None:
+        wanted = set(labels)
+        clips = (c for c in clips if isinstance(c, InputError) or c.label in wanted)
+        where = f"{where} (styles {', '.join(sorted(wanted))})"
     items = (c if isinstance(c, InputError) else StyleRef(safe_name(c.name), c.label, _cut(c.features), c.origin)
              for c in clips)
     return _collect(items, limit, skip_bad, "style reference", where)

@@ -85,3 +85,21 @@ def test_transfer_plan_uses_each_source_caption_unless_a_text_is_given():
 
 def test_stable_int_is_a_pure_function_of_its_parts():
     assert stable_int("a", 1) == stable_int("a", 1) != stable_int("a", 2)
+
+
+def test_random_pairing_gives_each_prompt_variant_one_style_drawn_from_the_seed():
+    plan = AugmentPlan(_prompts(40), _styles(5), variants=2, pairing="random", seed=3)
+    assert len(plan) == 80
+    tasks = list(plan.tasks())
+    assert [(t.prompt_id, t.variant) for t in tasks[:4]] == [("000000#0", 0), ("000000#0", 1), ("000001#0", 0),
+                                                              ("000001#0", 1)]
+    assert len({t.style_id for t in tasks}) == 5  # every style gets used over 80 draws
+    again = AugmentPlan(_prompts(40), _styles(5), variants=2, pairing="random", seed=3)
+    assert [t.style_id for t in again.tasks()] == [t.style_id for t in tasks]
+    product = AugmentPlan(_prompts(40), _styles(5), variants=2, seed=3)
+    by_triple = {(t.prompt_id, t.style_id, t.variant): t for t in product.tasks()}
+    for t in tasks:  # a random pair is the same clip (id, seed) as in the full product
+        twin = by_triple[(t.prompt_id, t.style_id, t.variant)]
+        assert (twin.clip_id, twin.seed, twin.name) == (t.clip_id, t.seed, t.name)
+    with pytest.raises(ValueError):
+        AugmentPlan(_prompts(1), _styles(1), variants=1, pairing="zip")

@@ -147,3 +147,23 @@ def test_transfer_restyles_source_clips(tmp_path, tiny_corpus):
     assert list(arrays.source_ids) == [s.id for s in job.plan.sources for _ in range(2)]
     assert all(int(s) == -1 for s in arrays.seeds)
     assert [j.shape[0] for j in arrays.joints] == [t.frames for t in job.plan.shard_tasks(0)]
+
+
+def test_style_selection_unseen_styles_and_text_only(tmp_path, tiny_corpus):
+    from hyperlora_core.data import Style100
+
+    unseen = set(Style100(tiny_corpus / "100style").unseen_styles())
+    job = prepare(_config(tmp_path / "u", tiny_corpus, styles=None, style_labels="unseen", pairing="random"),
+                  log=lambda _: None)
+    assert {s.label for s in job.styles} == unseen and len(job.plan) == 2 * 2
+    named = prepare(_config(tmp_path / "n", tiny_corpus, styles=None, style_labels="Zombie, Robot"),
+                    log=lambda _: None)
+    assert sorted(s.label for s in named.styles) == ["Robot", "Zombie"]
+    text_only = prepare(_config(tmp_path / "t", tiny_corpus, style_source="none"), log=lambda _: None)
+    assert text_only.styles == [] and len(text_only.plan) == 2 * 2
+    assert {t.style_id for t in text_only.plan.tasks()} == {None}
+    settings = _precomputed(text_only)
+    summary = ShardWorker(text_only.plan, settings).run_shard(0)
+    assert summary["errors"] == 0 and summary["rows"] == 4
+    arrays = read_shard(shard_url(settings.out, 0))
+    assert np.isnan(arrays.style_embedding).all() and np.isnan(arrays.metrics["style_similarity"]).all()
