@@ -1,0 +1,402 @@
+"""SMooDi's style classifier, the judge of SRA (style recognition accuracy; HyperLoRA paper Table 1, DESIGN.md §6).
+
+Architecture, confirmed from ``neu-vi/SMooDi`` ``mld/models/architectures/mld_style_encoder.py``
+(``class StyleClassification``): a ``Linear(263 -> 256)`` embedding of every frame; two learned global
+tokens (``global_motion_token``, shape ``(2, 256)``) put in front of the frames; learned absolute
+positions added to the whole ``[tokens; frames]`` sequence; a post-LayerNorm transformer encoder
+(6 layers, 4 heads, ff 1024, dropout 0.1, GELU; ``mld/models/operator/cross_attention.py``
+``TransformerEncoderLayer``, whose ``forward_post`` is exactly ``torch.nn.TransformerEncoderLayer``
+with ``norm_first=False``) followed by a final ``LayerNorm``; padded frames are masked as keys;
+``Linear(256 -> C)`` on the output of token 0. Inputs are features normalised with the dataset's
+Mean/Std (SMooDi feeds the decoder's normalised output, ``mld/models/modeltype/mld.py`` ``t2m_eval``).
+
+:meth:`StyleClassifier.predict` scores clips of any length: a clip is cut into windows of at most
+``max_frames`` frames (:func:`~hyperlora_core.data.style100.windows`, the last window aligned to the
+clip's end) and the clip's probabilities are the mean of its windows' softmax outputs.
+
+:func:`load_smoodi_classifier` reads SMooDi's published ``torch.save`` state dict (``weights_only=True``)
+and maps it onto this module by the table ``SMOODI_KEY_MAP``; our own weights are written by
+:func:`save_classifier` as safetensors plus JSON (config, class names, sha256) and read by
+:func:`load_classifier`.
+"""
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import os
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Mapping, Sequence
+
+import numpy as np
+import torch
+import torch.nn as nn
+
+from ..data.style100 import windows
+from ..errors import InputError
+from ..models.checkpoint import (check_state, file_sha256, load_state_dict_strict, read_json,
+                                 read_torch_checkpoint, state_bytes)
+from ..models.layers import sinusoid
+
+__all__ = [
+    "StyleClassifierConfig", "StyleClassifier", "TrainedStyleClassifier", "SMOODI_KEY_MAP", "SMOODI_UNUSED_KEYS",
+    "smoodi_state_dict", "load_smoodi_classifier", "save_classifier", "load_classifier",
+]
+
+_POSITIONS = ("learned", "sinusoid")
+
+
+@dataclass(frozen=True)
+class StyleClassifierConfig:
+    """Sizes of the style classifier; the defaults are SMooDi's (``StyleClassification(nclasses=100)``).
+
+    ``pos_len`` is the length of the learned position table: 500 rows in SMooDi
+    (``PositionEmbeddingLearned1D(max_len=500)`` of MLD, which SMooDi builds on), so a checkpoint loads
+    only with 500; sequences are ``num_tokens + frames`` long. ``max_frames`` is the window length
+    :meth:`StyleClassifier.predict` cuts clips into (196, HumanML3D's longest padded clip).
+    """
+
+    num_classes: int = 100
+    input_dim: int = 263
+    width: int = 256
+    num_tokens: int = 2
+    n_layers: int = 6
+    n_heads: int = 4
+    ff_dim: int = 1024
+    dropout: float = 0.1
+    position: str = "learned"
+    pos_len: int = 500
+    max_frames: int = 196
+
+    def __post_init__(self) -> None:
+        for name in ("num_classes", "input_dim", "width", "num_tokens", "n_layers", "n_heads", "ff_dim",
+                     "pos_len", "max_frames"):
+            v = getattr(self, name)
+            if not isinstance(v, int) or isinstance(v, bool) or v < 1:
+                raise InputError("StyleClassifierConfig", "invalid classifier config value", field=name,
+                                 expected="a positive int", found=repr(v))
+        checks = (
+            (self.width % self.n_heads == 0, "width", f"a multiple of n_heads={self.n_heads}", self.width),
+            (isinstance(self.dropout, (int, float)) and 0.0 <= self.dropout < 1.0, "dropout", "in [0, 1)",
+             self.dropout),
+            (self.position in _POSITIONS, "position", f"one of {_POSITIONS}", self.position),
+            (self.pos_len >= self.num_tokens + self.max_frames, "pos_len",
+             f">= num_tokens + max_frames = {self.num_tokens + self.max_frames}", self.pos_len),
+        )
+        for ok, name, expected, found in checks:
+            if not ok:
+                raise InputError("StyleClassifierConfig", "invalid classifier config value", field=name,
+                                 expected=expected, found=repr(found))
+
+    @classmethod
+    def small(cls, num_classes: int) -> "StyleClassifierConfig":
+        """Same structure at sizes a 2-core CPU trains in seconds (tests, the embedded corpus)."""
+        return cls(num_classes=num_classes, width=64, n_layers=2, n_heads=4, ff_dim=128, pos_len=200)
+
+    def to_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+    @classmethod
+    def from_dict(cls, d: Mapping[str, Any]) -> "StyleClassifierConfig":
+        if not isinstance(d, Mapping):
+            raise InputError("StyleClassifierConfig", "config is not a mapping", expected="a JSON object",
+                             found=type(d).__name__)
+        known = {f.name for f in dataclasses.fields(cls)}
+        extra = sorted(set(d) - known)
+        if extra:  # a typo in a hand-edited file must not be silently ignored
+            raise InputError("StyleClassifierConfig", "unknown config keys", field=extra[0],
+                             expected=f"a subset of {sorted(known)}", found=str(extra))
+        return cls(**dict(d))
+
+
+class StyleClassifier(nn.Module):
+    """SMooDi's style classifier: ``forward(features [B, T, 263], mask [B, T]) -> logits [B, C]``.
+
+    ``features`` are normalised with the Mean/Std the classifier was trained with; ``mask`` is True
+    on real frames (None: every frame is real). Our key names differ from SMooDi's (see
+    ``SMOODI_KEY_MAP``); the encoder's ``encoder.layers.<i>.*`` / ``encoder.norm.*`` are the same.
+    """
+
+    def __init__(self, cfg: StyleClassifierConfig):
+        super().__init__()
+        self.cfg = cfg
+        self.frame_embed = nn.Linear(cfg.input_dim, cfg.width)
+        self.global_tokens = nn.Parameter(torch.randn(cfg.num_tokens, cfg.width))  # SMooDi: torch.randn
+        if cfg.position == "learned":
+            # MLD's PositionEmbeddingLearned1D initialises uniform in [0, 1); kept so training from
+            # scratch starts where SMooDi's did
+            self.pos_embed = nn.Parameter(torch.rand(cfg.pos_len, cfg.width))
+        else:
+            self.register_buffer("pos_table", sinusoid(torch.arange(cfg.pos_len), cfg.width), persistent=False)
+        layer = nn.TransformerEncoderLayer(cfg.width, cfg.n_heads, cfg.ff_dim, cfg.dropout, activation="gelu",
+                                           batch_first=True, norm_first=False)
+        # nested tensors would change nothing we read (token 0) but warn and differ between train/eval
+        self.encoder = nn.TransformerEncoder(layer, cfg.n_layers, norm=nn.LayerNorm(cfg.width),
+                                             enable_nested_tensor=False)
+        self.head = nn.Linear(cfg.width, cfg.num_classes)
+
+    def _positions(self) -> torch.Tensor:
+        return self.pos_embed if self.cfg.position == "learned" else self.pos_table
+
+    def encode(self, features: torch.Tensor, mask: torch.Tensor | None = None) -> torch.Tensor:
+        """The encoder output of global token 0, ``[B, width]`` (SMooDi's ``stage="Encode"``)."""
+        if features.ndim != 3 or features.shape[-1] != self.cfg.input_dim:
+            raise InputError("features", "style classifier input has the wrong shape",
+                             expected=f"[B, T, {self.cfg.input_dim}]", found=str(tuple(features.shape)))
+        b, t, _ = features.shape
+        n = self.cfg.num_tokens + t
+        if n > self.cfg.pos_len:
+            raise InputError("features", "clip longer than the position table",
+                             expected=f"T <= {self.cfg.pos_len - self.cfg.num_tokens} (cut it with predict)",
+                             found=f"T = {t}")
+        if mask is None:
+            mask = torch.ones(b, t, dtype=torch.bool, device=features.device)
+        elif mask.shape != (b, t):
+            raise InputError("mask", "mask must match the features", expected=f"[{b}, {t}]", found=str(tuple(mask.shape)))
+        x = self.frame_embed(features.to(self.frame_embed.weight.dtype))
+        tokens = self.global_tokens.unsqueeze(0).expand(b, -1, -1)
+        x = torch.cat([tokens, x], dim=1) + self._positions()[:n].unsqueeze(0)
+        keep = torch.cat([torch.ones(b, self.cfg.num_tokens, dtype=torch.bool, device=mask.device), mask.bool()], 1)
+        return self.encoder(x, src_key_padding_mask=~keep)[:, 0]
+
+    def forward(self, features: torch.Tensor, mask: torch.Tensor | None = None) -> torch.Tensor:
+        return self.head(self.encode(features, mask))
+
+    @torch.no_grad()
+    def predict(self, features_list: Sequence[np.ndarray], mean: np.ndarray, std: np.ndarray,
+                batch_size: int = 64) -> np.ndarray:
+        """Class probabilities ``(N, C)`` for N raw (unnormalised) ``(T, 263)`` clips.
+
+        Each clip is normalised with ``mean``/``std``, cut into windows of ``max_frames`` frames
+        (the last one aligned to the end; a shorter clip is one window) and scored in eval mode; the
+        clip's row is the mean of its windows' softmax probabilities.
+        """
+        mean_t, std_t = _stats(mean, std, self.cfg.input_dim)
+        cut: list[np.ndarray] = []
+        owner: list[int] = []
+        for i, clip in enumerate(features_list):
+            arr = np.asarray(clip, dtype=np.float32)
+            if arr.ndim != 2 or arr.shape[1] != self.cfg.input_dim or arr.shape[0] < 1:
+                raise InputError(f"features_list[{i}]", "clip has the wrong shape",
+                                 expected=f"(T >= 1, {self.cfg.input_dim})", found=str(arr.shape))
+            if not np.isfinite(arr).all():
+                raise InputError(f"features_list[{i}]", "clip contains NaN or inf")
+            norm = (arr - mean_t) / std_t
+            for w in windows(norm, self.cfg.max_frames):
+                cut.append(w)
+                owner.append(i)
+        was_training = self.training
+        self.eval()
+        device = self.head.weight.device
+        probs = np.zeros((len(features_list), self.cfg.num_classes), dtype=np.float64)
+        counts = np.zeros(len(features_list), dtype=np.float64)
+        for s in range(0, len(cut), batch_size):
+            x, m = pad_batch(cut[s:s + batch_size], device)
+            p = torch.softmax(self(x, m).float(), dim=-1).cpu().numpy()
+            for row, i in zip(p, owner[s:s + batch_size]):
+                probs[i] += row
+                counts[i] += 1
+        self.train(was_training)
+        return (probs / np.maximum(counts, 1)[:, None]).astype(np.float32)
+
+
+def pad_batch(clips: Sequence[np.ndarray], device: torch.device | str = "cpu") -> tuple[torch.Tensor, torch.Tensor]:
+    """Zero-pad ``(T_i, D)`` arrays to ``[B, max T, D]`` with a ``[B, max T]`` mask of real frames."""
+    t = max(len(c) for c in clips)
+    x = np.zeros((len(clips), t, clips[0].shape[1]), dtype=np.float32)
+    m = np.zeros((len(clips), t), dtype=bool)
+    for i, c in enumerate(clips):
+        x[i, :len(c)] = c
+        m[i, :len(c)] = True
+    return torch.from_numpy(x).to(device), torch.from_numpy(m).to(device)
+
+
+def _stats(mean, std, dim: int) -> tuple[np.ndarray, np.ndarray]:
+    out = []
+    for name, v in (("mean", mean), ("std", std)):
+        arr = np.asarray(v, dtype=np.float32)
+        if arr.shape != (dim,) or not np.isfinite(arr).all():
+            raise InputError(name, "bad normalisation statistics", expected=f"finite ({dim},)", found=str(arr.shape))
+        out.append(arr)
+    if (out[1] <= 0).any():
+        raise InputError("std", "bad normalisation statistics: std must be > 0",
+                         found=f"{int((out[1] <= 0).sum())} values <= 0")
+    return out[0], out[1]
+
+
+# ---- SMooDi's checkpoint ---------------------------------------------------------------------------
+
+# SMooDi key -> ours (confirmed: module attribute names of StyleClassification; the encoder keys are
+# those of its TransformerEncoder/TransformerEncoderLayer, which coincide with torch's).
+SMOODI_KEY_MAP: dict[str, str] = {
+    "skel_embedding.weight": "frame_embed.weight",      # (256, 263)
+    "skel_embedding.bias": "frame_embed.bias",          # (256,)
+    "global_motion_token": "global_tokens",             # (2, 256)
+    "query_pos.pe": "pos_embed",                         # (500, 1, 256) -> (500, 256), assumed from MLD
+    "classifier.weight": "head.weight",                 # (C, 256)
+    "classifier.bias": "head.bias",                     # (C,)
+}
+# Built in SMooDi's __init__ but never used by its classification forward: checked for shape, dropped.
+# mem_pos is a second position table (assumed (500, 1, 256) like query_pos); classification_layers is
+# conv_layer(5, 256, C) = Sequential(ReplicationPad1d, Conv1d), so only index 1 holds weights.
+SMOODI_UNUSED_KEYS = ("mem_pos.pe", "classification_layers.1.weight", "classification_layers.1.bias")
+_ENCODER = "encoder."
+
+
+def smoodi_state_dict(model: StyleClassifier) -> dict[str, torch.Tensor]:
+    """``model``'s weights in SMooDi's layout (the inverse of the loader), so SMooDi's strict
+    ``load_state_dict`` accepts them: the unused keys get a copy of the positions (``mem_pos``) and
+    zeros (``classification_layers``)."""
+    if model.cfg.position != "learned":
+        raise InputError("model", "SMooDi's classifier uses learned positions", field="position",
+                         expected="'learned'", found=repr(model.cfg.position))
+    ours = {k: v.detach().clone() for k, v in model.state_dict().items()}
+    inverse = {v: k for k, v in SMOODI_KEY_MAP.items()}
+    out = {}
+    for k, v in ours.items():
+        if k in inverse:
+            out[inverse[k]] = v.unsqueeze(1) if k == "pos_embed" else v
+        else:
+            out[k] = v  # encoder.layers.<i>.* and encoder.norm.* keep their names
+    c, w = model.cfg.num_classes, model.cfg.width
+    out["mem_pos.pe"] = out["query_pos.pe"].clone()
+    out["classification_layers.1.weight"] = torch.zeros(c, w, 5)
+    out["classification_layers.1.bias"] = torch.zeros(c)
+    return out
+
+
+def _unwrap(obj: Any, source: str) -> dict[str, torch.Tensor]:
+    # SMooDi saves a bare state dict (train_style_classification.py: torch.save(model.state_dict(), ...));
+    # a {"state_dict": ...} / {"model_state_dict": ...} wrapper, as some forks write, is accepted too.
+    if isinstance(obj, Mapping):
+        for key in ("state_dict", "model_state_dict"):
+            if isinstance(obj.get(key), Mapping):
+                obj = obj[key]
+                break
+    if not isinstance(obj, Mapping) or not all(isinstance(k, str) and isinstance(v, torch.Tensor)
+                                               for k, v in obj.items()):
+        raise InputError(source, "not a state dict", expected="a mapping of name -> tensor (torch.save of "
+                         "StyleClassification.state_dict())", found=type(obj).__name__)
+    return dict(obj)
+
+
+def load_smoodi_classifier(path: str | os.PathLike, num_classes: int | None = 100,
+                           cfg: StyleClassifierConfig | None = None) -> StyleClassifier:
+    """Build a classifier with SMooDi's sizes and load SMooDi's checkpoint strictly (eval mode).
+
+    ``num_classes`` is 100 for SMooDi's full-100STYLE classifier and 47 for its filtered one
+    (``mld.py``: ``nclass = 47`` when ``is_test``); None reads it from ``classifier.weight``. Every key
+    must be mapped or one of ``SMOODI_UNUSED_KEYS``; a missing or unexpected key or a wrong shape is an
+    :class:`InputError` naming the key, the expected and the found shape. The file never unpickles
+    code (``torch.load(weights_only=True)``). The caller supplies the Mean/Std SMooDi normalised with.
+    """
+    src = str(path)
+    state = _unwrap(read_torch_checkpoint(path), src)
+    if num_classes is None:
+        w = state.get("classifier.weight")
+        if w is None or w.ndim != 2:
+            raise InputError(src, "cannot infer the number of classes", field="classifier.weight",
+                             expected="a (C, 256) tensor", found="none" if w is None else str(tuple(w.shape)))
+        num_classes = int(w.shape[0])
+    cfg = dataclasses.replace(cfg or StyleClassifierConfig(), num_classes=num_classes)
+    model = StyleClassifier(cfg)
+    check_state(smoodi_state_dict(model), state, src, "SMooDi style classifier")
+    ours = {}
+    for k, v in state.items():
+        if k in SMOODI_UNUSED_KEYS:
+            continue
+        name = SMOODI_KEY_MAP.get(k, k)
+        ours[name] = v.squeeze(1) if k == "query_pos.pe" else v
+    return load_state_dict_strict(model, ours, src).eval()
+
+
+# ---- our own weights ------------------------------------------------------------------------------
+
+_KIND = "style_classifier"
+_NORM = ("norm.mean", "norm.std")
+_MODEL = "model."
+
+
+@dataclass
+class TrainedStyleClassifier:
+    """A classifier with what it needs to be used: the Mean/Std its inputs are normalised with and the
+    style name of each class index (label order)."""
+
+    model: StyleClassifier
+    mean: np.ndarray
+    std: np.ndarray
+    classes: list[str]
+
+    def __post_init__(self) -> None:
+        self.mean, self.std = _stats(self.mean, self.std, self.model.cfg.input_dim)
+        if len(self.classes) != self.model.cfg.num_classes:
+            raise InputError("classes", "one style name per class", expected=str(self.model.cfg.num_classes),
+                             found=str(len(self.classes)))
+
+    def predict(self, features_list: Sequence[np.ndarray], batch_size: int = 64) -> np.ndarray:
+        """Probabilities ``(N, C)`` for raw clips (see :meth:`StyleClassifier.predict`)."""
+        return self.model.predict(features_list, self.mean, self.std, batch_size)
+
+
+def _write_atomic(path: Path, data: bytes) -> None:
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_bytes(data)
+    os.replace(tmp, path)
+
+
+def save_classifier(clf: TrainedStyleClassifier, directory: str | os.PathLike, name: str = _KIND) -> str:
+    """Write ``<name>.safetensors`` (``model.*`` weights, ``norm.mean``, ``norm.std``) and ``<name>.json``
+    (kind, config, class names, sha256 of the safetensors bytes); return the sha256."""
+    tensors = {_MODEL + k: v for k, v in clf.model.state_dict().items()}
+    tensors[_NORM[0]], tensors[_NORM[1]] = torch.from_numpy(clf.mean), torch.from_numpy(clf.std)
+    data = state_bytes(tensors)
+    digest = hashlib.sha256(data).hexdigest()
+    d = Path(directory)
+    d.mkdir(parents=True, exist_ok=True)
+    _write_atomic(d / f"{name}.safetensors", data)
+    meta = {"kind": _KIND, "config": clf.model.cfg.to_dict(), "classes": list(clf.classes), "sha256": digest,
+            "format": 1}
+    _write_atomic(d / f"{name}.json", (json.dumps(meta, indent=2, sort_keys=True) + "\n").encode("utf-8"))
+    return digest
+
+
+def load_classifier(directory: str | os.PathLike, name: str = _KIND) -> TrainedStyleClassifier:
+    """Read what :func:`save_classifier` wrote; the weights' hash must match the JSON's (eval mode)."""
+    from safetensors.torch import load_file
+
+    d = Path(directory)
+    meta_path, weights = d / f"{name}.json", d / f"{name}.safetensors"
+    for p in (meta_path, weights):
+        if not p.is_file():
+            raise InputError(str(p), "classifier file not found", expected="a file written by save_classifier",
+                             found="no such file")
+    meta = read_json(meta_path, "unreadable classifier JSON")
+    if not isinstance(meta, dict) or meta.get("kind") != _KIND:
+        raise InputError(str(meta_path), "wrong model kind", field="kind", expected=repr(_KIND),
+                         found=repr(meta.get("kind") if isinstance(meta, dict) else type(meta).__name__))
+    digest = file_sha256(weights)
+    if meta.get("sha256") != digest:
+        raise InputError(str(weights), "weights do not match the hash recorded beside them", field="sha256",
+                         expected=str(meta.get("sha256")), found=digest)
+    classes = meta.get("classes")
+    if not isinstance(classes, list) or not all(isinstance(c, str) for c in classes):
+        raise InputError(str(meta_path), "class names missing", field="classes", expected="a list of style names",
+                         found=type(classes).__name__)
+    model = StyleClassifier(StyleClassifierConfig.from_dict(meta.get("config", {})))
+    try:
+        tensors = load_file(str(weights))
+    except Exception as e:  # truncated or corrupt file: say which, not a safetensors traceback
+        raise InputError(str(weights), "unreadable safetensors file", expected="a complete safetensors file",
+                         found=f"{type(e).__name__}: {e}") from None
+    missing = [k for k in _NORM if k not in tensors]
+    if missing:
+        raise InputError(str(weights), "normalisation statistics missing", field=missing[0],
+                         expected="a (263,) tensor", found="no such key")
+    state = {k[len(_MODEL):]: v for k, v in tensors.items() if k.startswith(_MODEL)}
+    unknown = sorted(k for k in tensors if not k.startswith(_MODEL) and k not in _NORM)
+    if unknown:
+        raise InputError(str(weights), "unexpected tensors in a classifier file", field=unknown[0],
+                         expected="model.* or norm.mean/norm.std", found=str(unknown[:5]))
+    load_state_dict_strict(model, state, str(weights)).eval()
+    return TrainedStyleClassifier(model, tensors[_NORM[0]].numpy(), tensors[_NORM[1]].numpy(), classes)
