@@ -1,4 +1,4 @@
-"""``hyperlora augment`` / ``hyperlora transfer``: the batch jobs of ``jobs/``, run from the command line.
+"""``hyperlora augment`` / ``transfer`` / ``eval``: the batch jobs of ``jobs/``, run from the command line.
 
 They take exactly the flags of ``python jobs/augment.py`` / ``python jobs/transfer.py`` (``--config``,
 ``--out``, ``--prompts N``, ...; ``--help`` lists them) and run the same code on a local Ray, or on
@@ -25,5 +25,13 @@ def augment(ctx: typer.Context) -> None:
 def transfer(ctx: typer.Context) -> None:
     """Restyle a clip library by DDIM inversion → Parquet shards (flags as jobs/transfer.py; --help)."""
     from jobs.transfer import main
+
+    raise typer.Exit(main(list(ctx.args)))
+
+
+@app.command("eval", context_settings=_PASS_THROUGH, add_help_option=False)
+def eval_(ctx: typer.Context) -> None:
+    """The paper's evaluation protocol on the embedded corpus → report.md, report.json, plot (flags as jobs/eval.py)."""
+    from jobs.eval import main
 
     raise typer.Exit(main(list(ctx.args)))

@@ -1,0 +1,87 @@
+"""What the evaluation scores with: the style classifier, the text–motion evaluator, the real test clips.
+
+Both models are trained on the embedded corpus the first time and kept under ``<out>/models`` (a rerun
+loads them); a user's own trained models can be pointed to instead. ``small=True`` picks tiny
+configs for tests.
+"""
+from __future__ import annotations
+
+import dataclasses
+import json
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+from ..data import HumanML3D
+from ..motion.skeleton import MAX_FRAMES
+from .classifier import StyleClassifierConfig, TrainedStyleClassifier, load_classifier
+from .classifier_train import CLASSIFIER_NAME, train_style_classifier
+from .evaluator import EvaluatorConfig, MotionTextScorer
+from .evaluator_train import train_evaluator
+
+
+@dataclass(frozen=True)
+class AssetSettings:
+    classifier_steps: int = 1500
+    evaluator_steps: int = 2000
+    small: bool = False  # tiny configs (tests)
+    seed: int = 0
+
+
+@dataclass
+class EvalAssets:
+    classifier: TrainedStyleClassifier
+    classifier_report: dict
+    scorer: MotionTextScorer
+    evaluator_report: dict
+    real_features: list[np.ndarray]
+    real_texts: list[str]
+    real_ids: list[str]
+
+
+def _json(path: Path) -> dict:
+    return json.loads(path.read_text()) if path.is_file() else {}
+
+
+def style_classifier(style_dir: Path, models: Path, s: AssetSettings, log: Callable[[str], None]):
+    run = models / "classifier"
+    if (run / f"{CLASSIFIER_NAME}.json").is_file():
+        return load_classifier(run), _json(run / f"{CLASSIFIER_NAME}_report.json")
+    n = 27  # replaced by the number of styles found
+    # Short windows keep the tiny test config fast; the real one sees HumanML3D's 40-196 frames.
+    cfg = dataclasses.replace(StyleClassifierConfig.small(n), max_frames=64) if s.small else \
+        StyleClassifierConfig(num_classes=n)
+    log(f"training the style classifier ({s.classifier_steps} steps) into {run}")
+    return train_style_classifier(style_dir, cfg, s.classifier_steps, 1e-3 if s.small else 2e-4, s.seed, run, log=log)
+
+
+def text_motion_scorer(humanml3d_dir: Path, models: Path, s: AssetSettings, log: Callable[[str], None]):
+    run = models / "evaluator"
+    if (run / "evaluator.json").is_file():
+        return MotionTextScorer.load(run), _json(run / "evaluator_report.json")
+    cfg = EvaluatorConfig(width=64, embed_dim=64, dropout=0.0) if s.small else EvaluatorConfig()
+    log(f"training the text-motion evaluator ({s.evaluator_steps} steps) into {run}")
+    scorer, report = train_evaluator(humanml3d_dir, cfg, steps=s.evaluator_steps, seed=s.seed, run_dir=run, log=log)
+    (run / "evaluator_report.json").write_text(json.dumps(report, indent=1, default=float))
+    return scorer, report
+
+
+def real_test_clips(humanml3d_dir: Path) -> tuple[list[np.ndarray], list[str], list[str]]:
+    """Every whole clip of the test split (≤196 frames) with its first caption: the FID reference set."""
+    feats, texts, ids = [], [], []
+    for entry in HumanML3D(humanml3d_dir, split="test"):
+        if entry.name != entry.clip_id:
+            continue
+        feats.append(entry.features[:MAX_FRAMES])
+        texts.append(entry.captions[0].text)
+        ids.append(entry.name)
+    return feats, texts, ids
+
+
+def load_assets(corpus: Path, models: Path, s: AssetSettings, log: Callable[[str], None] = print) -> EvalAssets:
+    clf, clf_report = style_classifier(corpus / "100style", models, s, log)
+    scorer, ev_report = text_motion_scorer(corpus / "humanml3d", models, s, log)
+    feats, texts, ids = real_test_clips(corpus / "humanml3d")
+    return EvalAssets(clf, clf_report, scorer, ev_report, feats, texts, ids)

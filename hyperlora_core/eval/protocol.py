@@ -1,0 +1,154 @@
+"""The paper's evaluation protocol (Table 1 and the Table 4 ablations) as pipeline jobs plus scoring.
+
+Each row of the table is one augment job of the batch pipeline (no second sampler): every test
+prompt of the corpus paired with one random style reference of the row's style set
+(``pairing="random"``), sampled with the row's adapter and guidance settings. Scoring reads the
+row's shards back and measures:
+
+* SRA top-1/3/5 — the style classifier on the generated features against the reference's label;
+* R-Precision top-1/2/3 (batches of 32), MM Dist, FID, Diversity — the text–motion evaluator, FID
+  against the real test clips;
+* FSR — the shards' per-clip foot skating ratio; sampling time per clip from the run manifest.
+
+Rows (DESIGN.md §6): 1 full method, 2 without style-encoder guidance, 3 adapter without SupCon,
+4 without both — on the seen styles; 5a–5d the same four on the unseen styles (kept out of every
+training stage, so they are the held-out quarter); 6 the unstylized backbone; 7 the real clips.
+A sweep of the style-guidance step size λ traces SRA against FID.
+"""
+from __future__ import annotations
+
+import dataclasses
+import json
+from dataclasses import dataclass, field
+from typing import Any, Sequence
+
+import numpy as np
+
+from ..diffusion.config import SamplerConfig
+from ..pipeline.config import AugmentConfig
+from .metrics import diversity, fid_from_embeddings, matching_score, r_precision, topk_accuracy
+
+R_BATCH = 32
+
+
+@dataclass(frozen=True)
+class EvalRow:
+    key: str
+    title: str
+    adapter: str  # "supcon" (the shipped adapter) | "nosupcon" (the SupCon ablation) | "none" (backbone only)
+    styles: str  # "seen" | "unseen" | "none"
+    guidance: bool = True
+    guidance_lambda: float | None = None  # None: the sampler default (0.75)
+
+
+TABLE_ROWS: tuple[EvalRow, ...] = (
+    EvalRow("1", "HyperLoRA (full)", "supcon", "seen", True),
+    EvalRow("2", "w/o style-encoder guidance", "supcon", "seen", False),
+    EvalRow("3", "w/o SupCon", "nosupcon", "seen", True),
+    EvalRow("4", "w/o guidance, w/o SupCon", "nosupcon", "seen", False),
+    EvalRow("5a", "unseen styles: full", "supcon", "unseen", True),
+    EvalRow("5b", "unseen styles: w/o guidance", "supcon", "unseen", False),
+    EvalRow("5c", "unseen styles: w/o SupCon", "nosupcon", "unseen", True),
+    EvalRow("5d", "unseen styles: w/o both", "nosupcon", "unseen", False),
+    EvalRow("6", "unstylized backbone (text only)", "none", "none", False),
+)
+GROUND_TRUTH = "7"
+
+
+def sweep_rows(lambdas: Sequence[float]) -> tuple[EvalRow, ...]:
+    return tuple(EvalRow(f"sweep-{lam:g}", f"λ = {lam:g}", "supcon", "seen", lam > 0, float(lam)) for lam in lambdas)
+
+
+@dataclass(frozen=True)
+class EvalSettings:
+    """What every row shares: data, weights, size and sampler steps."""
+
+    out: str = "out/eval"
+    corpus: str = "out/corpus"
+    weights: str = "embedded"
+    weights_nosupcon: str | None = None  # a bundle trained with --recipe embedded-nosupcon; rows 3/4/5c/5d need it
+    prompts: int = 64
+    steps: int = 20
+    batch_size: int = 16
+    seed: int = 0
+    ray_address: str | None = None
+    sampler: SamplerConfig = field(default_factory=SamplerConfig)
+
+
+def row_weights(settings: EvalSettings, row: EvalRow) -> str | None:
+    return settings.weights_nosupcon if row.adapter == "nosupcon" else settings.weights
+
+
+def row_config(settings: EvalSettings, row: EvalRow) -> AugmentConfig:
+    """The augment job of one row (its own output folder under ``out/rows``)."""
+    sampler = dataclasses.replace(settings.sampler, style_guidance=row.guidance)
+    if row.guidance_lambda is not None:
+        sampler = dataclasses.replace(sampler, guidance_lambda=max(row.guidance_lambda, 1e-6))
+    return AugmentConfig(
+        out=f"{settings.out.rstrip('/')}/rows/{row.key}", corpus=settings.corpus, weights=row_weights(settings, row),
+        prompt_source="embedded", prompt_split="test", prompts=settings.prompts, variants=1, pairing="random",
+        style_source="none" if row.styles == "none" else "embedded",
+        style_labels=None if row.styles == "none" else row.styles, steps=settings.steps,
+        batch_size=settings.batch_size, shard_size=64, seed=settings.seed, write_features=True,
+        cache=f"{settings.out.rstrip('/')}/cache",  # one cache for every row: prompts and references repeat
+        ray_address=settings.ray_address, sampler=sampler)
+
+
+def _retrieval(text_emb: np.ndarray, motion_emb: np.ndarray) -> dict[str, Any]:
+    batch = min(R_BATCH, len(text_emb))
+    rp = r_precision(text_emb, motion_emb, batch_size=batch, top_k=min(3, batch))
+    out = {f"r_precision_top{k + 1}": float(v) for k, v in enumerate(rp)}
+    out["r_precision_batch"] = batch
+    out["mm_dist"] = matching_score(text_emb, motion_emb)
+    return out
+
+
+def score_clips(features: Sequence[np.ndarray], prompts: Sequence[str], style_labels: Sequence[str | None],
+                fsr: Sequence[float], classifier, scorer, real_motion_emb: np.ndarray,
+                rng_seed: int = 0) -> dict[str, Any]:
+    """Every metric of one row from its clips (denormalised (T, 263) features) and their prompts/labels."""
+    motion_emb = scorer.motion_embeddings(list(features))
+    text_emb = scorer.text_embeddings(list(prompts))
+    out: dict[str, Any] = {"clips": len(features)}
+    styled = [i for i, s in enumerate(style_labels) if s is not None and s in classifier.classes]
+    if styled:
+        probs = classifier.predict([features[i] for i in styled])
+        labels = np.array([classifier.classes.index(style_labels[i]) for i in styled])
+        out.update({f"sra_{k}": v for k, v in topk_accuracy(probs, labels, ks=(1, 3, 5)).items()})
+    out.update(_retrieval(text_emb, motion_emb))
+    out["fid"] = fid_from_embeddings(motion_emb, real_motion_emb)
+    pairs = min(300, len(motion_emb) - 1)
+    out["diversity"] = diversity(motion_emb, pairs=pairs, rng=np.random.default_rng(rng_seed)) if pairs > 1 else None
+    out["fsr"] = float(np.nanmean(np.asarray(fsr, dtype=np.float64)))
+    return out
+
+
+def format_table(results: dict[str, dict[str, Any]], rows: Sequence[EvalRow]) -> str:
+    """The Markdown table of the report: one line per row that ran."""
+    head = "| row | method | SRA top-1 % | SRA top-3 % | R-Prec top-3 | MM Dist | FID | Diversity | FSR | ms/clip |"
+    lines = [head, "|" + "---|" * 10]
+    titles = {r.key: r.title for r in rows}
+    titles[GROUND_TRUTH] = "real clips (ground truth)"
+
+    def num(v, fmt):
+        return "—" if v is None else format(v, fmt)
+
+    for key, r in results.items():
+        if "skipped" in r:
+            lines.append(f"| {key} | {titles.get(key, key)} | skipped: {r['skipped']} |||||||||")
+            continue
+        sra1 = r.get("sra_top1")
+        sra3 = r.get("sra_top3")
+        lines.append(
+            f"| {key} | {titles.get(key, key)} | {num(None if sra1 is None else 100 * sra1, '.1f')} | "
+            f"{num(None if sra3 is None else 100 * sra3, '.1f')} | {num(r.get('r_precision_top3'), '.3f')} | "
+            f"{num(r.get('mm_dist'), '.3f')} | {num(r.get('fid'), '.3f')} | {num(r.get('diversity'), '.3f')} | "
+            f"{num(r.get('fsr'), '.3f')} | {num(r.get('ms_per_clip'), '.0f')} |")
+    return "\n".join(lines)
+
+
+def write_json(path, doc: Any) -> None:
+    from pathlib import Path
+
+    Path(path).parent.mkdir(parents=True, exist_ok=True)
+    Path(path).write_text(json.dumps(doc, indent=1, sort_keys=True, default=float) + "\n")

@@ -1,0 +1,66 @@
+"""The evaluation report: Markdown with the table and the paper's directions checked, JSON, the λ-sweep plot."""
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any, Sequence
+
+from ..viz.plot import scatter_plot
+from .protocol import EvalRow, format_table, write_json
+
+
+def _get(results: dict, key: str, metric: str):
+    r = results.get(key) or {}
+    return r.get(metric)
+
+
+def directions(results: dict[str, dict[str, Any]]) -> list[str]:
+    """The paper's claims, each stated with the measured numbers and whether it holds here."""
+    lines = []
+
+    def claim(text: str, a_key: str, b_key: str, metric: str, higher: bool) -> None:
+        a, b = _get(results, a_key, metric), _get(results, b_key, metric)
+        if a is None or b is None:
+            lines.append(f"- {text}: not measured (rows {a_key}/{b_key} missing)")
+            return
+        holds = a > b if higher else a < b
+        lines.append(f"- {text}: {metric} {a:.3f} (row {a_key}) vs {b:.3f} (row {b_key}) — "
+                     f"{'holds' if holds else 'does NOT hold'} here")
+
+    claim("style-encoder guidance raises SRA", "1", "2", "sra_top1", True)
+    claim("guidance costs some FID", "1", "2", "fid", True)
+    claim("SupCon helps on unseen styles", "5a", "5c", "sra_top1", True)
+    claim("SupCon helps on seen styles too (the paper: less than on unseen)", "1", "3", "sra_top1", True)
+    rp, base = _get(results, "1", "r_precision_top3"), _get(results, "6", "r_precision_top3")
+    if rp is not None and base is not None:
+        lines.append(f"- stylized R-Precision stays near the backbone's: top-3 {rp:.3f} (row 1) vs {base:.3f} "
+                     f"(row 6), ratio {rp / base if base else float('nan'):.2f}")
+    return lines
+
+
+def write_report(out: str | Path, results: dict[str, dict[str, Any]], rows: Sequence[EvalRow],
+                 sweep: Sequence[EvalRow], context: dict[str, Any]) -> dict[str, str]:
+    out = Path(out)
+    table_rows = {k: v for k, v in results.items() if not k.startswith("sweep-")}
+    md = ["# Evaluation report", "",
+          f"Corpus `{context.get('corpus')}`, {context.get('prompts')} test prompts per row, each paired with a "
+          f"random style reference of the row's style set; {context.get('steps')} DDIM steps. Metrics: SRA from the "
+          f"style classifier (held-out accuracy on real clips: top-1 {context.get('classifier_heldout_top1')}), "
+          f"R-Precision / MM Dist / FID / Diversity from the text–motion evaluator trained on the corpus (its own "
+          f"scale: not comparable with the paper's T2M numbers), FSR from the shards, ms/clip = sampling time per "
+          f"clip on {context.get('device', 'this machine')}.", "",
+          format_table(table_rows, rows), "", "## The paper's directions, measured", "", *directions(results), ""]
+    paths = {"markdown": str(out / "report.md"), "json": str(out / "report.json")}
+    points = [(r["fid"], 100 * r["sra_top1"]) for r in (results.get(s.key, {}) for s in sweep)
+              if r.get("fid") is not None and r.get("sra_top1") is not None]
+    if points:
+        labels = [s.title for s in sweep if results.get(s.key, {}).get("sra_top1") is not None]
+        scatter_plot(points, labels, out / "sra_vs_fid.png", xlabel="FID", ylabel="SRA top-1 %",
+                     title="style guidance step size sweep")
+        paths["plot"] = str(out / "sra_vs_fid.png")
+        md += ["## SRA against FID as the style-guidance step size λ sweeps", "", "![sweep](sra_vs_fid.png)", ""]
+        md += ["| λ | SRA top-1 % | FID |", "|---|---|---|"]
+        md += [f"| {lab} | {y:.1f} | {x:.3f} |" for (x, y), lab in zip(points, labels)]
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "report.md").write_text("\n".join(md) + "\n")
+    write_json(out / "report.json", {"results": results, "context": context})
+    return paths

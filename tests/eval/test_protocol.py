@@ -1,0 +1,36 @@
+"""The evaluation protocol: rows become augment jobs with the right settings; the report states the directions."""
+from __future__ import annotations
+
+from hyperlora_core.eval.protocol import TABLE_ROWS, EvalSettings, format_table, row_config, row_weights, sweep_rows
+from hyperlora_core.eval.report import directions, write_report
+
+
+def test_each_row_is_an_augment_job_with_the_rows_settings():
+    s = EvalSettings(out="/tmp/e", corpus="/tmp/c", weights_nosupcon="/tmp/nosup", prompts=8, steps=5)
+    rows = {r.key: r for r in TABLE_ROWS}
+    full, no_guid, no_sup, unseen, text = (row_config(s, rows[k]) for k in ("1", "2", "3", "5a", "6"))
+    assert full.pairing == "random" and full.prompt_split == "test" and full.variants == 1 and full.prompts == 8
+    assert full.style_labels == "seen" and unseen.style_labels == "unseen"
+    assert full.sampler_config().style_guidance and not no_guid.sampler_config().style_guidance
+    assert full.sampler_config().steps == 5 and full.out == "/tmp/e/rows/1" and full.cache == "/tmp/e/cache"
+    assert no_sup.weights == "/tmp/nosup" and full.weights == "embedded"
+    assert text.style_source == "none" and text.style_labels is None
+    sweep = sweep_rows([0.0, 1.5])
+    assert [r.guidance for r in sweep] == [False, True] and row_config(s, sweep[1]).sampler.guidance_lambda == 1.5
+    assert row_weights(EvalSettings(), rows["3"]) is None  # no ablation bundle: the row is skipped
+
+
+def test_the_report_checks_the_papers_directions_with_numbers(tmp_path):
+    results = {"1": {"sra_top1": 0.6, "fid": 2.0, "r_precision_top3": 0.5},
+               "2": {"sra_top1": 0.4, "fid": 1.0},
+               "6": {"r_precision_top3": 0.6},
+               "3": {"skipped": "no --weights-nosupcon bundle"},
+               "sweep-0": {"sra_top1": 0.4, "fid": 1.0}, "sweep-1": {"sra_top1": 0.6, "fid": 2.0}}
+    lines = directions(results)
+    assert any("raises SRA" in ln and "holds" in ln and "0.600" in ln for ln in lines)
+    assert any("unseen" in ln and "not measured" in ln for ln in lines)
+    table = format_table(results, TABLE_ROWS)
+    assert "| 1 | HyperLoRA (full) | 60.0 |" in table and "skipped" in table
+    paths = write_report(tmp_path, results, TABLE_ROWS, sweep_rows([0, 1]), {"corpus": "c", "prompts": 4, "steps": 2})
+    assert (tmp_path / "sra_vs_fid.png").stat().st_size > 0 and "plot" in paths
+    assert "does NOT hold" not in (tmp_path / "report.md").read_text().split("raises SRA")[1].split("\n")[0]

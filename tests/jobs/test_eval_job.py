@@ -1,0 +1,29 @@
+"""``python jobs/eval.py`` end to end at a tiny size: metric models trained, rows sampled through the Ray pipeline,
+report written."""
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[2]
+
+
+def test_eval_job_writes_a_report_with_the_rows_it_ran(tmp_path, tiny_corpus):
+    env = dict(os.environ, RAY_USAGE_STATS_ENABLED="0", HF_HUB_OFFLINE="1")
+    env.pop("RAY_ADDRESS", None)
+    cmd = [sys.executable, str(REPO / "jobs" / "eval.py"), "--out", str(tmp_path / "ev"), "--corpus", str(tiny_corpus),
+           "--small-models", "--classifier-steps", "30", "--evaluator-steps", "30", "--prompts", "4", "--steps", "2",
+           "--rows", "1,3,7", "--sweep", ""]
+    done = subprocess.run(cmd, capture_output=True, text=True, timeout=900, env=env)
+    assert done.returncode == 0, done.stdout[-3000:] + done.stderr[-3000:]
+    report = json.loads((tmp_path / "ev" / "report.json").read_text())["results"]
+    assert set(report) == {"1", "3", "7"} and report["3"] == {"skipped": "no --weights-nosupcon bundle"}
+    row = report["1"]
+    for key in ("sra_top1", "r_precision_top3", "mm_dist", "fid", "fsr", "ms_per_clip"):
+        assert row[key] is not None, key
+    assert row["clips"] == 4 and 0.0 <= row["sra_top1"] <= 1.0
+    md = (tmp_path / "ev" / "report.md").read_text()
+    assert "| 1 | HyperLoRA (full) |" in md and "real clips (ground truth)" in md
