@@ -22,11 +22,8 @@ and maps it onto this module by the table ``SMOODI_KEY_MAP``; our own weights ar
 from __future__ import annotations
 
 import dataclasses
-import hashlib
-import json
 import os
 from dataclasses import dataclass
-from pathlib import Path
 from typing import Any, Mapping, Sequence
 
 import numpy as np
@@ -35,8 +32,8 @@ import torch.nn as nn
 
 from ..data.style100 import windows
 from ..errors import InputError
-from ..models.checkpoint import (check_state, file_sha256, load_state_dict_strict, read_json,
-                                 read_torch_checkpoint, state_bytes)
+from ..models.checkpoint import (check_state, load_state_dict_strict, load_tensor_file, read_torch_checkpoint,
+                                 save_tensor_file, tensor_file_paths)
 from ..models.layers import sinusoid
 
 __all__ = [
@@ -339,56 +336,24 @@ class TrainedStyleClassifier:
         return self.model.predict(features_list, self.mean, self.std, batch_size)
 
 
-def _write_atomic(path: Path, data: bytes) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_bytes(data)
-    os.replace(tmp, path)
-
-
 def save_classifier(clf: TrainedStyleClassifier, directory: str | os.PathLike, name: str = _KIND) -> str:
     """Write ``<name>.safetensors`` (``model.*`` weights, ``norm.mean``, ``norm.std``) and ``<name>.json``
     (kind, config, class names, sha256 of the safetensors bytes); return the sha256."""
     tensors = {_MODEL + k: v for k, v in clf.model.state_dict().items()}
     tensors[_NORM[0]], tensors[_NORM[1]] = torch.from_numpy(clf.mean), torch.from_numpy(clf.std)
-    data = state_bytes(tensors)
-    digest = hashlib.sha256(data).hexdigest()
-    d = Path(directory)
-    d.mkdir(parents=True, exist_ok=True)
-    _write_atomic(d / f"{name}.safetensors", data)
-    meta = {"kind": _KIND, "config": clf.model.cfg.to_dict(), "classes": list(clf.classes), "sha256": digest,
-            "format": 1}
-    _write_atomic(d / f"{name}.json", (json.dumps(meta, indent=2, sort_keys=True) + "\n").encode("utf-8"))
-    return digest
+    return save_tensor_file(directory, name, _KIND, tensors,
+                            {"config": clf.model.cfg.to_dict(), "classes": list(clf.classes)})
 
 
 def load_classifier(directory: str | os.PathLike, name: str = _KIND) -> TrainedStyleClassifier:
     """Read what :func:`save_classifier` wrote; the weights' hash must match the JSON's (eval mode)."""
-    from safetensors.torch import load_file
-
-    d = Path(directory)
-    meta_path, weights = d / f"{name}.json", d / f"{name}.safetensors"
-    for p in (meta_path, weights):
-        if not p.is_file():
-            raise InputError(str(p), "classifier file not found", expected="a file written by save_classifier",
-                             found="no such file")
-    meta = read_json(meta_path, "unreadable classifier JSON")
-    if not isinstance(meta, dict) or meta.get("kind") != _KIND:
-        raise InputError(str(meta_path), "wrong model kind", field="kind", expected=repr(_KIND),
-                         found=repr(meta.get("kind") if isinstance(meta, dict) else type(meta).__name__))
-    digest = file_sha256(weights)
-    if meta.get("sha256") != digest:
-        raise InputError(str(weights), "weights do not match the hash recorded beside them", field="sha256",
-                         expected=str(meta.get("sha256")), found=digest)
+    meta_path, weights = tensor_file_paths(directory, name)
+    tensors, meta = load_tensor_file(directory, name, _KIND, what="classifier", writer="save_classifier")
     classes = meta.get("classes")
     if not isinstance(classes, list) or not all(isinstance(c, str) for c in classes):
         raise InputError(str(meta_path), "class names missing", field="classes", expected="a list of style names",
                          found=type(classes).__name__)
     model = StyleClassifier(StyleClassifierConfig.from_dict(meta.get("config", {})))
-    try:
-        tensors = load_file(str(weights))
-    except Exception as e:  # truncated or corrupt file: say which, not a safetensors traceback
-        raise InputError(str(weights), "unreadable safetensors file", expected="a complete safetensors file",
-                         found=f"{type(e).__name__}: {e}") from None
     missing = [k for k in _NORM if k not in tensors]
     if missing:
         raise InputError(str(weights), "normalisation statistics missing", field=missing[0],

@@ -35,11 +35,8 @@ more unit; here the scorer starts at frame 0 and never drops, so an embedding is
 """
 from __future__ import annotations
 
-import hashlib
-import json
 import os
 from dataclasses import asdict, dataclass, fields
-from pathlib import Path
 from typing import Any, Mapping, Sequence
 
 import numpy as np
@@ -313,55 +310,27 @@ class MotionTextScorer:
     def save(self, directory: str | os.PathLike, name: str = "evaluator") -> str:
         """Write ``<name>.safetensors`` (weights + ``norm.mean``/``norm.std``) and ``<name>.json`` (kind,
         config, text encoder, sha256 of the safetensors bytes); return the sha256."""
-        from hyperlora_core.models.checkpoint import state_bytes
+        from hyperlora_core.models.checkpoint import save_tensor_file
 
-        d = Path(directory)
-        d.mkdir(parents=True, exist_ok=True)
         tensors = {k: v.detach().cpu() for k, v in self.model.state_dict().items()}
         tensors[_NORM[0]], tensors[_NORM[1]] = torch.from_numpy(self.mean), torch.from_numpy(self.std)
-        data = state_bytes(tensors)
-        digest = hashlib.sha256(data).hexdigest()
         tc = self.text_config
-        meta = {"kind": SCORER_KIND, "format": 1, "config": self.cfg.to_dict(), "sha256": digest,
-                "text_encoder": {"name": getattr(self.text_encoder, "name", None), "dim": self.cfg.text_dim,
-                                 "config": tc.to_dict() if hasattr(tc, "to_dict") else tc}}
-        _write_atomic(d / f"{name}.safetensors", data)
-        _write_atomic(d / f"{name}.json", (json.dumps(meta, indent=2, sort_keys=True) + "\n").encode("utf-8"))
-        return digest
+        doc = {"config": self.cfg.to_dict(),
+               "text_encoder": {"name": getattr(self.text_encoder, "name", None), "dim": self.cfg.text_dim,
+                                "config": tc.to_dict() if hasattr(tc, "to_dict") else tc}}
+        return save_tensor_file(directory, name, SCORER_KIND, tensors, doc)
 
     @classmethod
     def load(cls, directory: str | os.PathLike, name: str = "evaluator", text_encoder: Any = None, *,
              device: str | torch.device = "cpu") -> "MotionTextScorer":
         """Rebuild a scorer written by :meth:`save`; the weights are checked against the recorded hash and
         loaded strictly. Without ``text_encoder`` the recorded text encoder config is loaded."""
-        from safetensors.torch import load_file
+        from hyperlora_core.models.checkpoint import load_state_dict_strict, load_tensor_file, tensor_file_paths
 
-        from hyperlora_core.models.checkpoint import (
-            file_sha256,
-            load_state_dict_strict,
-            read_json,
-        )
-
-        d = Path(directory)
-        meta_path, weights = d / f"{name}.json", d / f"{name}.safetensors"
-        for p in (meta_path, weights):
-            if not p.is_file():
-                raise InputError(str(p), "evaluator file not found", expected="a file written by MotionTextScorer.save",
-                                 found="no such file")
-        meta = read_json(meta_path, "unreadable evaluator JSON")
-        if not isinstance(meta, dict) or meta.get("kind") != SCORER_KIND:
-            raise InputError(str(meta_path), "not a text-motion evaluator", field="kind", expected=repr(SCORER_KIND),
-                             found=repr(meta.get("kind") if isinstance(meta, dict) else type(meta).__name__))
-        digest = file_sha256(weights)
-        if meta.get("sha256") != digest:
-            raise InputError(str(weights), "weights do not match the hash recorded beside them", field="sha256",
-                             expected=str(meta.get("sha256")), found=digest)
+        meta_path, weights = tensor_file_paths(directory, name)
+        state, meta = load_tensor_file(directory, name, SCORER_KIND, what="evaluator",
+                                       writer="MotionTextScorer.save", kind_problem="not a text-motion evaluator")
         cfg = EvaluatorConfig.from_dict(meta.get("config", {}))
-        try:
-            state = load_file(str(weights))
-        except Exception as e:
-            raise InputError(str(weights), "unreadable safetensors file", expected="a complete safetensors file",
-                             found=f"{type(e).__name__}: {e}") from None
         missing = [k for k in _NORM if k not in state]
         if missing:
             raise InputError(str(weights), "normalisation statistics missing", field=missing[0],
@@ -382,9 +351,3 @@ class MotionTextScorer:
                              field="text_encoder.name", expected=repr(tmeta["name"]),
                              found=repr(getattr(text_encoder, "name", None)))
         return cls(model.to(device), mean, std, text_encoder, text_config=text_config)
-
-
-def _write_atomic(path: Path, data: bytes) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_bytes(data)
-    os.replace(tmp, path)

@@ -16,7 +16,9 @@ unexpected keys and each shape mismatch (key, expected shape, found shape); trun
 are reported with the file name and the reader's complaint.
 
 Our own weights: ``<name>.safetensors`` + ``<name>.json`` (kind, config, sha256 of the safetensors bytes)
-via :func:`save_model` / :func:`load_model`; loading re-hashes the file and refuses a mismatch.
+via :func:`save_model` / :func:`load_model`; loading re-hashes the file and refuses a mismatch. The file
+pair itself is :func:`save_tensor_file` / :func:`load_tensor_file`, shared with the evaluation models
+(style classifier, text-motion evaluator).
 """
 from __future__ import annotations
 
@@ -42,7 +44,7 @@ __all__ = [
     "read_torch_checkpoint", "salad_state_dict", "load_salad_checkpoint", "adapter_state_dicts",
     "load_hyperlora_adapter", "reference_adapter_state_dict", "check_state", "load_state_dict_strict",
     "save_model", "state_bytes", "state_sha256",
-    "load_model", "file_sha256", "MODEL_KINDS",
+    "load_model", "file_sha256", "MODEL_KINDS", "save_tensor_file", "load_tensor_file", "tensor_file_paths",
 ]
 
 _PARTS = ("vae", "denoiser")
@@ -283,21 +285,91 @@ def _write_atomic(path: Path, data: bytes) -> None:
     os.replace(tmp, path)
 
 
+# The entries save_tensor_file writes itself; the caller's doc supplies everything else (config, ...).
+_TENSOR_FILE_KEYS = ("kind", "sha256", "format")
+
+
+def tensor_file_paths(directory: str | os.PathLike, name: str) -> tuple[Path, Path]:
+    """``(<directory>/<name>.json, <directory>/<name>.safetensors)``, the pair :func:`save_tensor_file` writes."""
+    d = Path(directory)
+    return d / f"{name}.json", d / f"{name}.safetensors"
+
+
+def save_tensor_file(directory: str | os.PathLike, name: str, kind: str, tensors: Mapping[str, torch.Tensor],
+                     doc: Mapping[str, Any]) -> str:
+    """Write ``<name>.safetensors`` (``tensors``, see :func:`state_bytes`) and ``<name>.json`` (``doc`` plus
+    ``kind``, ``sha256`` of the safetensors bytes and ``format`` 1; sorted keys, indent 2), each atomically,
+    the weights first; return the sha256. ``doc`` (config and whatever else the reader needs) must be
+    JSON-serialisable and must not hold ``kind``, ``sha256`` or ``format``."""
+    clash = [k for k in _TENSOR_FILE_KEYS if k in doc]
+    if clash:
+        raise ValueError(f"save_tensor_file({name!r}): doc must not set {clash}; they are written here")
+    data = state_bytes(tensors)
+    digest = hashlib.sha256(data).hexdigest()
+    meta_path, weights = tensor_file_paths(directory, name)
+    meta_path.parent.mkdir(parents=True, exist_ok=True)
+    meta = {**doc, "kind": kind, "sha256": digest, "format": 1}
+    _write_atomic(weights, data)
+    _write_atomic(meta_path, (json.dumps(meta, indent=2, sort_keys=True) + "\n").encode("utf-8"))
+    return digest
+
+
+def _read_tensor_doc(directory: str | os.PathLike, name: str, what: str, writer: str) -> Any:
+    """Both files of the pair must exist; the parsed JSON (any JSON value: the caller checks the kind)."""
+    meta_path, weights = tensor_file_paths(directory, name)
+    for p in (meta_path, weights):
+        if not p.is_file():
+            raise InputError(str(p), f"{what} file not found", expected=f"a file written by {writer}",
+                             found="no such file")
+    return read_json(meta_path, f"unreadable {what} JSON")
+
+
+def _check_tensor_hash(weights: Path, meta: Mapping[str, Any]) -> None:
+    digest = file_sha256(weights)
+    if meta.get("sha256") != digest:
+        raise InputError(str(weights), "weights do not match the hash recorded beside them", field="sha256",
+                         expected=str(meta.get("sha256")), found=digest)
+
+
+def _read_safetensors(weights: Path) -> dict[str, torch.Tensor]:
+    from safetensors.torch import load_file
+
+    try:
+        return load_file(str(weights))
+    except Exception as e:  # truncated or corrupt file: say which, not a safetensors traceback
+        raise InputError(str(weights), "unreadable safetensors file", expected="a complete safetensors file",
+                         found=f"{type(e).__name__}: {e}") from None
+
+
+def load_tensor_file(directory: str | os.PathLike, name: str, kind: str, *, what: str = "model",
+                     writer: str = "save_tensor_file", kind_problem: str = "wrong model kind"
+                     ) -> tuple[dict[str, torch.Tensor], dict[str, Any]]:
+    """Read what :func:`save_tensor_file` wrote: ``(tensors, doc)``, ``doc`` being the whole JSON object
+    (``kind``, ``sha256`` and ``format`` included).
+
+    Checked in this order, each failure an InputError naming the file: both files exist
+    (``"<what> file not found"``, expected ``"a file written by <writer>"``); the JSON parses
+    (``"unreadable <what> JSON"``); it is an object whose ``kind`` is ``kind`` (``kind_problem``, field
+    ``kind``); the safetensors bytes hash to the recorded ``sha256`` (field ``sha256``); the safetensors
+    file parses. What the tensors must hold is the caller's to check."""
+    meta_path, weights = tensor_file_paths(directory, name)
+    meta = _read_tensor_doc(directory, name, what, writer)
+    if not isinstance(meta, dict) or meta.get("kind") != kind:
+        raise InputError(str(meta_path), kind_problem, field="kind", expected=repr(kind),
+                         found=repr(meta.get("kind") if isinstance(meta, dict) else type(meta).__name__))
+    _check_tensor_hash(weights, meta)
+    return _read_safetensors(weights), meta
+
+
 def save_model(module: nn.Module, cfg: Any, directory: str | os.PathLike, name: str) -> str:
     """Write ``<name>.safetensors`` and ``<name>.json`` (kind, config, sha256); return the sha256."""
     kind = _kind_of(module)
     if getattr(module, "cfg", cfg) != cfg:
         raise ValueError(f"save_model({name!r}): cfg differs from the config the module was built with")
-    d = Path(directory)
-    d.mkdir(parents=True, exist_ok=True)
-    data = state_bytes(module)
-    digest = hashlib.sha256(data).hexdigest()
-    _write_atomic(d / f"{name}.safetensors", data)
-    meta: dict[str, Any] = {"kind": kind, "config": cfg.to_dict(), "sha256": digest, "format": 1}
+    doc: dict[str, Any] = {"config": cfg.to_dict()}
     if kind == "hyperlora":
-        meta["num_films"], meta["film_in"], meta["film_out"] = module.num_films, module.film_in, module.film_out
-    _write_atomic(d / f"{name}.json", (json.dumps(meta, indent=2, sort_keys=True) + "\n").encode("utf-8"))
-    return digest
+        doc["num_films"], doc["film_in"], doc["film_out"] = module.num_films, module.film_in, module.film_out
+    return save_tensor_file(directory, name, kind, module.state_dict(), doc)
 
 
 def read_json(path: Path, problem: str):
@@ -309,24 +381,18 @@ def read_json(path: Path, problem: str):
 
 
 def load_model(directory: str | os.PathLike, name: str, expect_kind: str | None = None) -> nn.Module:
-    """Rebuild a module saved by :func:`save_model` (config from the JSON, weights checked by hash)."""
-    from safetensors.torch import load_file
+    """Rebuild a module saved by :func:`save_model` (config from the JSON, weights checked by hash).
 
-    d = Path(directory)
-    meta_path, weights = d / f"{name}.json", d / f"{name}.safetensors"
-    for p in (meta_path, weights):
-        if not p.is_file():
-            raise InputError(str(p), "model file not found", expected="a file written by save_model",
-                             found="no such file")
-    meta = read_json(meta_path, "unreadable model JSON")
+    The file steps are :func:`load_tensor_file`'s; the kind check is its own (any of
+    :data:`MODEL_KINDS`, or exactly ``expect_kind``), and the weights are read only once the config and
+    sizes have been checked."""
+    meta_path, weights = tensor_file_paths(directory, name)
+    meta = _read_tensor_doc(directory, name, "model", "save_model")
     kind = meta.get("kind") if isinstance(meta, dict) else None
     if kind not in MODEL_KINDS or (expect_kind is not None and kind != expect_kind):
         raise InputError(str(meta_path), "wrong model kind", field="kind",
                          expected=expect_kind or f"one of {sorted(MODEL_KINDS)}", found=repr(kind))
-    digest = file_sha256(weights)
-    if meta.get("sha256") != digest:
-        raise InputError(str(weights), "weights do not match the hash recorded beside them", field="sha256",
-                         expected=str(meta.get("sha256")), found=digest)
+    _check_tensor_hash(weights, meta)
     cls, cfg_cls = MODEL_KINDS[kind]
     cfg = cfg_cls.from_dict(meta.get("config", {}))
     if kind == "hyperlora":
@@ -337,9 +403,4 @@ def load_model(directory: str | os.PathLike, name: str, expect_kind: str | None 
         module: nn.Module = cls(cfg, *dims)
     else:
         module = cls(cfg)
-    try:
-        state = load_file(str(weights))
-    except Exception as e:
-        raise InputError(str(weights), "unreadable safetensors file", expected="a complete safetensors file",
-                         found=f"{type(e).__name__}: {e}") from None
-    return load_state_dict_strict(module, state, str(weights)).eval()
+    return load_state_dict_strict(module, _read_safetensors(weights), str(weights)).eval()

@@ -218,3 +218,23 @@ def test_config_rejects_bad_values_by_field():
         StyleClassifierConfig.from_dict({"num_classes": 3, "heads": 4})
     cfg = StyleClassifierConfig.small(7)
     assert StyleClassifierConfig.from_dict(cfg.to_dict()) == cfg
+
+
+def test_saved_classifier_files_keep_their_layout(tmp_path):
+    import json
+
+    clf = TrainedStyleClassifier(small_model(), np.zeros(263, np.float32), np.ones(263, np.float32), list("abcde"))
+    digest = save_classifier(clf, tmp_path, "clf")
+    text = (tmp_path / "clf.json").read_text(encoding="utf-8")
+    meta = json.loads(text)
+    assert meta == {"kind": "style_classifier", "config": clf.model.cfg.to_dict(), "classes": list("abcde"),
+                    "sha256": digest, "format": 1}
+    assert text == json.dumps(meta, indent=2, sort_keys=True) + "\n"
+    meta["kind"] = "text-motion-evaluator"
+    (tmp_path / "clf.json").write_text(json.dumps(meta))
+    with pytest.raises(InputError, match="wrong model kind") as e:
+        load_classifier(tmp_path, "clf")
+    assert (e.value.field, e.value.expected, e.value.found) == ("kind", "'style_classifier'", "'text-motion-evaluator'")
+    (tmp_path / "clf.json").unlink()
+    with pytest.raises(InputError, match="classifier file not found; expected a file written by save_classifier"):
+        load_classifier(tmp_path, "clf")

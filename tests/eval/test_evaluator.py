@@ -234,3 +234,21 @@ def test_recorded_text_config_rebuilds_the_encoder(tmp_path, minilm):
     with pytest.raises(InputError) as e:
         MotionTextScorer.load(tmp_path, text_encoder=type("Other", (WordHashEncoder,), {"dim": 384})())
     assert e.value.field == "text_encoder.name"
+
+
+def test_saved_evaluator_files_keep_their_layout(tmp_path):
+    scorer = small_scorer()
+    digest = scorer.save(tmp_path)
+    text = (tmp_path / "evaluator.json").read_text(encoding="utf-8")
+    meta = json.loads(text)
+    assert meta == {"kind": "text-motion-evaluator", "format": 1, "config": SMALL.to_dict(), "sha256": digest,
+                    "text_encoder": {"name": "word-hash", "dim": TEXT_DIM, "config": None}}
+    assert text == json.dumps(meta, indent=2, sort_keys=True) + "\n"
+    meta["kind"] = "style_classifier"
+    (tmp_path / "evaluator.json").write_text(json.dumps(meta))
+    with pytest.raises(InputError, match="not a text-motion evaluator") as e:
+        MotionTextScorer.load(tmp_path, text_encoder=WordHashEncoder())
+    assert (e.value.field, e.value.expected, e.value.found) == ("kind", "'text-motion-evaluator'", "'style_classifier'")
+    (tmp_path / "evaluator.safetensors").unlink()
+    with pytest.raises(InputError, match="evaluator file not found; expected a file written by MotionTextScorer.save"):
+        MotionTextScorer.load(tmp_path, text_encoder=WordHashEncoder())

@@ -245,3 +245,77 @@ def test_a_tampered_weight_file_is_refused(tmp_path):
     f.write_bytes(bytes(data))
     with pytest.raises(InputError, match="hash"):
         load_model(tmp_path, "style_encoder")
+
+
+# ---- the shared file pair: save_tensor_file / load_tensor_file ------------------------------------
+
+
+def test_tensor_file_round_trip_layout_and_hash(tmp_path):
+    import json
+
+    from hyperlora_core.models.checkpoint import (
+        file_sha256,
+        load_tensor_file,
+        save_tensor_file,
+        state_sha256,
+        tensor_file_paths,
+    )
+
+    tensors = {"b.weight": torch.randn(3, 4), "a.count": torch.arange(5), "norm.std": torch.ones(7).double()}
+    doc = {"config": {"width": 4}, "classes": ["x", "y"]}
+    digest = save_tensor_file(tmp_path / "sub", "thing", "widget", tensors, doc)
+    meta_path, weights = tensor_file_paths(tmp_path / "sub", "thing")
+    assert (meta_path.name, weights.name) == ("thing.json", "thing.safetensors")
+    assert digest == file_sha256(weights) == state_sha256(tensors)
+    meta = {**doc, "kind": "widget", "sha256": digest, "format": 1}
+    assert meta_path.read_text(encoding="utf-8") == json.dumps(meta, indent=2, sort_keys=True) + "\n"
+    assert sorted(p.name for p in meta_path.parent.iterdir()) == ["thing.json", "thing.safetensors"]  # no .tmp left
+    back, back_doc = load_tensor_file(tmp_path / "sub", "thing", "widget")
+    assert back_doc == meta
+    assert back.keys() == tensors.keys()
+    for k, v in tensors.items():
+        assert back[k].dtype == v.dtype and torch.equal(back[k], v)
+    with pytest.raises(ValueError, match="sha256"):
+        save_tensor_file(tmp_path, "bad", "widget", tensors, {"sha256": "mine"})
+
+
+def test_tensor_file_rejections_name_file_field_expected_and_found(tmp_path):
+    import hashlib
+    import json
+    import shutil
+
+    from hyperlora_core.models.checkpoint import load_tensor_file, save_tensor_file
+
+    good = tmp_path / "good"
+    digest = save_tensor_file(good, "w", "widget", {"x": torch.zeros(2)}, {"config": {}})
+
+    def broken(tag, mutate):
+        d = tmp_path / tag
+        shutil.copytree(good, d)
+        mutate(d / "w.json", d / "w.safetensors")
+        with pytest.raises(InputError) as e:
+            load_tensor_file(d, "w", "widget", what="gadget", writer="save_gadget", kind_problem="not a widget")
+        return e.value
+
+    e = broken("no_json", lambda j, s: j.unlink())
+    assert (e.source, e.problem, e.expected, e.found) == (
+        str(tmp_path / "no_json" / "w.json"), "gadget file not found", "a file written by save_gadget", "no such file")
+    e = broken("no_weights", lambda j, s: s.unlink())
+    assert e.source.endswith("w.safetensors") and e.problem == "gadget file not found"
+    e = broken("bad_json", lambda j, s: j.write_text("{oops"))
+    assert e.source.endswith("w.json") and e.problem == "unreadable gadget JSON" and e.found.startswith("JSONDecodeError")
+    e = broken("wrong_kind", lambda j, s: j.write_text(json.dumps({"kind": "vae", "sha256": digest})))
+    assert (e.problem, e.field, e.expected, e.found) == ("not a widget", "kind", "'widget'", "'vae'")
+    e = broken("not_an_object", lambda j, s: j.write_text("[1, 2]"))
+    assert (e.field, e.expected, e.found) == ("kind", "'widget'", "'list'")
+    e = broken("tampered", lambda j, s: s.write_bytes(s.read_bytes()[:-1] + b"\x01"))
+    assert e.source.endswith("w.safetensors") and e.field == "sha256" and e.expected == digest and e.found != digest
+    assert "hash" in e.problem
+
+    def truncate_and_rehash(j, s):
+        s.write_bytes(s.read_bytes()[:20])
+        j.write_text(json.dumps({"kind": "widget", "sha256": hashlib.sha256(s.read_bytes()).hexdigest()}))
+
+    e = broken("truncated", truncate_and_rehash)
+    assert e.source.endswith("w.safetensors") and e.problem == "unreadable safetensors file"
+    assert e.expected == "a complete safetensors file" and e.found.startswith("SafetensorError")
