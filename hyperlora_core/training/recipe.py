@@ -60,7 +60,18 @@ EMBEDDED = Recipe(
     denoiser=DenoiserTrainConfig(loop=LoopConfig(steps=2000, lr=5e-4, log_every=50, save_every=200)),
     adapter=AdapterTrainConfig(loop=LoopConfig(steps=1000, lr=5e-4, log_every=50, save_every=200)),
 )
-RECIPES = {"embedded": EMBEDDED}
+# The paper's SupCon ablation (Table 4): the same backbone and adapter steps, L_vel only.
+EMBEDDED_NO_SUPCON = dataclasses.replace(EMBEDDED, name="embedded-nosupcon",
+                                         adapter=dataclasses.replace(EMBEDDED.adapter, supcon=False))
+# A VAE loss on root-relative joints and feet (foot heights and velocities), trained longer. Measured
+# (2-core CPU, 4,495 s): VAE reconstructions skate far less (test FSR 0.244 -> 0.100, MPJPE 0.178 ->
+# 0.115 m) but the denoiser, same steps, models the new latents worse and sampled clips skate more
+# (FSR 0.54 -> 0.71 at w_text 7.5), so it is not the shipped recipe. Kept to build on (longer denoiser).
+EMBEDDED_FEET = dataclasses.replace(
+    EMBEDDED, name="embedded-feet",
+    vae=VAETrainConfig(loop=LoopConfig(steps=1800, lr=1e-3, log_every=50, save_every=200),
+                       joint_weight=2.0, global_weight=0.5, foot_weight=4.0))
+RECIPES = {"embedded": EMBEDDED, "embedded-nosupcon": EMBEDDED_NO_SUPCON, "embedded-feet": EMBEDDED_FEET}
 
 
 def run_recipe(recipe: Recipe, corpus_dir: str | Path, run_dir: str | Path,

@@ -8,6 +8,7 @@ import torch
 
 from ..data import HumanML3D, Style100
 from ..motion import features_to_joints
+from ..motion.metrics import foot_skating_ratio
 from ..errors import InputError
 from ..motion.skeleton import MAX_FRAMES
 from ..viz import render_strip
@@ -16,9 +17,10 @@ from .data import unit_length
 
 @torch.no_grad()
 def vae_reconstruction_error(bundle, humanml3d_dir: str | Path, split: str = "test", limit: int = 200) -> dict:
-    """Mean per-joint position error (m) of VAE mean reconstructions: global, and root-relative."""
+    """Mean per-joint position error (m) of VAE mean reconstructions (global and root-relative), and the
+    foot skating ratio of the originals and of the reconstructions (a VAE that skates caps every sample)."""
     ds = HumanML3D(humanml3d_dir, split=split)
-    errs, rel = [], []
+    errs, rel, fsr_orig, fsr_rec = [], [], [], []
     for k, entry in enumerate(ds):
         if k >= limit:
             break
@@ -29,8 +31,11 @@ def vae_reconstruction_error(bundle, humanml3d_dir: str | Path, split: str = "te
         a, b = features_to_joints(entry.features[:n]), features_to_joints(recon)
         errs.append(np.linalg.norm(a - b, axis=-1).mean())
         rel.append(np.linalg.norm((a - a[:, :1]) - (b - b[:, :1]), axis=-1).mean())
+        fsr_orig.append(foot_skating_ratio(a))
+        fsr_rec.append(foot_skating_ratio(b))
     return {"split": split, "clips": len(errs), "mpjpe_m": float(np.mean(errs)),
-            "root_relative_mpjpe_m": float(np.mean(rel))}
+            "root_relative_mpjpe_m": float(np.mean(rel)), "foot_skating_ratio_original": float(np.mean(fsr_orig)),
+            "foot_skating_ratio_reconstruction": float(np.mean(fsr_rec))}
 
 
 def style_references(ds: Style100, styles, missing_ok: bool = False) -> dict[str, np.ndarray]:
@@ -76,3 +81,37 @@ def style_strip(bundle, style_dir: str | Path, out_png: str | Path, prompt: str 
     sims = [float(np.dot(a, b)) for a, b in zip(result.style_embeddings[1:], result.generated_style_embeddings[1:])]
     return {"png": str(out_png), "rows": ["no style"] + names, "prompt": prompt,
             "style_cosine": dict(zip(names, sims))}
+
+
+@torch.no_grad()
+def generation_quality(bundle, corpus_dir: str | Path, prompts: int = 8,
+                       styles: tuple[str, ...] = ("Crouched", "ArmsAboveHead", "Zombie", "LimpLeft"),
+                       steps: int = 50, seed: int = 0) -> dict:
+    """Foot skating and style match of sampled clips: the first caption of the first ``prompts`` test
+    clips, unstylized and under each style (its first clip as reference), ``steps`` DDIM steps.
+
+    Returns mean foot skating ratio unstylized / stylized / of the real test clips themselves, and the
+    mean cosine between each stylized clip's f_θ embedding and its reference's.
+    """
+    from ..diffusion.config import SamplerConfig
+    from ..diffusion.generate import generate
+
+    corpus_dir = Path(corpus_dir)
+    entries = [e for e, _ in zip(HumanML3D(corpus_dir / "humanml3d", split="test"), range(prompts))]
+    refs = style_references(Style100(corpus_dir / "100style"), styles, missing_ok=True)
+    texts = [e.captions[0].text for e in entries]
+    lengths = [unit_length(len(e.features)) for e in entries]
+    cfg = SamplerConfig(steps=steps)
+    plain = generate(bundle, texts, None, lengths, [seed + i for i in range(len(texts))], cfg)
+    fsr_plain = [foot_skating_ratio(j) for j in plain.joints]
+    fsr_style, cos = [], []
+    for ref in refs.values():
+        out = generate(bundle, texts, [ref] * len(texts), lengths, [seed + i for i in range(len(texts))], cfg)
+        fsr_style += [foot_skating_ratio(j) for j in out.joints]
+        cos += [float(np.dot(a, b)) for a, b in zip(out.style_embeddings, out.generated_style_embeddings)]
+    real = [foot_skating_ratio(features_to_joints(e.features[:n])) for e, n in zip(entries, lengths)]
+    return {"prompts": len(texts), "styles": list(refs), "steps": steps,
+            "foot_skating_ratio_unstylized": float(np.mean(fsr_plain)),
+            "foot_skating_ratio_stylized": float(np.mean(fsr_style)) if fsr_style else None,
+            "foot_skating_ratio_real": float(np.mean(real)),
+            "style_cosine": float(np.mean(cos)) if cos else None}

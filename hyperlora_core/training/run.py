@@ -8,7 +8,7 @@ from typing import Callable
 
 from ..data.corpus import write_corpus
 from .recipe import Recipe, run_recipe
-from .report import style_strip, vae_reconstruction_error
+from .report import generation_quality, style_strip, vae_reconstruction_error
 
 
 def train_and_report(recipe: Recipe, corpus: Path, runs: Path, out: Path,
@@ -30,6 +30,7 @@ def train_and_report(recipe: Recipe, corpus: Path, runs: Path, out: Path,
         "final_losses": {k: history[k][-1] if history[k] else None for k in ("vae", "denoiser", "adapter")},
         "vae_reconstruction": vae_reconstruction_error(bundle, corpus / "humanml3d"),
         "style_strip": style_strip(bundle, corpus / "100style", out / "style_strip.png"),
+        "generation": generation_quality(bundle, corpus),
     }
     (out / "training_report.json").write_text(json.dumps(report, indent=1))
     (out / "loss_history.json").write_text(json.dumps(history, indent=1))

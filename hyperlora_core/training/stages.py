@@ -17,6 +17,7 @@ import torch
 from ..diffusion.schedule import DDIMSchedule
 from ..models.vae import latent_mask_from_frames
 from ..motion.recover import features_to_joints_torch
+from ..motion.skeleton import FOOT_LEFT, FOOT_RIGHT
 from .data import Batch, ContentSet, StyleSet, pad_batch
 from .loop import LoopConfig, train_loop
 from .losses import gaussian_kl, masked_mse, masked_smooth_l1, supcon_loss
@@ -27,7 +28,12 @@ class VAETrainConfig:
     loop: LoopConfig = field(default_factory=lambda: LoopConfig(steps=1500, lr=2e-4))
     batch_size: int = 32
     style_share: float = 0.25  # fraction of each batch drawn from the (seen) style clips
-    joint_weight: float = 2.0  # L1 on recovered joint positions (metres), so errors show where they matter
+    # Joint-space terms, in metres. The defaults are the loss of the shipped embedded VAE (global positions
+    # only); recipe "embedded-feet" weights root-relative positions and feet instead, since grouped Std
+    # normalisation underweights foot heights and global positions are dominated by root drift.
+    joint_weight: float = 0.0  # L1 on root-relative joint positions
+    global_weight: float = 2.0  # L1 on global joint positions (the trajectory)
+    foot_weight: float = 0.0  # L1 on foot heights and foot velocities (skating shows here)
     kl_weight: float = 1e-4
 
 
@@ -74,9 +80,29 @@ def _denormalize(x: torch.Tensor, mean: np.ndarray, std: np.ndarray) -> torch.Te
     return x * torch.from_numpy(std).to(x) + torch.from_numpy(mean).to(x)
 
 
+_FOOT_JOINTS = list(FOOT_LEFT + FOOT_RIGHT)
+
+
+def joint_losses(joints: torch.Tensor, target: torch.Tensor, mask: torch.Tensor
+                 ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """Masked L1 errors [B,T,22,3] → (root-relative position, global position, foot height + foot velocity)."""
+    m = mask.to(joints)
+
+    def frames(err: torch.Tensor, mk: torch.Tensor) -> torch.Tensor:
+        return (err * mk).sum() / mk.sum().clamp_min(1.0)
+
+    rel = ((joints - joints[:, :, :1]) - (target - target[:, :, :1])).abs().sum(-1).mean(-1)
+    glob = (joints - target).abs().sum(-1).mean(-1)
+    fj, ft = joints[:, :, _FOOT_JOINTS], target[:, :, _FOOT_JOINTS]
+    height = (fj[..., 1] - ft[..., 1]).abs().mean(-1)
+    vel = ((fj[:, 1:] - fj[:, :-1]) - (ft[:, 1:] - ft[:, :-1])).abs().sum(-1).mean(-1)
+    step_mask = m[:, 1:] * m[:, :-1]
+    return frames(rel, m), frames(glob, m), frames(height, m) + frames(vel, step_mask)
+
+
 def train_vae(vae, content: ContentSet, styles: StyleSet | None, cfg: VAETrainConfig, run_dir: Path,
               log: Callable[[str], None] = print):
-    """Reconstruction (smooth L1 on normalised features + L1 on joints) + β·KL."""
+    """Reconstruction (smooth L1 on normalised features + L1 on joints and feet) + β·KL."""
     mean, std = content.mean, content.std
 
     def step(rng: np.random.Generator, _: int) -> dict[str, torch.Tensor]:
@@ -86,11 +112,10 @@ def train_vae(vae, content: ContentSet, styles: StyleSet | None, cfg: VAETrainCo
         lengths = mask.sum(1)
         joints = features_to_joints_torch(_denormalize(recon, mean, std), lengths)
         target = features_to_joints_torch(_denormalize(x, mean, std), lengths)
-        pos = (joints - target).abs().sum(-1).mean(-1)  # per frame, mean over joints (metres)
-        pos = (pos * mask).sum() / mask.sum()
+        rel, glob, foot = joint_losses(joints, target, mask)
         kl = gaussian_kl(mu, logvar, latent_mask_from_frames(mask))
-        loss = rec + cfg.joint_weight * pos + cfg.kl_weight * kl
-        return {"loss": loss, "rec": rec, "joint_m": pos, "kl": kl}
+        loss = rec + cfg.joint_weight * rel + cfg.global_weight * glob + cfg.foot_weight * foot + cfg.kl_weight * kl
+        return {"loss": loss, "rec": rec, "joint_m": rel, "global_m": glob, "foot_m": foot, "kl": kl}
 
     return train_loop("vae", run_dir, {"vae": vae}, list(vae.parameters()), step, cfg.loop, log)
 

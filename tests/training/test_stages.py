@@ -99,3 +99,24 @@ def test_scaled_recipes_keep_everything_but_the_step_counts():
     quick = EMBEDDED.scaled(0.01)
     assert quick.denoiser.loop.steps == round(EMBEDDED.denoiser.loop.steps * 0.01)
     assert quick.model == EMBEDDED.model and quick.adapter.n_styles == EMBEDDED.adapter.n_styles
+
+
+def test_vae_joint_losses_separate_root_drift_from_pose_and_see_feet_on_the_floor():
+    import torch
+
+    from hyperlora_core.training.stages import joint_losses
+
+    g = torch.Generator().manual_seed(0)
+    target = torch.rand((2, 10, 22, 3), generator=g) + torch.tensor([0.0, 0.1, 0.0])
+    mask = torch.ones((2, 10), dtype=torch.bool)
+    drifted = target + torch.tensor([0.5, 0.0, 0.0])  # the whole body shifted: trajectory error only
+    rel, glob, foot = joint_losses(drifted, target, mask)
+    assert rel.item() < 1e-6 and abs(glob.item() - 0.5) < 1e-5 and foot.item() < 1e-6
+    pressed = target.clone()
+    pressed[:, :, [7, 8, 10, 11], 1] = 0.0  # ankles and toes flattened onto the floor
+    rel, glob, foot = joint_losses(pressed, target, mask)
+    heights = target[:, :, [7, 8, 10, 11], 1].mean().item()
+    assert foot.item() >= heights - 1e-5 and rel.item() > 0
+    half = mask.clone()
+    half[:, 5:] = False  # padded frames never count
+    assert joint_losses(pressed, target, half)[2].item() < 10.0
