@@ -56,7 +56,8 @@ GROUND_TRUTH = "7"
 
 
 def sweep_rows(lambdas: Sequence[float]) -> tuple[EvalRow, ...]:
-    return tuple(EvalRow(f"sweep-{lam:g}", f"λ = {lam:g}", "supcon", "seen", lam > 0, float(lam)) for lam in lambdas)
+    # ASCII title: the plot is drawn with Pillow's default bitmap font, which has no Greek letters.
+    return tuple(EvalRow(f"sweep-{lam:g}", f"lambda = {lam:g}", "supcon", "seen", lam > 0, float(lam)) for lam in lambdas)
 
 
 @dataclass(frozen=True)
