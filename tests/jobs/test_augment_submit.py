@@ -61,8 +61,9 @@ def test_ray_job_submit_augment_writes_every_planned_clip(head, tmp_path, tiny_c
 
 def test_a_stopped_job_resumes_and_writes_each_clip_exactly_once(head, tmp_path, tiny_corpus):
     out = tmp_path / "resume"
-    args = ("jobs/augment.py", "--out", str(out), "--prompts", "3", "--styles", "2", "--variants", "2", "--steps", "6",
-            "--shard-size", "2", "--batch-size", "2", "--corpus", str(tiny_corpus))
+    # 24 one-clip shards of 20 steps: long enough (tens of seconds even on an idle machine) to stop mid-run.
+    args = ("jobs/augment.py", "--out", str(out), "--prompts", "4", "--styles", "3", "--variants", "2", "--steps", "20",
+            "--shard-size", "1", "--batch-size", "1", "--corpus", str(tiny_corpus))
     started = _submit(head, *args, wait=False)
     assert started.returncode == 0, started.stderr
     job_id = next(line.split("'")[1] for line in started.stdout.splitlines() if "submitted successfully" in line)
@@ -73,13 +74,13 @@ def test_a_stopped_job_resumes_and_writes_each_clip_exactly_once(head, tmp_path,
     subprocess.run([RAY, "job", "stop", "--address", head.dashboard, job_id], env=head.env, capture_output=True,
                    timeout=120)
     partial = finished_shards(str(out))
-    assert len(partial) < 6, "the job finished before it could be stopped; make it longer"
+    assert len(partial) < 24, "the job finished before it could be stopped; make it longer"
     again = _submit(head, *args)
     assert again.returncode == 0, again.stdout[-4000:]
     assert f"{len(partial)} already written" in again.stdout or "already written" in again.stdout
     report = validate_output(str(out))
-    assert report.ok and report.rows == 12, report.summary()
+    assert report.ok and report.rows == 24, report.summary()
     arrays = read_output(str(out))
-    assert len(set(arrays.clip_id.tolist())) == 12
+    assert len(set(arrays.clip_id.tolist())) == 24
     third = _submit(head, *args)
     assert third.returncode == 0 and "nothing to do" in third.stdout
