@@ -20,6 +20,7 @@ from __future__ import annotations
 import dataclasses
 import json
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any, Sequence
 
 import numpy as np
@@ -149,7 +150,5 @@ def format_table(results: dict[str, dict[str, Any]], rows: Sequence[EvalRow]) ->
 
 
 def write_json(path, doc: Any) -> None:
-    from pathlib import Path
-
     Path(path).parent.mkdir(parents=True, exist_ok=True)
     Path(path).write_text(json.dumps(doc, indent=1, sort_keys=True, default=float) + "\n")

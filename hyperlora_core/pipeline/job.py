@@ -25,12 +25,10 @@ from .cache import style_key
 from .config import AugmentConfig, JobConfig, TransferConfig, identity_diff
 from .plan import AugmentPlan, Plan, TransferPlan
 from .precompute import load_bundle
-from .shards import check_writable, finished_shards, list_shards
+from .shards import ERRORS_DIR, MANIFEST_FILE, PLAN_FILE, SHARD_DIR, check_writable, finished_shards
 from .sources import StyleRef, load_prompts, load_sources, load_styles
 
 NO_STYLES = "none"  # style_source that means: text only, the unstylized backbone
-PLAN_FILE = "plan.json"
-MANIFEST_FILE = "manifest.json"
 REPO = Path(__file__).resolve().parents[2]
 
 
@@ -193,7 +191,7 @@ def prepare(cfg: JobConfig, log: Callable[[str], None] = print) -> PreparedJob:
     finished = finished_shards(cfg.out)
     stray = sorted(k for k in finished if k >= plan.n_shards)
     if stray:
-        raise InputError(join(cfg.out, "shards"), "shards outside the plan", expected=f"indices < {plan.n_shards}",
+        raise InputError(join(cfg.out, SHARD_DIR), "shards outside the plan", expected=f"indices < {plan.n_shards}",
                          found=", ".join(map(str, stray[:5])))
     pending = [k for k in range(plan.n_shards) if k not in finished]
     for err in bad:
@@ -220,8 +218,8 @@ def write_manifest(job: PreparedJob, summaries: list[dict[str, Any]], timings: d
                    cluster: dict[str, Any]) -> dict[str, Any]:
     """Write ``manifest.json``: config, model hash, code version, counts over the whole output, timings."""
     out = job.cfg.out
-    written = count_rows(join(out, "shards"))
-    errors = count_rows(join(out, "errors"))
+    written = count_rows(join(out, SHARD_DIR))
+    errors = count_rows(join(out, ERRORS_DIR))
     sampled = sum(s["rows"] for s in summaries)
     sample_s = timings.get("sample_s") or 0.0
     doc = {

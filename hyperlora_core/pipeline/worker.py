@@ -115,9 +115,7 @@ class ShardWorker:
         u_tok, u_mask = self._uncond
         ref = [x["style"] for x in inputs]
         film_shape = next((r["film"].shape for r in ref if r is not None), None)
-        emb_dim = int(self.bundle.config.style_encoder.style_dim) if film_shape is None else \
-            int(next(r["embedding"].shape[0] for r in ref if r is not None))
-        emb = torch.full((B, emb_dim), float("nan"))
+        emb = torch.full((B, int(self.bundle.config.style_encoder.style_dim)), float("nan"))
         film = None if film_shape is None else torch.zeros((B,) + tuple(film_shape))
         for b, r in enumerate(ref):
             if r is not None:
