@@ -21,6 +21,19 @@ class LoopConfig:
     save_every: int = 250
     seed: int = 0
     grad_clip: float = 1.0
+    # Learning rate held at ``lr`` until this fraction of ``steps``, then cosine-decayed to
+    # ``lr * min_lr_ratio`` (warmup-free "stable then decay"); 1.0 keeps it constant. The rate is a
+    # function of the step alone, so a run resumed from any checkpoint follows the same schedule.
+    decay_start: float = 1.0
+    min_lr_ratio: float = 0.1
+
+    def lr_at(self, step: int) -> float:
+        start = self.decay_start * self.steps
+        if step < start or self.steps <= start:
+            return self.lr
+        progress = min(1.0, (step - start) / (self.steps - start))
+        floor = self.lr * self.min_lr_ratio
+        return floor + 0.5 * (self.lr - floor) * (1.0 + math.cos(math.pi * progress))
 
 
 def train_loop(
@@ -55,6 +68,8 @@ def train_loop(
     started = time.perf_counter()
     first_step = state.step
     while state.step < cfg.steps:
+        for group in optimizer.param_groups:
+            group["lr"] = cfg.lr_at(state.step)
         losses = step_fn(rng, state.step)
         loss = losses["loss"]
         if not torch.isfinite(loss):
@@ -69,6 +84,8 @@ def train_loop(
         if state.step % cfg.log_every == 0 or state.step == cfg.steps:
             row = {k: float(np.mean([w[k] for w in window])) for k in window[0]}
             row["step"] = state.step
+            if cfg.decay_start < 1.0:
+                row["lr"] = cfg.lr_at(state.step - 1)
             state.losses.append(row)
             rate = (state.step - first_step) / max(time.perf_counter() - started, 1e-9)
             eta = (cfg.steps - state.step) / max(rate, 1e-9)

@@ -70,7 +70,9 @@ EMBEDDED_NO_SUPCON = dataclasses.replace(EMBEDDED, name="embedded-nosupcon",
 EMBEDDED_FEET = dataclasses.replace(
     EMBEDDED, name="embedded-feet",
     vae=VAETrainConfig(loop=LoopConfig(steps=1800, lr=1e-3, log_every=50, save_every=200),
-                       joint_weight=2.0, global_weight=0.5, foot_weight=4.0))
+                       joint_weight=2.0, global_weight=0.5, foot_weight=4.0),
+    denoiser=DenoiserTrainConfig(loop=LoopConfig(steps=6000, lr=5e-4, log_every=50, save_every=200,
+                                                 decay_start=0.5)))
 RECIPES = {"embedded": EMBEDDED, "embedded-nosupcon": EMBEDDED_NO_SUPCON, "embedded-feet": EMBEDDED_FEET}
 
 
