@@ -106,7 +106,7 @@ def sample(job: PreparedJob, where: dict[str, Any], log: Callable[[str], None]) 
     cfg = job.cfg
     settings = WorkerSettings(out=cfg.out, cache=job.cache, weights=cfg.weights, sampler=cfg.sampler_config(),
                               batch_size=cfg.batch_size, write_features=cfg.write_features, text_chunk=TEXT_CHUNK,
-                              threads=cfg.threads, device=where["device"])
+                              threads=cfg.threads, device=where["device"], scorers=cfg.scorers)
     ctx = ray.data.DataContext.get_current()
     ctx.enable_progress_bars = False
     ds = ray.data.from_items([{"shard": k} for k in job.pending], override_num_blocks=len(job.pending))

@@ -1,9 +1,9 @@
-"""Arrow schema of the output shards: one row per generated (``augment``) or restyled (``transfer``) clip, v2.
+"""Arrow schema of the output shards: one row per generated (``augment``) or restyled (``transfer``) clip, v3.
 
 Arrays are stored as flat float32 lists (row-major) with their frame count in ``length``, so that
 plain ``pyarrow.parquet.read_table`` or ``pandas.read_parquet`` can load a shard and get a clip back
 with ``np.asarray(row["joints"]).reshape(row["length"], 22, 3)``. The schema version is written into
-the Parquet metadata under ``hyperlora.schema_version`` (``b"2"``).
+the Parquet metadata under ``hyperlora.schema_version`` (``b"3"``).
 
 Columns, in order (``null`` marks the nullable ones):
 
@@ -35,7 +35,18 @@ mean_jerk                  float32           mean third derivative magnitude (m/
 foot_contact_ratio         float32           fraction of frames with a foot on the floor
 root_path_length           float32           distance the root travels on the floor plane (m)
 mean_speed                 float32           mean planar root speed (m/s)
+style_pred_label           string, null      the style classifier's top-1 style for the generated clip
+style_pred_prob            float32, null     that style's probability
+style_ref_prob             float32, null     the probability of the reference's style_label; null when the
+                                             row has no label or the classifier does not know it
+text_match_distance        float32, null     Euclidean distance of the clip's and the prompt's embeddings
+                                             in the text-motion evaluator (MM Dist of one pair); null
+                                             without a prompt
+scorer_hash                string, null      content hash of the classifier + evaluator; null when the
+                                             job ran without scorers (then the four columns above are null)
 =========================  ================  ==========================================================
+
+Version 2 (read, never written) is version 3 without the five scorer columns (readers give nulls).
 
 Version 1 (read, never written) had ``prompt``, ``style``, ``style_ref``, ``variant``, ``seed``,
 ``length``, ``features`` (required), ``joints`` (nullable) and the six joint metrics.
@@ -44,7 +55,7 @@ from __future__ import annotations
 
 import pyarrow as pa
 
-CLIP_SHARD_VERSION = 2
+CLIP_SHARD_VERSION = 3
 SCHEMA_VERSION_KEY = b"hyperlora.schema_version"
 
 _F32_LIST = pa.list_(pa.float32())
@@ -53,6 +64,11 @@ _F32_LIST = pa.list_(pa.float32())
 # style similarity the pipeline computes from the two embeddings.
 METRIC_COLUMNS = ("foot_skating_ratio", "style_similarity", "ground_penetration", "mean_jerk",
                   "foot_contact_ratio", "root_path_length", "mean_speed")
+
+# Per-clip scores of the evaluation's judges (DESIGN.md section 6): the style classifier behind SRA and
+# the text-motion evaluator behind R-Precision / MM Dist. Float ones in schema order:
+SCORE_COLUMNS = ("style_pred_prob", "style_ref_prob", "text_match_distance")
+SCORER_COLUMNS = ("style_pred_label", *SCORE_COLUMNS, "scorer_hash")
 
 CLIP_SHARD_SCHEMA = pa.schema(
     [
@@ -75,9 +91,22 @@ CLIP_SHARD_SCHEMA = pa.schema(
         pa.field("sampler", pa.string(), nullable=False),
         pa.field("model_hash", pa.string(), nullable=False),
     ]
-    + [pa.field(name, pa.float32(), nullable=name == "style_similarity") for name in METRIC_COLUMNS],
+    + [pa.field(name, pa.float32(), nullable=name == "style_similarity") for name in METRIC_COLUMNS]
+    + [pa.field("style_pred_label", pa.string())]
+    + [pa.field(name, pa.float32()) for name in SCORE_COLUMNS]
+    + [pa.field("scorer_hash", pa.string())],
     metadata={SCHEMA_VERSION_KEY: str(CLIP_SHARD_VERSION).encode()},
 )
+
+# What version 2 shards hold: the same columns without the scorer ones.
+CLIP_SHARD_SCHEMA_V2 = pa.schema([f for f in CLIP_SHARD_SCHEMA if f.name not in SCORER_COLUMNS],
+                                 metadata={SCHEMA_VERSION_KEY: b"2"})
+
+
+def schema_for_version(version: int | None) -> pa.Schema:
+    """The columns a shard of ``version`` must have (unknown or missing: the current schema)."""
+    return CLIP_SHARD_SCHEMA_V2 if version == 2 else CLIP_SHARD_SCHEMA
+
 
 JOBS = ("augment", "transfer")
 

@@ -56,3 +56,26 @@ def tiny_corpus(tmp_path_factory) -> Path:
     out = tmp_path_factory.mktemp("corpus")
     write_corpus(out, n_clips=60, n_style_clips=2 * len(STYLE_NAMES), seed=0, workers=1)
     return out
+
+
+@pytest.fixture(scope="session")
+def tiny_scorers(tmp_path_factory) -> Path:
+    """A scorer directory (style classifier over the 27 corpus styles + text-motion evaluator) with
+    untrained small models: what the scorer columns hold is then arbitrary but well defined."""
+    import torch
+
+    from hyperlora_core.data.corpus import STYLE_NAMES
+    from hyperlora_core.eval.classifier import StyleClassifier, StyleClassifierConfig, TrainedStyleClassifier, \
+        save_classifier
+    from hyperlora_core.eval.evaluator import EvaluatorConfig, MotionTextScorer, TextMotionEvaluator
+    from hyperlora_core.models.text import TextEncoderConfig, load_text_encoder
+
+    out = tmp_path_factory.mktemp("scorers")
+    torch.manual_seed(0)
+    mean, std = np.zeros(263, np.float32), np.ones(263, np.float32)
+    clf = StyleClassifier(StyleClassifierConfig.small(len(STYLE_NAMES)))
+    save_classifier(TrainedStyleClassifier(clf.eval(), mean, std, list(STYLE_NAMES)), out)
+    text_cfg = TextEncoderConfig()
+    ev = TextMotionEvaluator(EvaluatorConfig(width=32, embed_dim=32, dropout=0.0))
+    MotionTextScorer(ev, mean, std, load_text_encoder(text_cfg), text_config=text_cfg.to_dict()).save(out)
+    return out

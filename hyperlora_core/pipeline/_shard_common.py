@@ -14,7 +14,7 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from schemas.clip_shard import CLIP_SHARD_SCHEMA, CLIP_SHARD_VERSION, JOBS, SCHEMA_VERSION_KEY
+from schemas.clip_shard import CLIP_SHARD_VERSION, JOBS, SCHEMA_VERSION_KEY, schema_for_version
 
 from ..data.arrays import PROBLEM_NON_FINITE, PROBLEM_UNREADABLE, is_safe_id
 from ..errors import InputError
@@ -214,11 +214,18 @@ def _clip_row_problems(table: pa.Table, url: str) -> list[InputError]:
     return problems
 
 
+def shard_version(schema: pa.Schema) -> int | None:
+    """The schema version written in a shard's metadata (None when absent or not a number)."""
+    raw = (schema.metadata or {}).get(SCHEMA_VERSION_KEY)
+    return int(raw) if raw is not None and raw.isdigit() else None
+
+
 def _shard_problems(table: pa.Table, url: str) -> list[InputError]:
-    problems = _schema_problems(table.schema, url, CLIP_SHARD_SCHEMA, SCHEMA_VERSION_KEY, CLIP_SHARD_VERSION)
+    expected = schema_for_version(shard_version(table.schema))  # a v2 shard lacks only the scorer columns
+    problems = _schema_problems(table.schema, url, expected, SCHEMA_VERSION_KEY, CLIP_SHARD_VERSION)
     if any(p.field != SCHEMA_VERSION_KEY.decode() for p in problems):
         return problems  # row checks need every column with its type; a version problem alone does not stop them
-    nulls = _null_problems(table, url, CLIP_SHARD_SCHEMA)
+    nulls = _null_problems(table, url, expected)
     if nulls:
         return problems + nulls
     return problems + _clip_row_problems(table, url)

@@ -53,6 +53,9 @@ class JobConfig:
 
     out: str = _opt("out/augment", "where the shards go: a local path or an fsspec URL")
     weights: str = _opt(EMBEDDED, "a model bundle directory, or 'embedded' for the shipped weights")
+    scorers: str = _opt(EMBEDDED, "per-clip judges of the scorer columns: 'embedded' (the shipped style "
+                                   "classifier and text-motion evaluator), a directory with style_classifier.* "
+                                   "and evaluator.* (e.g. <eval out>/models), or 'none' (columns left null)")
     corpus: str = _opt("out/corpus", "where the embedded corpus lives (written there when a source "
                                      "says 'embedded' and it is missing)")
     style_source: str = _opt(EMBEDDED, "style references: 'embedded', a 100STYLE directory (SMooDi layout), "

@@ -40,7 +40,7 @@ def cache_url(cfg: JobConfig) -> str:
     return cfg.cache_dir()
 
 
-_PATH_KEYS = ("out", "cache", "corpus", "weights", "style_source", "prompt_source", "source")
+_PATH_KEYS = ("out", "cache", "corpus", "weights", "scorers", "style_source", "prompt_source", "source")
 
 
 def for_cluster(cfg: JobConfig) -> JobConfig:
@@ -112,6 +112,7 @@ class PreparedJob:
     finished: set[int]
     skipped_inputs: list[InputError] = field(default_factory=list)
     seconds: float = 0.0
+    scorer_hash: str | None = None
 
     @property
     def cache(self) -> str:
@@ -148,7 +149,9 @@ def prepare(cfg: JobConfig, log: Callable[[str], None] = print) -> PreparedJob:
     sampler = cfg.sampler_config()
     check_writable(cfg.out)
     check_writable(cache_url(cfg))
-    model_hash = load_bundle(cfg.weights).content_hash()
+    bundle = load_bundle(cfg.weights)
+    model_hash = bundle.content_hash()
+    scorer_hash = scorer_content_hash(cfg.scorers, bundle.text_encoder)
     if cfg.style_source == NO_STYLES:
         styles, bad = [], []
     else:
@@ -172,7 +175,7 @@ def prepare(cfg: JobConfig, log: Callable[[str], None] = print) -> PreparedJob:
                             include_unstylized=not styles)
         counts = {"sources": len(sources), "styles": len(plan.styles)}
     record = {"schema_version": CLIP_SHARD_VERSION, "job": kind, "identity": cfg.identity(),
-              "model_hash": model_hash, "planned": len(plan), "shards": plan.n_shards,
+              "model_hash": model_hash, "scorer_hash": scorer_hash, "planned": len(plan), "shards": plan.n_shards,
               "shard_size": plan.shard_size, **counts, "skipped_inputs": [str(e) for e in bad]}
     plan_url = join(cfg.out, PLAN_FILE)
     existing = read_json_url(plan_url)
@@ -180,8 +183,9 @@ def prepare(cfg: JobConfig, log: Callable[[str], None] = print) -> PreparedJob:
         diff = identity_diff(existing.get("identity", {}), record["identity"])
         if existing.get("job") != kind:
             diff.insert(0, f"job: {existing.get('job')} -> {kind}")
-        if existing.get("model_hash") != model_hash:
-            diff.append(f"model_hash: {existing.get('model_hash')} -> {model_hash}")
+        for key, value in (("model_hash", model_hash), ("scorer_hash", scorer_hash)):
+            if existing.get(key) != value:
+                diff.append(f"{key}: {existing.get(key)} -> {value}")
         if diff:
             raise InputError(plan_url, "the output already holds a different run",
                              expected="the same config and models to resume, or a new --out",
@@ -197,7 +201,15 @@ def prepare(cfg: JobConfig, log: Callable[[str], None] = print) -> PreparedJob:
     for err in bad:
         log(f"skipped input: {err}")
     return PreparedJob(kind, cfg, plan, styles, model_hash, record, pending, finished, list(bad),
-                       time.perf_counter() - started)
+                       time.perf_counter() - started, scorer_hash)
+
+
+def scorer_content_hash(scorers: str, text_encoder: Any = None) -> str | None:
+    """Load the job's scorers once before any work (a bad directory fails here) and return their hash."""
+    from ..eval.clip_scores import ClipScorer, resolve_scorers
+
+    path = resolve_scorers(scorers)
+    return None if path is None else ClipScorer.load(path, text_encoder=text_encoder).content_hash
 
 
 def count_rows(url: str) -> int:
@@ -224,7 +236,8 @@ def write_manifest(job: PreparedJob, summaries: list[dict[str, Any]], timings: d
     sample_s = timings.get("sample_s") or 0.0
     doc = {
         "schema_version": MANIFEST_VERSION, "clip_shard_version": CLIP_SHARD_VERSION, "job": job.kind,
-        "config": job.cfg.to_dict(), "model_hash": job.model_hash, "code_version": code_version(),
+        "config": job.cfg.to_dict(), "model_hash": job.model_hash, "scorer_hash": job.scorer_hash,
+        "code_version": code_version(),
         "python": platform.python_version(),
         "counts": {"planned": job.record["planned"], "written": written, "errors": errors,
                    "shards": job.plan.n_shards, "shards_skipped": len(job.finished),

@@ -15,7 +15,7 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from schemas.clip_shard import METRIC_COLUMNS, SCHEMA_VERSION_KEY
+from schemas.clip_shard import METRIC_COLUMNS, SCHEMA_VERSION_KEY, SCORE_COLUMNS
 from schemas.errors_table import ERROR_STAGES, ERRORS_SCHEMA, ERRORS_VERSION, ERRORS_VERSION_KEY
 from schemas.manifest import check_manifest
 
@@ -235,10 +235,13 @@ def summarize_output(out: str, examples: int = _EXAMPLES) -> dict[str, Any]:
     ``error_examples`` (the first ``examples`` "stage: name: error" lines), ``schema_versions``,
     ``columns`` (name -> type of the first readable shard), ``jobs`` and ``styles`` (row counts;
     unstylized rows under ``"(none)"``), ``metrics`` (per metric: count, mean, std, min, median, p95,
-    max, NaN ignored), ``frames`` (mean, min, max), ``unreadable`` (files that could not be read),
-    ``plan`` and ``manifest`` (the JSON documents, or None). Only the small columns are read.
+    max, NaN ignored; the scorer columns of v3 shards too), ``style_recognition`` (rows whose reference
+    label is one the classifier knows, and the fraction where its top-1 is that label: the run's SRA
+    top-1), ``frames`` (mean, min, max), ``unreadable`` (files that could not be read), ``plan`` and
+    ``manifest`` (the JSON documents, or None). Only the small columns are read.
     """
-    wanted = ["job", "style_label", "length", *METRIC_COLUMNS]
+    numeric = (*METRIC_COLUMNS, *SCORE_COLUMNS)
+    wanted = ["job", "style_label", "length", "style_pred_label", *numeric]
     summary: dict[str, Any] = {"out": str(out), "shards": 0, "error_shards": 0, "rows": 0, "error_rows": 0,
                                "errors_by_stage": {}, "error_examples": [], "schema_versions": [], "columns": {},
                                "jobs": {}, "styles": {}, "metrics": {}, "frames": {}, "unreadable": [],
@@ -247,7 +250,8 @@ def summarize_output(out: str, examples: int = _EXAMPLES) -> dict[str, Any]:
     jobs: Counter[str] = Counter()
     styles: Counter[str] = Counter()
     lengths: list[np.ndarray] = []
-    metrics: dict[str, list[np.ndarray]] = {m: [] for m in METRIC_COLUMNS}
+    metrics: dict[str, list[np.ndarray]] = {m: [] for m in numeric}
+    judged = agreed = 0
     for url in list_shards(out):
         try:
             schema = _read_schema(url)
@@ -266,9 +270,16 @@ def summarize_output(out: str, examples: int = _EXAMPLES) -> dict[str, Any]:
             styles.update("(none)" if s is None else s for s in table.column("style_label").to_pylist())
         if "length" in table.column_names:
             lengths.append(np.asarray(table.column("length").to_numpy(), dtype=np.float64))
-        for m in METRIC_COLUMNS:
+        for m in numeric:
             if m in table.column_names:
                 metrics[m].append(np.asarray(table.column(m).to_numpy(), dtype=np.float64))
+        if {"style_label", "style_pred_label", "style_ref_prob"} <= set(table.column_names):
+            # style_ref_prob is null where the classifier does not know the reference's label
+            pairs = [(a, b) for a, b, p in zip(*(table.column(c).to_pylist()
+                                                  for c in ("style_label", "style_pred_label", "style_ref_prob")))
+                     if a is not None and b is not None and p is not None]
+            judged += len(pairs)
+            agreed += sum(a == b for a, b in pairs)
     stages: Counter[str] = Counter()
     for index in sorted(_scan(out, ERRORS_DIR).final):
         url = errors_url(out, index)
@@ -288,7 +299,9 @@ def summarize_output(out: str, examples: int = _EXAMPLES) -> dict[str, Any]:
     summary["schema_versions"] = sorted(v for v in versions if v is not None) + (["none"] if None in versions else [])
     summary["jobs"] = dict(jobs.most_common())
     summary["styles"] = dict(styles.most_common())
-    summary["metrics"] = {m: _stats(np.concatenate(v) if v else np.empty(0)) for m, v in metrics.items()}
+    summary["metrics"] = {m: _stats(np.concatenate(v) if v else np.empty(0)) for m, v in metrics.items()
+                          if m in METRIC_COLUMNS or v}
+    summary["style_recognition"] = {"rows": judged, "top1": agreed / judged if judged else None}
     frames = _stats(np.concatenate(lengths) if lengths else np.empty(0))
     summary["frames"] = {"mean": frames["mean"], "min": frames["min"], "max": frames["max"]}
     for key, name in (("plan", PLAN_FILE), ("manifest", MANIFEST_FILE)):

@@ -13,7 +13,7 @@ from typing import Any, Sequence
 import numpy as np
 import pyarrow as pa
 
-from schemas.clip_shard import METRIC_COLUMNS
+from schemas.clip_shard import METRIC_COLUMNS, SCORE_COLUMNS
 
 from ..errors import InputError
 from ..motion.skeleton import FEATURE_DIM, NUM_JOINTS
@@ -31,7 +31,10 @@ class ShardArrays:
     ``fps`` float32); strings are lists (None where null). ``joints[i]`` is float32 ``(T_i, 22, 3)``,
     ``features[i]`` float32 ``(T_i, 263)`` or None. Embeddings are ``(N, S)`` float32 with NaN rows
     where the shard holds null (or an empty list). ``metrics`` maps each metric column to a float32
-    array, NaN for null. ``sampler`` holds the parsed sampler settings of every row.
+    array, NaN for null. ``sampler`` holds the parsed sampler settings of every row. ``scores`` maps
+    each float scorer column (``style_pred_prob``, ``style_ref_prob``, ``text_match_distance``) to a
+    float32 array and ``style_pred_labels`` / ``scorer_hash`` are lists; NaN / None for rows of v2
+    shards, which have no scorer columns.
     """
 
     clip_id: np.ndarray
@@ -53,6 +56,9 @@ class ShardArrays:
     metrics: dict[str, np.ndarray]
     sampler: list[dict[str, Any]]
     model_hash: list[str]
+    style_pred_labels: list[str | None]
+    scores: dict[str, np.ndarray]
+    scorer_hash: list[str | None]
 
     def __len__(self) -> int:
         return int(self.clip_id.shape[0])
@@ -71,11 +77,12 @@ class ShardArrays:
         for name in _EMBEDDINGS:
             out[name] = _stack_embeddings([getattr(p, name) for p in parts], sources, name)
         out["metrics"] = {m: np.concatenate([p.metrics[m] for p in parts]) for m in METRIC_COLUMNS}
+        out["scores"] = {m: np.concatenate([p.scores[m] for p in parts]) for m in SCORE_COLUMNS}
         return cls(**out)
 
 
 _LIST_FIELDS = ("names", "jobs", "prompt_ids", "prompts", "style_ids", "style_labels", "source_ids", "joints",
-                "features", "sampler", "model_hash")
+                "features", "sampler", "model_hash", "style_pred_labels", "scorer_hash")
 _ARRAY_FIELDS = ("clip_id", "variants", "seeds", "lengths", "fps")
 
 
@@ -96,7 +103,8 @@ def _empty_arrays() -> ShardArrays:
         source_ids=[], variants=np.empty(0, np.int32), seeds=np.empty(0, np.int64), lengths=np.empty(0, np.int32),
         fps=np.empty(0, np.float32), joints=[], features=[], style_embedding=np.empty((0, 0), np.float32),
         generated_style_embedding=np.empty((0, 0), np.float32),
-        metrics={m: np.empty(0, np.float32) for m in METRIC_COLUMNS}, sampler=[], model_hash=[])
+        metrics={m: np.empty(0, np.float32) for m in METRIC_COLUMNS}, sampler=[], model_hash=[],
+        style_pred_labels=[], scores={m: np.empty(0, np.float32) for m in SCORE_COLUMNS}, scorer_hash=[])
 
 
 def _floats(column: pa.ChunkedArray) -> np.ndarray:
@@ -111,6 +119,14 @@ def _parse_sampler(text: str, where: str) -> dict[str, Any]:
     if not isinstance(value, dict):
         raise InputError(where, "bad JSON", field="sampler", expected="a JSON object", found=type(value).__name__)
     return value
+
+
+def _strings_or_none(table: pa.Table, name: str) -> list[str | None]:
+    return table.column(name).to_pylist() if name in table.column_names else [None] * table.num_rows
+
+
+def _floats_or_nan(table: pa.Table, name: str) -> np.ndarray:
+    return _floats(table.column(name)) if name in table.column_names else np.full(table.num_rows, np.nan, np.float32)
 
 
 def _arrays(table: pa.Table, url: str) -> ShardArrays:
@@ -139,11 +155,14 @@ def _arrays(table: pa.Table, url: str) -> ShardArrays:
         metrics={m: _floats(table.column(m)) for m in METRIC_COLUMNS},
         sampler=[_parse_sampler(s, f"{url}, row {i}") for i, s in enumerate(table.column("sampler").to_pylist())],
         model_hash=table.column("model_hash").to_pylist(),
+        style_pred_labels=_strings_or_none(table, "style_pred_label"),
+        scores={m: _floats_or_nan(table, m) for m in SCORE_COLUMNS},
+        scorer_hash=_strings_or_none(table, "scorer_hash"),
     )
 
 
 def read_shard(url: str) -> ShardArrays:
-    """Read one v2 clip shard into :class:`ShardArrays`; the first problem found raises :class:`InputError`.
+    """Read one v2 or v3 clip shard into :class:`ShardArrays`; the first problem found raises :class:`InputError`.
 
     The checks are those of :func:`.shard_check.validate_output` for one file (readable, version,
     columns and types, no nulls in required columns, array sizes matching ``length``, finite arrays).

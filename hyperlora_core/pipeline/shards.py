@@ -2,7 +2,7 @@
 
 An output ``out`` (a local path or any fsspec URL: ``memory://``, ``s3://``, ...) looks like::
 
-    out/shards/shard-000000.parquet   clip rows, schemas.clip_shard (v2)
+    out/shards/shard-000000.parquet   clip rows, schemas.clip_shard (v3)
     out/errors/shard-000000.parquet   the same shard's failed clips, schemas.errors_table (only if any)
     out/plan.json                     {"planned": clips, "shards": shard count, ...}, written first
     out/manifest.json                 schemas.manifest, written last
@@ -49,6 +49,9 @@ _ARRAY_COLUMNS = ("style_embedding", "generated_style_embedding", "joints", "fea
 # Inclusive bounds of the integer columns; -1 is the seed of a transfer row (no noise is drawn).
 _INT_RANGES = {"clip_id": (0, 2**63 - 1), "seed": (-1, 2**63 - 1), "variant": (0, 2**31 - 1),
                "length": (1, 2**31 - 1)}
+# Probabilities may exceed 1 by float32 rounding of a window mean; more than that is a bug upstream.
+_SCORE_RANGES = {"style_pred_prob": (0.0, 1.0 + 1e-5), "style_ref_prob": (0.0, 1.0 + 1e-5),
+                 "text_match_distance": (0.0, math.inf)}
 
 
 # ---- names ----------------------------------------------------------------------------------------
@@ -210,6 +213,10 @@ def _clip_row(row: Mapping[str, Any], where: str) -> dict[str, Any]:
     _check_choice(clean["job"], where, "job", JOBS)
     if not (math.isfinite(clean["fps"]) and clean["fps"] > 0):
         raise InputError(where, "out of range", field="fps", expected="a positive frame rate", found=str(clean["fps"]))
+    for name, (lo, hi) in _SCORE_RANGES.items():
+        v = clean[name]
+        if v is not None and not (math.isfinite(v) and lo <= v <= hi):
+            raise InputError(where, "out of range", field=name, expected=f"{lo} to {hi}", found=str(v))
     clean["sampler"] = _sampler_json(row.get("sampler"), where)
     length = clean["length"]
     if row.get("joints") is None:

@@ -46,6 +46,7 @@ class WorkerSettings:
     text_chunk: int = 256
     threads: int = 1
     device: str = "cpu"
+    scorers: str | None = None  # JobConfig.scorers: "embedded", a directory, or "none"/None
 
 
 class _ClipFailure(Exception):
@@ -63,6 +64,7 @@ class ShardWorker:
         self.device = torch.device(settings.device)
         self.bundle = load_bundle(settings.weights).to(self.device)
         self.model_hash = self.bundle.content_hash()
+        self.scorer = self._load_scorer(settings.scorers)
         self.cache = TensorCache(settings.cache)
         self.sampler_json = json.dumps(dataclasses.asdict(settings.sampler), sort_keys=True)
         self._texts = plan.texts()
@@ -71,6 +73,21 @@ class ShardWorker:
         uncond = self.cache.get(TEXT, text_key(self.model_hash, UNCOND_KEY_TEXTS))
         self._uncond = (uncond["tokens"], uncond["mask"])
         self.log = log or (lambda line: None)
+
+    def _load_scorer(self, scorers: str | None):
+        from ..eval.clip_scores import ClipScorer, resolve_scorers
+
+        path = resolve_scorers(scorers)
+        if path is None:
+            return None
+        scorer = ClipScorer.load(path, text_encoder=self.bundle.text_encoder)
+        scorer.classifier.model.to(self.device)
+        scorer.text.model.to(self.device)
+        return scorer
+
+    def _scores(self, rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
+        feats = [r["_features"] for r in rows]
+        return self.scorer.score(feats, [r["prompt"] for r in rows], [r["style_label"] for r in rows])
 
     # ------------------------------------------------------------------ cached inputs
     def _text(self, index: int) -> tuple[torch.Tensor, torch.Tensor]:
@@ -152,6 +169,7 @@ class ShardWorker:
             "style_embedding": ref.astype(np.float32) if has_ref else None,
             "generated_style_embedding": gen.astype(np.float32), "joints": joints.astype(np.float32),
             "features": features.astype(np.float32) if self.settings.write_features else None,
+            "_features": features,
             "sampler": self.sampler_json, "model_hash": self.model_hash, "style_similarity": similarity,
             **metrics,
         }
@@ -176,11 +194,30 @@ class ShardWorker:
                 return
             errors.append(self._error(ready[0], "sample", f"{type(exc).__name__}: {exc}"))
             return
+        built = []
         for b, t in enumerate(ready):
             try:
-                rows.append(self._row(t, result, b))
+                built.append((t, self._row(t, result, b)))
             except _ClipFailure as f:
                 errors.append(self._error(t, f.stage, str(f)))
+        rows.extend(self._scored(built, errors))
+
+    def _scored(self, built: list[tuple[ClipTask, dict]], errors: list[dict]) -> list[dict]:
+        """The rows with their scorer columns; a batch the judges fail on is retried clip by clip."""
+        out = []
+        if self.scorer is not None and built:
+            try:
+                for (_, row), score in zip(built, self._scores([r for _, r in built])):
+                    row.update(score)
+            except (RuntimeError, ValueError, InputError) as exc:
+                if len(built) > 1:
+                    return [r for one in built for r in self._scored([one], errors)]
+                errors.append(self._error(built[0][0], "metrics", f"scoring: {type(exc).__name__}: {exc}"))
+                return []
+        for _, row in built:
+            row.pop("_features")
+            out.append(row)
+        return out
 
     @staticmethod
     def _error(task: ClipTask, stage: str, reason: str) -> dict[str, Any]:

@@ -63,7 +63,7 @@ def test_inspect_prints_counts_schema_and_metric_summaries(tmp_path):
     result = _run("inspect", out)
     assert result.exit_code == 0, result.output
     assert f"{out}: reading as run" in result.output
-    assert "shards: 2  rows: 6  error files: 1  error rows: 1  schema: v2" in result.output
+    assert "shards: 2  rows: 6  error files: 1  error rows: 1  schema: v3" in result.output
     assert "plan: 7 clips in 2 shards" in result.output
     assert "styles: Zombie 3, (none) 3" in result.output
     assert "frames: mean 8  min 8  max 8" in result.output

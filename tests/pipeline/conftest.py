@@ -36,6 +36,9 @@ def make_row(i: int, *, frames: int = FRAMES, style: bool = True, features: bool
     for m in METRIC_COLUMNS:
         row[m] = float(rng.uniform())
     row["style_similarity"] = float(rng.uniform(-1, 1)) if style else None
+    row.update(style_pred_label=STYLES[(i + 1) % 2], style_pred_prob=float(rng.uniform(0.5, 1.0)),
+               style_ref_prob=float(rng.uniform(0.0, 0.5)) if style else None,
+               text_match_distance=float(rng.uniform(0.0, 2.0)), scorer_hash="def456")
     return row
 
 

@@ -87,7 +87,7 @@ def test_validate_catches_non_finite_joints_and_a_newer_schema(out):
         joints[1][5] = float("nan")
         t = t.set_column(t.schema.get_field_index("joints"), CLIP_SHARD_SCHEMA.field("joints"),
                          pa.array(joints, pa.list_(pa.float32())))
-        return t.replace_schema_metadata({SCHEMA_VERSION_KEY: b"3"})
+        return t.replace_schema_metadata({SCHEMA_VERSION_KEY: b"4"})
 
     _rewrite(out, 0, poison)
     found = {(p.problem, p.field) for p in _problems(out)}
@@ -132,7 +132,7 @@ def test_summarize_output_counts_and_describes_the_metrics(out):
     write_output(out, [[0, 1, 2], [3, 4, 5]], errors={0: [6, 7]})
     s = summarize_output(out)
     assert (s["shards"], s["rows"], s["error_shards"], s["error_rows"]) == (2, 6, 1, 2)
-    assert s["schema_versions"] == [2] and s["plan"] == {"planned": 8, "shards": 2} and s["manifest"] is None
+    assert s["schema_versions"] == [3] and s["plan"] == {"planned": 8, "shards": 2} and s["manifest"] is None
     assert s["jobs"] == {"augment": 6}
     assert s["styles"] == {"(none)": 2, "Zombie": 2, "Chicken": 2}  # ids 0 and 3 are unstylized
     assert s["errors_by_stage"] == {"sample": 2} and s["error_examples"][0] == "sample: clip_006: boom 6"
@@ -146,6 +146,10 @@ def test_summarize_output_counts_and_describes_the_metrics(out):
         assert stats["mean"] == pytest.approx(x.mean()) and stats["p95"] == pytest.approx(np.percentile(x, 95))
         assert stats["min"] == pytest.approx(x.min()) and stats["median"] == pytest.approx(np.median(x))
     assert s["metrics"]["style_similarity"]["count"] == 4  # NaN (null) rows are ignored
+    scores = read_output(out).scores
+    assert s["metrics"]["text_match_distance"]["mean"] == pytest.approx(float(scores["text_match_distance"].mean()))
+    # make_row predicts the other style than the reference's: the run's SRA top-1 is 0 over the 4 styled rows
+    assert s["style_recognition"] == {"rows": 4, "top1": 0.0}
 
 
 # ---- manifest ---------------------------------------------------------------------------------------

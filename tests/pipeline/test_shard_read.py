@@ -8,12 +8,14 @@ import json
 
 import fsspec
 import numpy as np
+import pytest
 
+from hyperlora_core.errors import InputError
 from hyperlora_core.pipeline.shard_check import validate_output
 from hyperlora_core.pipeline.shard_read import read_output, read_shard
 from hyperlora_core.pipeline.shards import (build_errors_table, build_shard_table, errors_url, finished_shards,
                                             list_shards, shard_url, write_table_atomic)
-from schemas import CLIP_SHARD_SCHEMA, METRIC_COLUMNS
+from schemas import CLIP_SHARD_SCHEMA, METRIC_COLUMNS, SCHEMA_VERSION_KEY, SCORE_COLUMNS, SCORER_COLUMNS
 
 from .conftest import FRAMES, make_error, make_row
 
@@ -49,6 +51,33 @@ def test_rows_round_trip_through_table_file_and_arrays(out):
         expected = np.array([np.nan if r[m] is None else r[m] for r in rows], np.float32)
         np.testing.assert_array_equal(back.metrics[m], expected)  # NaN where null
     assert back.sampler == [{"steps": 50, "w_text": 7.5}] * 3 and back.model_hash == ["abc123"] * 3
+    assert back.style_pred_labels == [r["style_pred_label"] for r in rows] and back.scorer_hash == ["def456"] * 3
+    for m in SCORE_COLUMNS:
+        expected = np.array([np.nan if r[m] is None else r[m] for r in rows], np.float32)
+        np.testing.assert_array_equal(back.scores[m], expected)
+
+
+def test_a_version_2_shard_without_scorer_columns_still_reads_and_validates(out):
+    v2 = build_shard_table([make_row(0), make_row(1)])
+    v2 = v2.select([n for n in v2.column_names if n not in SCORER_COLUMNS]).replace_schema_metadata(
+        {SCHEMA_VERSION_KEY: b"2"})
+    v3 = build_shard_table([make_row(2), make_row(3)])
+    write_table_atomic(v2, shard_url(out, 0))
+    write_table_atomic(v3, shard_url(out, 1))
+    with fsspec.open(f"{out}/plan.json", "w") as f:
+        json.dump({"planned": 4, "shards": 2}, f)
+    back = read_output(out)
+    assert back.style_pred_labels == [None, None, "Zombie", "Chicken"]
+    assert np.isnan(back.scores["text_match_distance"][:2]).all()
+    assert np.isfinite(back.scores["text_match_distance"][2:]).all()
+    assert validate_output(out).ok
+
+
+def test_a_version_3_shard_missing_a_scorer_column_is_refused(out):
+    v3 = build_shard_table([make_row(0)])
+    write_table_atomic(v3.drop_columns(["scorer_hash"]), shard_url(out, 0))
+    with pytest.raises(InputError, match="missing column; field scorer_hash"):
+        read_shard(shard_url(out, 0))
 
 
 def test_an_empty_shard_is_a_valid_finished_shard(out):

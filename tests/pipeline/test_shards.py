@@ -57,6 +57,9 @@ def test_shard_names_are_zero_padded_and_joined_with_slashes():
     (lambda r: r.update(foot_skatig_ratio=0.1), r"unknown field; field foot_skatig_ratio"),
     (lambda r: r.update(sampler="[1, 2]"), r"bad JSON; field sampler; expected a JSON object"),
     (lambda r: r.update(fps=0.0), r"out of range; field fps"),
+    (lambda r: r.update(style_ref_prob=1.5), r"out of range; field style_ref_prob; expected 0.0 to 1.0"),
+    (lambda r: r.update(text_match_distance=float("nan")), r"out of range; field text_match_distance"),
+    (lambda r: r.update(style_pred_label=3), r"wrong type; field style_pred_label; expected a string"),
     (lambda r: r.update(style_embedding=np.zeros(32, np.float32)),
      r"row 1 \(clip 'clip_001'\): inconsistent embedding sizes; field style_embedding; expected 64 values like row 0"),
 ])
@@ -156,6 +159,6 @@ def test_a_shard_reads_with_plain_pyarrow_and_pandas_outside_the_project(tmp_pat
                             check=False, cwd=tmp_path, capture_output=True, text=True, timeout=300)
     assert result.returncode == 0, result.stderr
     info = json.loads(result.stdout)
-    assert info == {"version": "2", "columns": CLIP_SHARD_SCHEMA.names, "rows": 2}
+    assert info == {"version": "3", "columns": CLIP_SHARD_SCHEMA.names, "rows": 2}
     for reader in ("pyarrow", "pandas"):
         np.testing.assert_array_equal(np.load(tmp_path / f"{reader}.npy"), rows[1]["joints"])

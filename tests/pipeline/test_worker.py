@@ -30,7 +30,8 @@ def _precomputed(job, chunk=256):
     text_task(job.cfg.weights, job.model_hash, chunks, job.cache)
     style_task(job.cfg.weights, job.model_hash, [(s.id, s.features) for s in job.styles], sampler, job.cache)
     return WorkerSettings(out=job.cfg.out, cache=job.cache, weights=job.cfg.weights, sampler=sampler,
-                          batch_size=job.cfg.batch_size, write_features=job.cfg.write_features, text_chunk=chunk)
+                          batch_size=job.cfg.batch_size, write_features=job.cfg.write_features, text_chunk=chunk,
+                          scorers=job.cfg.scorers)
 
 
 @pytest.fixture(scope="module")
@@ -59,6 +60,39 @@ def test_a_shard_holds_every_planned_clip_with_joints_embeddings_and_metrics(aug
         np.linalg.norm(arrays.style_embedding, axis=1) * np.linalg.norm(arrays.generated_style_embedding, axis=1))
     np.testing.assert_allclose(sim, expect, atol=1e-5)
     assert all(f is not None and f.shape == (j.shape[0], 263) for f, j in zip(arrays.features, arrays.joints))
+
+
+def test_every_clip_is_scored_by_the_shipped_style_classifier_and_text_evaluator(augment_run):
+    from hyperlora_core.eval.clip_scores import SHIPPED_SCORERS, ClipScorer
+
+    job, settings, _, _ = augment_run
+    assert job.cfg.scorers == "embedded"
+    scorer = ClipScorer.load(SHIPPED_SCORERS)
+    assert job.scorer_hash == scorer.content_hash == job.record["scorer_hash"]
+    arrays = read_shard(shard_url(settings.out, 0))
+    again = scorer.score(arrays.features, arrays.prompts, arrays.style_labels)
+    assert arrays.scorer_hash == [scorer.content_hash] * len(arrays)
+    assert arrays.style_pred_labels == [r["style_pred_label"] for r in again]
+    for key in ("style_pred_prob", "style_ref_prob", "text_match_distance"):
+        np.testing.assert_allclose(arrays.scores[key], [r[key] for r in again], atol=1e-4)
+    assert np.isfinite(arrays.scores["style_ref_prob"]).all()  # every corpus style is one the classifier knows
+
+
+def test_scorers_none_leaves_the_columns_null_and_a_bad_scorer_directory_fails_before_work(tmp_path, tiny_corpus):
+    from hyperlora_core.errors import InputError
+
+    job = prepare(_config(tmp_path / "s", tiny_corpus, prompts=1, styles=1, variants=1, scorers="none"),
+                  log=lambda _: None)
+    assert job.scorer_hash is None
+    settings = _precomputed(job)
+    ShardWorker(job.plan, settings).run_shard(0)
+    arrays = read_shard(shard_url(settings.out, 0))
+    assert arrays.style_pred_labels == [None] * len(arrays) and arrays.scorer_hash == [None] * len(arrays)
+    assert np.isnan(arrays.scores["text_match_distance"]).all()
+    with pytest.raises(InputError, match="not a scorer directory"):
+        prepare(_config(tmp_path / "bad", tiny_corpus, scorers=str(tmp_path)), log=lambda _: None)
+    with pytest.raises(InputError, match="scorer_hash"):  # a rerun with other judges is another run
+        prepare(dataclasses.replace(job.cfg, scorers="embedded"), log=lambda _: None)
 
 
 def test_a_shard_is_byte_identical_when_rerun_and_does_not_depend_on_the_worker(augment_run, tmp_path):
