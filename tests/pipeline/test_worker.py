@@ -6,7 +6,7 @@ import dataclasses
 import numpy as np
 import pytest
 
-from hyperlora_core.pipeline.cache import STYLE, TensorCache
+from hyperlora_core.pipeline.cache import STYLE
 from hyperlora_core.pipeline.config import AugmentConfig, TransferConfig
 from hyperlora_core.pipeline.job import prepare
 from hyperlora_core.pipeline.precompute import UNCOND_KEY_TEXTS, style_task, text_chunks, text_task
