@@ -47,11 +47,14 @@ def test_ray_job_submit_augment_writes_every_planned_clip(head, tmp_path, tiny_c
     assert all(np.isfinite(j).all() and j.shape[1:] == (22, 3) for j in arrays.joints)
     for name in ("foot_skating_ratio", "style_similarity", "ground_penetration", "mean_jerk"):
         assert np.isfinite(arrays.metrics[name]).all(), name
+    for name in ("style_pred_prob", "style_ref_prob", "text_match_distance"):  # the shipped judges ran
+        assert np.isfinite(arrays.scores[name]).all(), name
     table = pq.read_table(next((out / "shards").glob("*.parquet")))
     assert table.schema.remove_metadata().equals(CLIP_SHARD_SCHEMA.remove_metadata())
     manifest = json.loads((out / "manifest.json").read_text())
     assert manifest["counts"]["planned"] == manifest["counts"]["written"] == 12
     assert manifest["model_hash"] and manifest["clips_per_s"] > 0 and manifest["cluster"]["cpus"] == 2
+    assert arrays.scorer_hash == [manifest["scorer_hash"]] * 12
     code = ("import ray, sys; ray.init(address=sys.argv[1], log_to_driver=False); "
             "ds = ray.data.read_parquet(sys.argv[2]); print('rows', ds.count(), ds.schema().names[:3])")
     reader = subprocess.run([sys.executable, "-c", code, head.address, str(out / "shards")], env=head.env,
