@@ -37,7 +37,8 @@ EMBEDDED = "embedded"
 SAMPLER = "sampler"
 # Settings that change how a job runs, never what it writes: they stay out of the identity, so a
 # rerun on a bigger cluster (or into a moved output) resumes the same run.
-RUNTIME_KEYS = ("out", "cache", "ray_address", "actors", "cpus_per_actor", "gpus_per_actor", "threads")
+RUNTIME_KEYS = ("out", "cache", "ray_address", "actors", "cpus_per_actor", "gpus_per_actor", "threads",
+                "retry_errors")
 
 C = TypeVar("C", bound="JobConfig")
 
@@ -78,6 +79,8 @@ class JobConfig:
     cache: str | None = _opt(None, "precompute cache location (none: <out>/cache)")
     skip_bad_inputs: bool = _opt(False, "record and skip bad style references and sources instead of "
                                         "refusing to start")
+    retry_errors: bool = _opt(False, "also rerun the finished shards that recorded failed clips; their "
+                                     "clip and error files are replaced")
     min_style_frames: int = _opt(MIN_FRAMES, "shortest usable style reference or source clip, in frames",
                                  min=1, max=MAX_FRAMES)
     steps: int | None = _opt(None, "sampler steps; shorthand that overrides sampler.steps", min=1)

@@ -25,7 +25,7 @@ from .cache import style_key
 from .config import AugmentConfig, JobConfig, TransferConfig, identity_diff
 from .plan import AugmentPlan, Plan, TransferPlan
 from .precompute import load_bundle
-from .shards import ERRORS_DIR, MANIFEST_FILE, PLAN_FILE, SHARD_DIR, check_writable, finished_shards
+from .shards import ERRORS_DIR, MANIFEST_FILE, PLAN_FILE, SHARD_DIR, check_writable, errored_shards, finished_shards
 from .sources import StyleRef, load_prompts, load_sources, load_styles
 
 NO_STYLES = "none"  # style_source that means: text only, the unstylized backbone
@@ -197,7 +197,13 @@ def prepare(cfg: JobConfig, log: Callable[[str], None] = print) -> PreparedJob:
     if stray:
         raise InputError(join(cfg.out, SHARD_DIR), "shards outside the plan", expected=f"indices < {plan.n_shards}",
                          found=", ".join(map(str, stray[:5])))
-    pending = [k for k in range(plan.n_shards) if k not in finished]
+    errored = set(errored_shards(cfg.out)) & set(range(plan.n_shards))
+    retried = sorted(errored & finished) if cfg.retry_errors else []
+    pending = sorted({k for k in range(plan.n_shards) if k not in finished} | set(retried))
+    if retried:
+        log(f"retrying {len(retried)} shards with failed clips: {', '.join(map(str, retried[:10]))}"
+            + (" ..." if len(retried) > 10 else ""))
+    finished = finished - set(retried)
     for err in bad:
         log(f"skipped input: {err}")
     return PreparedJob(kind, cfg, plan, styles, model_hash, record, pending, finished, list(bad),

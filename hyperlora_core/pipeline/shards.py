@@ -35,7 +35,7 @@ __all__ = [
     "SHARD_DIR", "ERRORS_DIR", "PLAN_FILE", "MANIFEST_FILE",
     "shard_name", "shard_url", "errors_url",
     "build_shard_table", "build_errors_table", "write_table_atomic", "check_writable",
-    "finished_shards", "list_shards",
+    "finished_shards", "errored_shards", "list_shards", "remove_file", "file_exists",
 ]
 
 SHARD_DIR = "shards"
@@ -349,6 +349,27 @@ def check_writable(out: str) -> None:
 def finished_shards(out: str) -> set[int]:
     """Indices of the shard files present under ``out/shards/`` (temporary files do not count)."""
     return set(_scan(out, SHARD_DIR).final)
+
+
+def errored_shards(out: str) -> set[int]:
+    """Indices of the shards with an errors file under ``out/errors/`` (some of their clips failed)."""
+    return set(_scan(out, ERRORS_DIR).final)
+
+
+def file_exists(url: str) -> bool:
+    fs, path = _filesystem(url)
+    return bool(fs.exists(path))
+
+
+def remove_file(url: str) -> None:
+    """Delete ``url`` if it exists (a stale errors file after a successful retry)."""
+    fs, path = _filesystem(url)
+    try:
+        if fs.exists(path):
+            fs.rm(path)
+    except OSError as exc:
+        raise InputError(str(url), "cannot delete", expected="a writable location",
+                         found=f"{type(exc).__name__}: {exc}") from None
 
 
 def list_shards(out: str) -> list[str]:

@@ -31,7 +31,8 @@ from ..motion.skeleton import FPS
 from .cache import STYLE, TEXT, TensorCache, text_key
 from .plan import AugmentPlan, ClipTask, Plan, TransferPlan
 from .precompute import UNCOND_KEY_TEXTS, load_bundle
-from .shards import build_errors_table, build_shard_table, errors_url, shard_url, write_table_atomic
+from .shards import (build_errors_table, build_shard_table, errors_url, file_exists, remove_file, shard_url,
+                     write_table_atomic)
 from .sources import read_source_features
 
 
@@ -225,6 +226,13 @@ class ShardWorker:
                 "style_id": task.style_id, "source_id": task.source_id, "variant": task.variant,
                 "seed": task.seed, "stage": stage, "error": reason}
 
+    def _write_errors(self, errors: list[dict], k: int) -> None:
+        url = errors_url(self.settings.out, k)
+        if errors:
+            write_table_atomic(build_errors_table(errors), url)
+        else:
+            remove_file(url)
+
     # ------------------------------------------------------------------ one shard
     def run_shard(self, k: int) -> dict[str, Any]:
         """Sample every clip of shard ``k`` and write it; returns a summary (rows, errors, seconds, clips/s)."""
@@ -238,10 +246,17 @@ class ShardWorker:
         order = {t.clip_id: t.index for t in tasks}
         rows.sort(key=lambda r: order[r["clip_id"]])
         errors.sort(key=lambda r: order[r["clip_id"]])
-        if errors:
-            write_table_atomic(build_errors_table(errors), errors_url(self.settings.out, k))
-        # The shard file is written last: its presence is what marks the shard as finished.
-        write_table_atomic(build_shard_table(rows), shard_url(self.settings.out, k))
+        out, table = self.settings.out, build_shard_table(rows)
+        if file_exists(shard_url(out, k)):
+            # A retried shard (retry_errors): the new clip file replaces the old one first, then its
+            # errors are replaced or removed. Killed in between, the stale errors file still names
+            # the shard, so the next retry redoes it; no clip is ever only in a deleted file.
+            write_table_atomic(table, shard_url(out, k))
+            self._write_errors(errors, k)
+        else:
+            self._write_errors(errors, k)
+            # The shard file is written last: its presence is what marks the shard as finished.
+            write_table_atomic(table, shard_url(out, k))
         seconds = time.perf_counter() - started
         return {"shard": k, "rows": len(rows), "errors": len(errors), "seconds": round(seconds, 3),
                 "frames": int(sum(r["length"] for r in rows)),

@@ -201,3 +201,37 @@ def test_style_selection_unseen_styles_and_text_only(tmp_path, tiny_corpus):
     assert summary["errors"] == 0 and summary["rows"] == 4
     arrays = read_shard(shard_url(settings.out, 0))
     assert np.isnan(arrays.style_embedding).all() and np.isnan(arrays.metrics["style_similarity"]).all()
+
+
+def test_retry_errors_reruns_only_the_shards_with_failed_clips_and_replaces_their_errors(augment_run, tmp_path):
+    import shutil
+
+    from hyperlora_core.pipeline.shards import errored_shards
+
+    job, settings, _, _ = augment_run
+    out = tmp_path / "retry_errors"
+    shutil.copytree(settings.out, out)
+    cache = tmp_path / "cache2"
+    shutil.copytree(settings.cache, cache)
+    cfg = dataclasses.replace(job.cfg, out=str(out), cache=str(cache))
+    broken = job.plan.styles[1].cache_key
+    good = (cache / STYLE / f"{broken}.safetensors").read_bytes()
+    (cache / STYLE / f"{broken}.safetensors").write_bytes(b"not a safetensors file")
+    (out / "shards" / "shard-000000.parquet").unlink()  # shard 0 is sampled again, with a broken input
+    first = prepare(cfg, log=lambda _: None)
+    assert first.pending == [0]
+    bad = dataclasses.replace(settings, out=str(out), cache=str(cache))
+    ShardWorker(first.plan, bad).run_shard(0)
+    assert errored_shards(str(out)) == {0} and prepare(cfg, log=lambda _: None).pending == []  # done, with errors
+
+    (cache / STYLE / f"{broken}.safetensors").write_bytes(good)  # the cause is fixed
+    lines = []
+    retry = prepare(dataclasses.replace(cfg, retry_errors=True), log=lines.append)
+    assert retry.pending == [0] and retry.finished == {1} and any("retrying 1 shards" in x for x in lines)
+    summary = ShardWorker(retry.plan, bad).run_shard(0)
+    assert summary["errors"] == 0 and summary["rows"] == len(job.plan.shard_tasks(0))
+    assert errored_shards(str(out)) == set()  # the stale error rows are gone
+    a, b = read_shard(shard_url(settings.out, 0)), read_shard(shard_url(str(out), 0))
+    assert a.clip_id.tolist() == b.clip_id.tolist()
+    for x, y in zip(a.joints, b.joints):
+        assert x.tobytes() == y.tobytes()
