@@ -93,7 +93,10 @@ def row_config(settings: EvalSettings, row: EvalRow) -> AugmentConfig:
         style_labels=None if row.styles == "none" else row.styles, steps=settings.steps,
         batch_size=settings.batch_size, shard_size=64, seed=settings.seed, write_features=True,
         cache=f"{settings.out.rstrip('/')}/cache",  # one cache for every row: prompts and references repeat
-        ray_address=settings.ray_address, sampler=sampler)
+        ray_address=settings.ray_address, sampler=sampler,
+        # The row is scored by the evaluation's own judges afterwards; per-clip scoring inside the
+        # actors would only add its time to the row's sampling time per clip.
+        scorers="none")
 
 
 def _retrieval(text_emb: np.ndarray, motion_emb: np.ndarray) -> dict[str, Any]:

@@ -15,6 +15,7 @@ def test_each_row_is_an_augment_job_with_the_rows_settings():
     assert full.sampler_config().steps == 5 and full.out == "/tmp/e/rows/1" and full.cache == "/tmp/e/cache"
     assert no_sup.weights == "/tmp/nosup" and full.weights == "embedded"
     assert text.style_source == "none" and text.style_labels is None
+    assert full.scorers == "none"  # sampling time per clip is sampling only; the eval's judges score afterwards
     sweep = sweep_rows([0.0, 1.5])
     assert [r.guidance for r in sweep] == [False, True] and row_config(s, sweep[1]).sampler.guidance_lambda == 1.5
     assert row_weights(EvalSettings(), rows["3"]) is None  # no ablation bundle: the row is skipped
