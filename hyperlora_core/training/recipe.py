@@ -53,27 +53,29 @@ class Recipe:
 
 
 # The adapter's learning rate is above the paper's 1e-4 because this recipe runs ~50x fewer steps.
+# The VAE loss weights root-relative joints and feet (foot heights and velocities): grouped Std
+# normalisation underweights foot heights, and global positions are dominated by root drift. The
+# denoiser runs 6,000 steps, cosine-decayed over the second half. Measured numbers: README, "Models".
 EMBEDDED = Recipe(
     name="embedded",
     model=ModelConfig.embedded(),
-    vae=VAETrainConfig(loop=LoopConfig(steps=1200, lr=1e-3, log_every=50, save_every=200)),
-    denoiser=DenoiserTrainConfig(loop=LoopConfig(steps=2000, lr=5e-4, log_every=50, save_every=200)),
+    vae=VAETrainConfig(loop=LoopConfig(steps=1800, lr=1e-3, log_every=50, save_every=200),
+                       joint_weight=2.0, global_weight=0.5, foot_weight=4.0),
+    denoiser=DenoiserTrainConfig(loop=LoopConfig(steps=6000, lr=5e-4, log_every=50, save_every=200,
+                                                 decay_start=0.5)),
     adapter=AdapterTrainConfig(loop=LoopConfig(steps=1000, lr=5e-4, log_every=50, save_every=200)),
 )
 # The paper's SupCon ablation (Table 4): the same backbone and adapter steps, L_vel only.
 EMBEDDED_NO_SUPCON = dataclasses.replace(EMBEDDED, name="embedded-nosupcon",
                                          adapter=dataclasses.replace(EMBEDDED.adapter, supcon=False))
-# A VAE loss on root-relative joints and feet (foot heights and velocities), trained longer. Measured
-# (2-core CPU, 4,495 s): VAE reconstructions skate far less (test FSR 0.244 -> 0.100, MPJPE 0.178 ->
-# 0.115 m) but the denoiser, same steps, models the new latents worse and sampled clips skate more
-# (FSR 0.54 -> 0.71 at w_text 7.5), so it is not the shipped recipe. Kept to build on (longer denoiser).
-EMBEDDED_FEET = dataclasses.replace(
-    EMBEDDED, name="embedded-feet",
-    vae=VAETrainConfig(loop=LoopConfig(steps=1800, lr=1e-3, log_every=50, save_every=200),
-                       joint_weight=2.0, global_weight=0.5, foot_weight=4.0),
-    denoiser=DenoiserTrainConfig(loop=LoopConfig(steps=6000, lr=5e-4, log_every=50, save_every=200,
-                                                 decay_start=0.5)))
-RECIPES = {"embedded": EMBEDDED, "embedded-nosupcon": EMBEDDED_NO_SUPCON, "embedded-feet": EMBEDDED_FEET}
+# The first shipped recipe (bundle 14e14c77...): VAE loss on global positions only, 1,200 VAE and 2,000
+# constant-rate denoiser steps; its VAE reconstructions skate (test FSR 0.244, MPJPE 0.178 m). Kept to
+# reproduce the numbers measured with it.
+EMBEDDED_V1 = dataclasses.replace(
+    EMBEDDED, name="embedded-v1",
+    vae=VAETrainConfig(loop=LoopConfig(steps=1200, lr=1e-3, log_every=50, save_every=200)),
+    denoiser=DenoiserTrainConfig(loop=LoopConfig(steps=2000, lr=5e-4, log_every=50, save_every=200)))
+RECIPES = {"embedded": EMBEDDED, "embedded-nosupcon": EMBEDDED_NO_SUPCON, "embedded-v1": EMBEDDED_V1}
 
 
 def run_recipe(recipe: Recipe, corpus_dir: str | Path, run_dir: str | Path,

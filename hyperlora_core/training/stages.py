@@ -28,9 +28,8 @@ class VAETrainConfig:
     loop: LoopConfig = field(default_factory=lambda: LoopConfig(steps=1500, lr=2e-4))
     batch_size: int = 32
     style_share: float = 0.25  # fraction of each batch drawn from the (seen) style clips
-    # Joint-space terms, in metres. The defaults are the loss of the shipped embedded VAE (global positions
-    # only); recipe "embedded-feet" weights root-relative positions and feet instead, since grouped Std
-    # normalisation underweights foot heights and global positions are dominated by root drift.
+    # Joint-space terms, in metres. The defaults are global positions only (recipe "embedded-v1"); the
+    # shipped recipe "embedded" weights root-relative positions and feet instead (see training/recipe.py).
     joint_weight: float = 0.0  # L1 on root-relative joint positions
     global_weight: float = 2.0  # L1 on global joint positions (the trajectory)
     foot_weight: float = 0.0  # L1 on foot heights and foot velocities (skating shows here)
