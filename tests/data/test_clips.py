@@ -12,7 +12,7 @@ import pytest
 from hyperlora_core.data import ClipRecord, read_clip_library, write_clip_shard
 from hyperlora_core.errors import InputError
 from hyperlora_core.motion import features_to_joints
-from schemas.clip_shard import CLIP_SHARD_SCHEMA, SCHEMA_VERSION_KEY
+from schemas.clip_shard import CLIP_SHARD_SCHEMA, CLIP_SHARD_VERSION, SCHEMA_VERSION_KEY
 
 
 @pytest.fixture
@@ -116,7 +116,7 @@ def test_written_shards_carry_the_project_schema_and_its_version(tmp_path, build
     write_clip_shard(_records(build, n=1), path)
     table = pq.read_table(path)
     assert table.schema.remove_metadata().equals(CLIP_SHARD_SCHEMA.remove_metadata())
-    assert table.schema.metadata[SCHEMA_VERSION_KEY] == b"2"
+    assert table.schema.metadata[SCHEMA_VERSION_KEY] == str(CLIP_SHARD_VERSION).encode() == b"3"
     assert table.column("length").to_pylist() == [50] and len(table.column("features")[0]) == 50 * 263
     assert len(table.column("joints")[0]) == 50 * 22 * 3
 
@@ -131,7 +131,7 @@ def test_version_1_shards_still_read_with_their_style_columns_renamed(tmp_path, 
     (record,) = list(read_clip_library(tmp_path / "v1.parquet"))
     assert record.joints is None and record.features.shape == (50, 263)
     assert record.meta == {"clip_id": 7, "prompt": "walks", "style_label": "Chicken", "style_id": "ref_3"}
-    # and it writes back as v2 with those names
+    # and it writes back as the current version with those names
     write_clip_shard([record], tmp_path / "v2.parquet")
     table = pq.read_table(tmp_path / "v2.parquet")
     assert table.column("style_label").to_pylist() == ["Chicken"] and table.column("style_id").to_pylist() == ["ref_3"]
