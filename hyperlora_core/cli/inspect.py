@@ -114,7 +114,8 @@ def _inspect_run(path: str, problems: int) -> None:
         typer.echo(f"  {name:<20}{stats['count']:>10}" + "".join(f"{_num(stats[c]):>10}" for c in cols[1:]))
     sr = s.get("style_recognition") or {}
     if sr.get("rows"):
-        typer.echo(f"style classifier agrees with the reference's label: {_num(sr['top1'])} of {sr['rows']} rows")
+        typer.echo(f"style classifier's top-1 is the reference's style in {100 * sr['top1']:.1f}% of "
+                   f"{sr['rows']} rows")
     if s["error_rows"]:
         typer.echo(f"errors by stage: {_counts(s['errors_by_stage'])}")
         for line in s["error_examples"][:problems]:
