@@ -32,9 +32,9 @@ import torch.nn as nn
 
 from ..data.style100 import windows
 from ..errors import InputError
-from ..models.checkpoint import (check_state, load_state_dict_strict, load_tensor_file, read_torch_checkpoint,
-                                 save_tensor_file, tensor_file_paths)
+from ..models.checkpoint import check_state, load_state_dict_strict, read_torch_checkpoint
 from ..models.layers import sinusoid
+from ..models.tensor_file import load_tensor_file, save_tensor_file, tensor_file_paths
 
 __all__ = [
     "StyleClassifierConfig", "StyleClassifier", "TrainedStyleClassifier", "SMOODI_KEY_MAP", "SMOODI_UNUSED_KEYS",

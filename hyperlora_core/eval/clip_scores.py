@@ -22,6 +22,7 @@ from typing import Any, Sequence
 import numpy as np
 
 from ..errors import InputError
+from ..models.tensor_file import read_json
 from .classifier import TrainedStyleClassifier, load_classifier
 from .classifier_train import CLASSIFIER_NAME
 from .evaluator import MotionTextScorer
@@ -42,10 +43,7 @@ def resolve_scorers(value: str | None) -> Path | None:
 
 
 def _weights_hash(directory: Path, name: str) -> str:
-    import json
-
-    meta = json.loads((directory / f"{name}.json").read_text())
-    return str(meta.get("sha256"))
+    return str(read_json(directory / f"{name}.json", f"unreadable {name} JSON").get("sha256"))
 
 
 @dataclass

@@ -310,7 +310,7 @@ class MotionTextScorer:
     def save(self, directory: str | os.PathLike, name: str = "evaluator") -> str:
         """Write ``<name>.safetensors`` (weights + ``norm.mean``/``norm.std``) and ``<name>.json`` (kind,
         config, text encoder, sha256 of the safetensors bytes); return the sha256."""
-        from hyperlora_core.models.checkpoint import save_tensor_file
+        from hyperlora_core.models.tensor_file import save_tensor_file
 
         tensors = {k: v.detach().cpu() for k, v in self.model.state_dict().items()}
         tensors[_NORM[0]], tensors[_NORM[1]] = torch.from_numpy(self.mean), torch.from_numpy(self.std)
@@ -325,7 +325,8 @@ class MotionTextScorer:
              device: str | torch.device = "cpu") -> "MotionTextScorer":
         """Rebuild a scorer written by :meth:`save`; the weights are checked against the recorded hash and
         loaded strictly. Without ``text_encoder`` the recorded text encoder config is loaded."""
-        from hyperlora_core.models.checkpoint import load_state_dict_strict, load_tensor_file, tensor_file_paths
+        from hyperlora_core.models.checkpoint import load_state_dict_strict
+        from hyperlora_core.models.tensor_file import load_tensor_file, tensor_file_paths
 
         meta_path, weights = tensor_file_paths(directory, name)
         state, meta = load_tensor_file(directory, name, SCORER_KIND, what="evaluator",

@@ -25,7 +25,8 @@ import torch
 from hyperlora_core.errors import InputError
 from hyperlora_core.motion.skeleton import FEATURE_DIM
 
-from .checkpoint import _write_atomic, file_sha256, load_model, read_json, save_model, state_bytes, state_sha256
+from .checkpoint import load_model, save_model
+from .tensor_file import _write_atomic, file_sha256, read_json, state_bytes, state_sha256
 from .config import ModelConfig
 from .denoiser import Denoiser
 from .hyperlora import HyperLoRA
