@@ -20,6 +20,7 @@ REPO = Path(__file__).resolve().parents[1]
 if str(REPO) not in sys.path:
     sys.path.insert(0, str(REPO))
 
+from hyperlora_core.diffusion import SamplerConfig  # noqa: E402
 from hyperlora_core.errors import InputError  # noqa: E402
 from hyperlora_core.eval.assets import AssetSettings, load_assets  # noqa: E402
 from hyperlora_core.eval.protocol import (GROUND_TRUTH, TABLE_ROWS, EvalSettings, row_config,  # noqa: E402
@@ -40,6 +41,8 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--prompts", type=int, default=d.prompts, help=f"test prompts per row (default {d.prompts})")
     p.add_argument("--steps", type=int, default=d.steps, help=f"DDIM steps (default {d.steps})")
     p.add_argument("--batch-size", type=int, default=d.batch_size)
+    p.add_argument("--w-text", type=float, default=d.sampler.w_text, help="text CFG weight (default: the embedded bundle's)")
+    p.add_argument("--w-style", type=float, default=d.sampler.w_style, help="style CFG weight (default: the embedded bundle's)")
     p.add_argument("--rows", default="all", help="comma-separated row keys (1,2,3,4,5a..5d,6,7) or 'all'")
     p.add_argument("--sweep", default="0,0.5,1,1.5,2", help="style-guidance step sizes λ to sweep ('' for none)")
     p.add_argument("--classifier-steps", type=int, default=AssetSettings.classifier_steps)
@@ -67,6 +70,7 @@ def main(argv: list[str] | None = None) -> int:
     settings = EvalSettings(out=str(out), corpus=str(corpus), weights=args.weights,
                             weights_nosupcon=args.weights_nosupcon and str(Path(args.weights_nosupcon).resolve()),
                             prompts=args.prompts, steps=args.steps, batch_size=args.batch_size,
+                            sampler=SamplerConfig(w_text=args.w_text, w_style=args.w_style),
                             ray_address=args.ray_address)
     from jobs.pipeline import run
 

@@ -1,7 +1,7 @@
 """Ray wiring shared by ``augment.py`` and ``transfer.py``: precompute tasks, the sampling actor pool, the manifest.
 
 Everything that is not Ray lives in ``hyperlora_core.pipeline``: this module only decides where
-work runs. Stages (DESIGN.md §5):
+work runs. Stages (docs/design.md §5):
 
 1. plan on the driver (``prepare``: validation, ids, seeds, the shards still to do);
 2. precompute with Ray tasks: text features per chunk of prompts, style embedding + FiLM tables per

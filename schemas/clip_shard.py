@@ -28,7 +28,7 @@ joints                     list<f32>         T*22*3 joint positions in metres, y
 features                   list<f32>, null   T*263 HumanML3D features; null when not requested
 sampler                    string            JSON object of the sampler settings used for the row
 model_hash                 string            content hash of the model weights that produced the row
-foot_skating_ratio         float32           GMD/SMooDi foot skating ratio (DESIGN.md section 6)
+foot_skating_ratio         float32           GMD/SMooDi foot skating ratio (docs/design.md section 6)
 style_similarity           float32, null     cosine of the two embeddings; null when there is no style
 ground_penetration         float32           mean depth below the floor (m)
 mean_jerk                  float32           mean third derivative magnitude (m/s^3); NaN under 4 frames
@@ -65,7 +65,7 @@ _F32_LIST = pa.list_(pa.float32())
 METRIC_COLUMNS = ("foot_skating_ratio", "style_similarity", "ground_penetration", "mean_jerk",
                   "foot_contact_ratio", "root_path_length", "mean_speed")
 
-# Per-clip scores of the evaluation's judges (DESIGN.md section 6): the style classifier behind SRA and
+# Per-clip scores of the evaluation's judges (docs/design.md section 6): the style classifier behind SRA and
 # the text-motion evaluator behind R-Precision / MM Dist. Float ones in schema order:
 SCORE_COLUMNS = ("style_pred_prob", "style_ref_prob", "text_match_distance")
 SCORER_COLUMNS = ("style_pred_label", *SCORE_COLUMNS, "scorer_hash")

@@ -1,6 +1,6 @@
 """Sampler settings: one frozen dataclass, the single source of defaults for every reverse process.
 
-The numbers are the paper's (DESIGN.md §4 "Sampling"): 50 DDIM steps, text CFG weight 7.5, style
+The numbers are the paper's (docs/design.md §4 "Sampling"): 50 DDIM steps, text CFG weight 7.5, style
 CFG weight 1.5, style-encoder guidance on with step size λ = 0.75 over the whole reverse process.
 """
 from __future__ import annotations
@@ -29,8 +29,8 @@ class SamplerConfig:
     constraint_lambda  step size of the normalised constraint-guidance step (same scheme, own weight)
     root_weight      weight of the root-trajectory loss inside the constraint loss
     keyframe_weight  weight of the keyframe loss inside the constraint loss
-    steps_offset     added to the "leading" timestep spacing (diffusers ``steps_offset``): with 50 steps
-                     over 1000 train steps and offset 1 the timesteps are 981, 961, …, 21, 1
+    steps_offset     added to the "leading" timestep spacing (diffusers ``steps_offset``): 0, the
+                     reference's, gives 980, 960, …, 0 for 50 steps over 1000 train steps
     inversion_condition  "uncond" (the paper's transfer: invert with the unconditional prediction) or
                      "text" (invert with the text-conditioned prediction of the source caption)
     """
@@ -46,7 +46,7 @@ class SamplerConfig:
     constraint_lambda: float = 0.75
     root_weight: float = 1.0
     keyframe_weight: float = 1.0
-    steps_offset: int = 1
+    steps_offset: int = 0
     inversion_condition: str = "uncond"
 
     def __post_init__(self) -> None:

@@ -1,4 +1,4 @@
-"""Constraint guidance on the decoded motion (DESIGN.md §4 "Constraints").
+"""Constraint guidance on the decoded motion (docs/design.md §4 "Constraints").
 
 At every guided step the sampler takes ẑ0 = α_t z_t − σ_t v̂ (v̂ detached), decodes it with the VAE,
 denormalises it with the dataset mean/std, recovers joint positions with the differentiable

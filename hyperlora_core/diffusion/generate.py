@@ -26,6 +26,7 @@ from hyperlora_core.motion import features_to_joints_torch
 from hyperlora_core.motion.skeleton import FEATURE_DIM
 
 from .config import SamplerConfig
+from .schedule import DDIMSchedule
 from .constraints import VAE_UNIT, ConstraintGuide, MotionConstraints, decode_latents, denormalize
 from .sampler import StylizedSampler, initial_noise, lengths_to_mask
 
@@ -139,7 +140,9 @@ def encode_style_refs(bundle, refs: Sequence[np.ndarray]) -> torch.Tensor:
 def make_sampler(bundle, cfg: SamplerConfig = SamplerConfig()) -> StylizedSampler:
     mean, std = _stats(bundle)
     guide = ConstraintGuide(bundle.vae, mean, std, cfg.root_weight, cfg.keyframe_weight)
-    return StylizedSampler(bundle.denoiser, bundle.style_encoder, bundle.hyperlora, cfg=cfg, constraint_guide=guide)
+    schedule = DDIMSchedule.from_config(bundle.config.diffusion, cfg.steps_offset)  # the one it was trained on
+    return StylizedSampler(bundle.denoiser, bundle.style_encoder, bundle.hyperlora, cfg=cfg, schedule=schedule,
+                           constraint_guide=guide)
 
 
 def _encode_texts(bundle, texts: Sequence[str]) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:

@@ -1,5 +1,5 @@
 """Guidance arithmetic shared by the sampler: 3-way classifier-free guidance and the normalised
-gradient step used by style-encoder and constraint guidance (DESIGN.md §4 "Sampling").
+gradient step used by style-encoder and constraint guidance (docs/design.md §4 "Sampling").
 
 Everything here is per sample: no quantity of one row ever depends on another row, which is what
 lets batches mix styles, lengths and constraints freely.

@@ -1,4 +1,4 @@
-"""Style transfer by DDIM inversion (DESIGN.md §4 "Transfer").
+"""Style transfer by DDIM inversion (docs/design.md §4 "Transfer").
 
 The source clip is encoded with the VAE mean, run *up* the deterministic DDIM schedule to noise
 with the unconditional prediction (the paper's choice; ``cfg.inversion_condition = "text"`` uses the

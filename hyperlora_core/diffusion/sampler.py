@@ -1,4 +1,4 @@
-"""The stylized reverse process (DESIGN.md §4 "Sampling", "Why precompute pays").
+"""The stylized reverse process (docs/design.md §4 "Sampling", "Why precompute pays").
 
 Per step, ONE batched denoiser forward over the rows
 

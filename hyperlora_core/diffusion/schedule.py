@@ -1,4 +1,4 @@
-"""The DDIM noise schedule with v-prediction (DESIGN.md §4 "Diffusion"). No network lives here.
+"""The DDIM noise schedule with v-prediction (docs/design.md §4 "Diffusion"). No network lives here.
 
 Notation: ᾱ_t = alphas_cumprod[t], α_t = sqrt(ᾱ_t), σ_t = sqrt(1 − ᾱ_t), so α_t² + σ_t² = 1 and
 
@@ -15,11 +15,14 @@ exact (the oracle tests in ``tests/diffusion/test_schedule.py`` prove this).
 Conventions (chosen, and fixed here so every caller agrees):
 
 * **Timesteps** use diffusers' "leading" spacing with an offset: for n steps over N train steps,
-  ratio = N // n and the timesteps are ``(arange(n) * ratio)[::-1] + offset``. With N = 1000, n = 50
-  and offset 1 that is 981, 961, …, 21, 1 (diffusers' ``DDIMScheduler`` with ``timestep_spacing=
-  "leading"``, ``steps_offset=1``; ``steps_offset=0`` gives 980, …, 0). Leading spacing never visits the
+  ratio = N // n and the timesteps are ``(arange(n) * ratio)[::-1] + offset``. The default offset is
+  0, the reference's (it builds diffusers' ``DDIMScheduler`` with library defaults): with N = 1000 and
+  n = 50 the timesteps are 980, 960, …, 0; offset 1 gives 981, …, 1. Leading spacing never visits the
   noisiest train step (999) but keeps every step the same size. An offset that would push the first
   timestep past N − 1 (e.g. n = N with offset 1) is rejected.
+* **Zero terminal SNR** (optional, ``zero_terminal_snr=True``): the betas are rescaled so that
+  √ᾱ keeps its first value and reaches exactly 0 at t = N − 1 (Lin et al. 2024, Alg. 1). v-prediction
+  stays well defined there (v = −x0).
 * **Final alpha = 1**: the level below the last timestep is the clean sample (ᾱ = 1, σ = 0; the
   diffusers ``set_alpha_to_one=True`` convention), so the last DDIM step returns x0̂ itself. Any
   t < 0 means that clean level. At the clean level v = ε, so ``inversion_step`` from t_prev < 0
@@ -42,7 +45,7 @@ class DDIMSchedule:
     """
 
     def __init__(self, num_train_steps: int = 1000, beta_start: float = 0.00085, beta_end: float = 0.012,
-                 steps_offset: int = 1):
+                 steps_offset: int = 0, zero_terminal_snr: bool = False):
         if num_train_steps < 2:
             raise ValueError(f"DDIMSchedule: expected num_train_steps >= 2, found {num_train_steps}")
         if not 0.0 < beta_start <= beta_end < 1.0:
@@ -51,9 +54,28 @@ class DDIMSchedule:
         self.beta_start = float(beta_start)
         self.beta_end = float(beta_end)
         self.steps_offset = int(steps_offset)
+        self.zero_terminal_snr = bool(zero_terminal_snr)
         root = torch.linspace(self.beta_start ** 0.5, self.beta_end ** 0.5, self.num_train_steps, dtype=torch.float64)
         self.betas = root * root
         self.alphas_cumprod = torch.cumprod(1.0 - self.betas, dim=0)
+        if self.zero_terminal_snr:
+            self.alphas_cumprod = self._rescaled_zero_snr(self.alphas_cumprod)
+            prev = torch.cat([torch.ones(1, dtype=torch.float64), self.alphas_cumprod[:-1]])
+            self.betas = 1.0 - self.alphas_cumprod / prev
+
+    @classmethod
+    def from_config(cls, cfg, steps_offset: int = 0) -> "DDIMSchedule":
+        """The schedule a model was trained on (``models.config.DiffusionConfig``), with the sampler's offset."""
+        return cls(cfg.num_train_steps, cfg.beta_start, cfg.beta_end, steps_offset=steps_offset,
+                   zero_terminal_snr=cfg.zero_terminal_snr)
+
+    @staticmethod
+    def _rescaled_zero_snr(alphas_cumprod: torch.Tensor) -> torch.Tensor:
+        """Shift and scale √ᾱ so its first value is kept and its last is 0 (Lin et al. 2024, Alg. 1)."""
+        a = alphas_cumprod.sqrt()
+        first, last = a[0].clone(), a[-1].clone()
+        a = (a - last) * first / (first - last)
+        return a * a
 
     # ------------------------------------------------------------------ timesteps
     def timesteps(self, n: int) -> torch.Tensor:

@@ -1,4 +1,4 @@
-"""Evaluation of stylized motion (DESIGN.md §2 ``hyperlora_core/eval``, §6 numbers to beat).
+"""Evaluation of stylized motion (docs/design.md §2 ``hyperlora_core/eval``, §6 numbers to beat).
 
 * :mod:`.metrics` -- the T2M / HumanML3D evaluation statistics on embeddings: FID, Diversity,
   R-Precision, MM Dist (matching score), top-k accuracy and the 95 % confidence interval over

@@ -1,4 +1,4 @@
-"""SMooDi's style classifier, the judge of SRA (style recognition accuracy; HyperLoRA paper Table 1, DESIGN.md §6).
+"""SMooDi's style classifier, the judge of SRA (style recognition accuracy; HyperLoRA paper Table 1, docs/design.md §6).
 
 Architecture, confirmed from ``neu-vi/SMooDi`` ``mld/models/architectures/mld_style_encoder.py``
 (``class StyleClassification``): a ``Linear(263 -> 256)`` embedding of every frame; two learned global

@@ -1,4 +1,4 @@
-"""Per-clip scores of the evaluation's two judges, for the pipeline's shards (DESIGN.md §6, one clip at a time).
+"""Per-clip scores of the evaluation's two judges, for the pipeline's shards (docs/design.md §6, one clip at a time).
 
 The style classifier behind SRA gives a generated clip's top-1 style and the probability it gives
 the style of the clip's reference; the text–motion evaluator behind R-Precision / MM Dist gives the

@@ -1,4 +1,4 @@
-"""Our text–motion matching evaluator: the judge of content preservation (DESIGN.md §6: R-Precision,
+"""Our text–motion matching evaluator: the judge of content preservation (docs/design.md §6: R-Precision,
 MM Dist, FID, Diversity), trained contrastively on whatever HumanML3D-layout corpus is at hand.
 
 It plays the role of the T2M evaluator of Guo et al. 2022 ("Generating Diverse and Natural 3D Human

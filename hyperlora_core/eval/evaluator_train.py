@@ -1,5 +1,5 @@
 """Training the text–motion evaluator of :mod:`.evaluator` on a HumanML3D-layout directory, and its
-retrieval report (DESIGN.md §6: R-Precision top-1/2/3 and MM Dist, computed as the T2M evaluation does).
+retrieval report (docs/design.md §6: R-Precision top-1/2/3 and MM Dist, computed as the T2M evaluation does).
 
 Training (contrastive, the design is argued in :mod:`.evaluator`): each step draws ``batch_size``
 distinct clips of the train split, one random caption of each (as T2M's ``Text2MotionDatasetV2`` does),

@@ -1,7 +1,7 @@
 """Embedding statistics of the T2M / HumanML3D text-to-motion evaluation (numpy and scipy only).
 
 The protocol is the one of Guo et al., "Generating Diverse and Natural 3D Human Motions from Text"
-(CVPR 2022, §5 and its ``utils/metrics.py``), which SALAD, SMooDi and HyperLoRA report (DESIGN.md §6):
+(CVPR 2022, §5 and its ``utils/metrics.py``), which SALAD, SMooDi and HyperLoRA report (docs/design.md §6):
 
 * **FID** -- Fréchet distance between Gaussians fitted to real and generated motion embeddings,
   ``|mu1 - mu2|^2 + Tr(S1 + S2 - 2 (S1 S2)^(1/2))`` (Heusel et al. 2017, eq. 6).

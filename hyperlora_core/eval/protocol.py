@@ -1,4 +1,4 @@
-"""The paper's evaluation protocol (Table 1 and the Table 4 ablations) as pipeline jobs plus scoring.
+"""The paper's evaluation protocol (Table 1 and the Table 3 ablations) as pipeline jobs plus scoring.
 
 Each row of the table is one augment job of the batch pipeline (no second sampler): every test
 prompt of the corpus paired with one random style reference of the row's style set
@@ -10,7 +10,7 @@ row's shards back and measures:
   against the real test clips;
 * FSR — the shards' per-clip foot skating ratio; sampling time per clip from the run manifest.
 
-Rows (DESIGN.md §6): 1 full method, 2 without style-encoder guidance, 3 adapter without SupCon,
+Rows (docs/design.md §6): 1 full method, 2 without style-encoder guidance, 3 adapter without SupCon,
 4 without both — on the seen styles; 5a–5d the same four on the unseen styles (kept out of every
 training stage, so they are the held-out quarter); 6 the unstylized backbone; 7 the real clips.
 A sweep of the style-guidance step size λ traces SRA against FID.
@@ -26,6 +26,7 @@ from typing import Any, Sequence
 import numpy as np
 
 from ..diffusion.config import SamplerConfig
+from ..weights import EMBEDDED_W_STYLE, EMBEDDED_W_TEXT
 from ..pipeline.config import AugmentConfig
 from .metrics import diversity, fid_from_embeddings, matching_score, r_precision, topk_accuracy
 
@@ -74,7 +75,8 @@ class EvalSettings:
     batch_size: int = 16
     seed: int = 0
     ray_address: str | None = None
-    sampler: SamplerConfig = field(default_factory=SamplerConfig)
+    # the shipped embedded bundle's measured CFG weights (docs/fidelity.md); the paper's are 7.5 / 1.5
+    sampler: SamplerConfig = field(default_factory=lambda: SamplerConfig(w_text=EMBEDDED_W_TEXT, w_style=EMBEDDED_W_STYLE))
 
 
 def row_weights(settings: EvalSettings, row: EvalRow) -> str | None:
@@ -120,6 +122,7 @@ def score_clips(features: Sequence[np.ndarray], prompts: Sequence[str], style_la
         probs = classifier.predict([features[i] for i in styled])
         labels = np.array([classifier.classes.index(style_labels[i]) for i in styled])
         out.update({f"sra_{k}": v for k, v in topk_accuracy(probs, labels, ks=(1, 3, 5)).items()})
+        out["sra_n"] = len(styled)
     out.update(_retrieval(text_emb, motion_emb))
     out["fid"] = fid_from_embeddings(motion_emb, real_motion_emb)
     pairs = min(300, len(motion_emb) - 1)
@@ -128,10 +131,21 @@ def score_clips(features: Sequence[np.ndarray], prompts: Sequence[str], style_la
     return out
 
 
+def _with_interval(p: float | None, n: int | None) -> str:
+    """A proportion as a percentage with its normal-approximation 95% interval over ``n`` clips."""
+    if p is None:
+        return "—"
+    if not n:
+        return f"{100 * p:.1f}"
+    half = 1.96 * (p * (1 - p) / n) ** 0.5
+    return f"{100 * p:.1f} ± {100 * half:.1f}"
+
+
 def format_table(results: dict[str, dict[str, Any]], rows: Sequence[EvalRow]) -> str:
     """The Markdown table of the report: one line per row that ran."""
-    head = "| row | method | SRA top-1 % | SRA top-3 % | R-Prec top-3 | MM Dist | FID | Diversity | FSR | ms/clip |"
-    lines = [head, "|" + "---|" * 10]
+    head = ("| row | method | SRA top-1 % | SRA top-3 % | SRA top-5 % (95% CI) | R-Prec top-3 | MM Dist | FID | "
+            "Diversity | FSR | ms/clip |")
+    lines = [head, "|" + "---|" * 11]
     titles = {r.key: r.title for r in rows}
     titles[GROUND_TRUTH] = "real clips (ground truth)"
 
@@ -140,13 +154,14 @@ def format_table(results: dict[str, dict[str, Any]], rows: Sequence[EvalRow]) ->
 
     for key, r in results.items():
         if "skipped" in r:
-            lines.append(f"| {key} | {titles.get(key, key)} | skipped: {r['skipped']} |||||||||")
+            lines.append(f"| {key} | {titles.get(key, key)} | skipped: {r['skipped']} ||||||||||")
             continue
         sra1 = r.get("sra_top1")
         sra3 = r.get("sra_top3")
         lines.append(
             f"| {key} | {titles.get(key, key)} | {num(None if sra1 is None else 100 * sra1, '.1f')} | "
-            f"{num(None if sra3 is None else 100 * sra3, '.1f')} | {num(r.get('r_precision_top3'), '.3f')} | "
+            f"{num(None if sra3 is None else 100 * sra3, '.1f')} | {_with_interval(r.get('sra_top5'), r.get('sra_n'))} | "
+            f"{num(r.get('r_precision_top3'), '.3f')} | "
             f"{num(r.get('mm_dist'), '.3f')} | {num(r.get('fid'), '.3f')} | {num(r.get('diversity'), '.3f')} | "
             f"{num(r.get('fsr'), '.3f')} | {num(r.get('ms_per_clip'), '.0f')} |")
     return "\n".join(lines)

@@ -1,6 +1,6 @@
 """The published T2M text–motion matching evaluator (Guo et al. 2022, "Generating Diverse and Natural 3D
 Human Motions from Text", CVPR; the HumanML3D benchmark's judge), so that R-Precision, MM Dist, FID and
-Diversity on real data are comparable with the paper's table (DESIGN.md §6).
+Diversity on real data are comparable with the paper's table (docs/design.md §6).
 
 Layout and numbers are those of the public reference code (``EricGuo5513/text-to-motion``), read for
 facts only:

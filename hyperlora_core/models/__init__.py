@@ -1,4 +1,4 @@
-"""Models (DESIGN.md §4): ST-VAE, SALAD denoiser with drivable FiLM, style encoder f_θ, HyperLoRA f_ψ,
+"""Models (docs/design.md §4): ST-VAE, SALAD denoiser with drivable FiLM, style encoder f_θ, HyperLoRA f_ψ,
 checkpoint I/O and the saved bundle. The text encoders live in :mod:`hyperlora_core.models.text`
 (imported lazily: it pulls in transformers)."""
 from .config import (

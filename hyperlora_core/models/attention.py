@@ -1,4 +1,4 @@
-"""Multi-head attention with SALAD's parameter names (``Wq``, ``Wk``, ``Wv``, ``Wo``; DESIGN.md §4).
+"""Multi-head attention with SALAD's parameter names (``Wq``, ``Wk``, ``Wv``, ``Wo``; docs/design.md §4).
 
 The reference computes ``softmax(q kᵀ / sqrt(d_head))`` with padded keys filled by -1e9; we call
 ``scaled_dot_product_attention`` with a boolean key mask, which is the same function to float

@@ -44,6 +44,11 @@ def _canonical_hash(config: dict[str, Any], hashes: dict[str, str]) -> str:
     return hashlib.sha256(blob.encode("utf-8")).hexdigest()
 
 
+# 2: SALAD's timestep embedding (timestep_emb.mlp.*, 256-wide sinusoid) and a recorded noise schedule
+# (config.diffusion). Format-1 bundles predate both and cannot be converted: their time MLP is another shape.
+BUNDLE_FORMAT = 2
+
+
 class ModelBundle:
     """Config, VAE, denoiser, style encoder, HyperLoRA, (lazy) text encoder and feature mean/std."""
 
@@ -129,7 +134,7 @@ class ModelBundle:
         _write_atomic(d / f"{_STATS}.safetensors", stats)
         hashes[_STATS] = hashlib.sha256(stats).hexdigest()
         cfg = self.config.to_dict()
-        doc = {"format": 1, "config": cfg, "hashes": hashes, "content_hash": _canonical_hash(cfg, hashes)}
+        doc = {"format": BUNDLE_FORMAT, "config": cfg, "hashes": hashes, "content_hash": _canonical_hash(cfg, hashes)}
         (d / "config.json").write_text(json.dumps(doc, indent=2, sort_keys=True) + "\n", encoding="utf-8")
         return doc["content_hash"]
 
@@ -147,6 +152,12 @@ class ModelBundle:
         if not isinstance(doc, dict) or not isinstance(doc.get("hashes"), dict):
             raise InputError(str(cfg_path), "unreadable bundle config", field="hashes",
                              expected="an object with config and hashes", found=type(doc).__name__)
+        fmt = doc.get("format")
+        if fmt != BUNDLE_FORMAT:
+            hint = (" (format 1: the denoiser's timestep embedding was not SALAD's, and the schedule was not "
+                    "recorded; retrain it with jobs/train.py)") if fmt == 1 else ""
+            raise InputError(str(cfg_path), "unsupported bundle format" + hint, field="format",
+                             expected=str(BUNDLE_FORMAT), found=repr(fmt))
         config = ModelConfig.from_dict(doc.get("config", {}))
         models = {name: load_model(d, name, expect_kind=name) for name in _MODELS}
         for name in _MODELS:

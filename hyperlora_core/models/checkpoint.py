@@ -1,4 +1,4 @@
-"""Checkpoint I/O (DESIGN.md §4 "Real checkpoints"; docs/model_interfaces.md).
+"""Checkpoint I/O (docs/design.md §4 "Real checkpoints"; docs/model_interfaces.md).
 
 Reference files, read with ``torch.load(path, map_location="cpu", weights_only=True)`` only (no pickled
 code ever runs):

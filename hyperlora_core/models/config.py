@@ -1,4 +1,4 @@
-"""Model sizes: frozen dataclasses, the one source of defaults (DESIGN.md §4, docs/model_interfaces.md).
+"""Model sizes: frozen dataclasses, the one source of defaults (docs/design.md §4, docs/model_interfaces.md).
 
 ``ModelConfig.salad()`` carries the sizes of the public SALAD backbone and HyperLoRA adapter, so a real
 ``net_best_fid.tar`` and adapter state dict load into modules built from it. ``ModelConfig.embedded()``
@@ -23,7 +23,7 @@ from hyperlora_core.models.text import TextEncoderConfig
 
 __all__ = [
     "VAEConfig", "DenoiserConfig", "StyleEncoderConfig", "HyperLoRAConfig", "TextEncoderConfig",
-    "ModelConfig", "FILMS_PER_LAYER",
+    "DiffusionConfig", "ModelConfig", "FILMS_PER_LAYER",
 ]
 
 FILMS_PER_LAYER = 4  # temporal, skeletal, cross-attention and FFN FiLM generators of one layer
@@ -62,7 +62,7 @@ def _from_dict(cls, d: Mapping[str, Any], source: str):
 
 @dataclass(frozen=True)
 class VAEConfig:
-    """ST-VAE (DESIGN.md §4): per-joint MLPs to ``latent_dim``, two skeleto-temporal levels 22->12->7.
+    """ST-VAE (docs/design.md §4): per-joint MLPs to ``latent_dim``, two skeleto-temporal levels 22->12->7.
 
     Reference values (SALAD ``t2m_vae_gelu``): latent 32, one extra ResSTConv per level, kernel 3, GELU,
     no norm, dropout 0.1, contact bits on joints 7, 10, 8, 11. ``n_layers`` is fixed at 2 by the pooling
@@ -105,7 +105,7 @@ class VAEConfig:
 
 @dataclass(frozen=True)
 class DenoiserConfig:
-    """Skip-transformer denoiser (DESIGN.md §4): ``n_layers`` (odd) STTransformer layers of ``width``,
+    """Skip-transformer denoiser (docs/design.md §4): ``n_layers`` (odd) STTransformer layers of ``width``,
     ``4 * n_layers`` FiLM generators. ``latent_dim`` is the VAE latent width D, ``num_joints`` the 7
     pooled latent joints, ``text_dim`` the text-feature width E (512 CLIP ViT-B/32, 384 MiniLM)."""
 
@@ -187,6 +187,38 @@ class HyperLoRAConfig:
 
 
 @dataclass(frozen=True)
+class DiffusionConfig:
+    """The noise schedule the denoiser was trained on (docs/design.md §4 "Diffusion").
+
+    SALAD's (the defaults): 1000 steps, scaled-linear betas 0.00085 -> 0.012. ``zero_terminal_snr``
+    rescales them so ᾱ at the last train step is exactly 0 (Lin et al. 2024, "Common Diffusion Noise
+    Schedules and Sample Steps are Flawed", Alg. 1). The embedded bundle is trained with it: under
+    SALAD's schedule ᾱ_999 = 0.0047 and a posture offset that is constant over every latent token stays
+    readable from z_T, so the backbone copies posture from the noise and the adapter never learns it
+    (docs/fidelity.md). A real SALAD checkpoint keeps SALAD's schedule.
+    """
+
+    num_train_steps: int = 1000
+    beta_start: float = 0.00085
+    beta_end: float = 0.012
+    zero_terminal_snr: bool = False
+
+    def __post_init__(self) -> None:
+        _positive_int(self, "num_train_steps")
+        _check(0.0 < self.beta_start <= self.beta_end < 1.0, "DiffusionConfig", "beta_start/beta_end",
+               "0 < beta_start <= beta_end < 1", (self.beta_start, self.beta_end))
+        _check(isinstance(self.zero_terminal_snr, bool), "DiffusionConfig", "zero_terminal_snr", "a bool",
+               self.zero_terminal_snr)
+
+    def to_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+    @classmethod
+    def from_dict(cls, d: Mapping[str, Any]) -> "DiffusionConfig":
+        return _from_dict(cls, d, "DiffusionConfig")
+
+
+@dataclass(frozen=True)
 class ModelConfig:
     """All five model configs, checked against each other (the widths that must agree do)."""
 
@@ -195,6 +227,7 @@ class ModelConfig:
     style_encoder: StyleEncoderConfig = field(default_factory=StyleEncoderConfig)
     hyperlora: HyperLoRAConfig = field(default_factory=HyperLoRAConfig)
     text_encoder: TextEncoderConfig = field(default_factory=TextEncoderConfig)
+    diffusion: DiffusionConfig = field(default_factory=DiffusionConfig)
 
     def __post_init__(self) -> None:
         d = self.vae.latent_dim
@@ -241,6 +274,7 @@ class ModelConfig:
             style_encoder=StyleEncoderConfig(latent_dim=d, hidden_dim=64, style_dim=64),
             hyperlora=HyperLoRAConfig(style_dim=64, hidden_dim=128),
             text_encoder=TextEncoderConfig(kind="minilm", max_tokens=32, dim=384),
+            diffusion=DiffusionConfig(zero_terminal_snr=True),
         )
 
     def replace(self, **changes: Any) -> "ModelConfig":
@@ -253,6 +287,7 @@ class ModelConfig:
             "style_encoder": self.style_encoder.to_dict(),
             "hyperlora": self.hyperlora.to_dict(),
             "text_encoder": self.text_encoder.to_dict(),
+            "diffusion": self.diffusion.to_dict(),
         }
 
     @classmethod
@@ -261,7 +296,8 @@ class ModelConfig:
             raise InputError("ModelConfig", "config is not a mapping", expected="a JSON object",
                              found=type(d).__name__)
         parts = {"vae": VAEConfig, "denoiser": DenoiserConfig, "style_encoder": StyleEncoderConfig,
-                 "hyperlora": HyperLoRAConfig, "text_encoder": TextEncoderConfig}
+                 "hyperlora": HyperLoRAConfig, "text_encoder": TextEncoderConfig,
+                 "diffusion": DiffusionConfig}
         extra = sorted(set(d) - set(parts))
         if extra:
             raise InputError("ModelConfig", "unknown config sections", field=extra[0],

@@ -1,4 +1,4 @@
-"""The SALAD denoiser with externally drivable FiLM (DESIGN.md §4; docs/model_interfaces.md).
+"""The SALAD denoiser with externally drivable FiLM (docs/design.md §4; docs/model_interfaces.md).
 
 Forward (v-prediction on the VAE latent): ``input_process`` (D -> W per latent token) -> sinusoidal
 positional embedding over the flattened (frame, joint) tokens -> skip transformer of STTransformer
@@ -7,7 +7,7 @@ layers cross-attending to ``word_emb(text)`` (E -> W) -> ``output_process`` (W -
 The timestep enters only through the F = 4·n_layers FiLM generators, each ``Linear(W -> 2W)`` of
 φ = SiLU(e_t). :meth:`Denoiser.base_film` gives every generator's output ``[B, F, 2W]`` for timesteps t;
 ``forward(..., film=table)`` uses row b of an externally computed table instead -- how stylized rows
-(HyperLoRA: ``(W + B(s)A(s)) φ(e_t) + b``, DESIGN.md §4) and precomputed per-step tables (DESIGN.md §4,
+(HyperLoRA: ``(W + B(s)A(s)) φ(e_t) + b``, docs/design.md §4) and precomputed per-step tables (docs/design.md §4,
 "Why precompute pays") are fed. Rows of one batch may therefore carry different styles.
 
 Positions: SALAD encodes frame and joint together with one sinusoid over the flattened token index

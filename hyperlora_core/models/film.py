@@ -1,9 +1,9 @@
-"""FiLM generators of the denoiser (DESIGN.md §4; SALAD's ``DenseFiLM``).
+"""FiLM generators of the denoiser (docs/design.md §4; SALAD's ``DenseFiLM``).
 
 Each generator is ``SiLU -> Linear(W, 2W)`` of the timestep embedding e_t alone; its output chunks into
 (scale, shift), applied to a sub-block's output as ``out * (scale + 1) + shift`` before the residual add.
 Because the input is φ(e_t) = SiLU(e_t), a FiLM vector depends on the timestep only -- the fact the
-HyperLoRA precompute exploits (``film(s, t) = (W + ΔW(s)) φ(e_t) + b``, DESIGN.md §4).
+HyperLoRA precompute exploits (``film(s, t) = (W + ΔW(s)) φ(e_t) + b``, docs/design.md §4).
 
 ``linear`` is an ``nn.Sequential`` so the reference key ``<x>_film.linear.1.weight`` is ours too.
 """

@@ -1,4 +1,4 @@
-"""HyperLoRA f_ψ: style embedding -> low-rank updates of every FiLM generator (DESIGN.md §4; the
+"""HyperLoRA f_ψ: style embedding -> low-rank updates of every FiLM generator (docs/design.md §4; the
 paper's hypernetwork-driven LoRA -- its section/equation numbers are not verified here, the paper text
 was not available offline).
 
@@ -17,7 +17,7 @@ those keys onto ``nets.<f>``.
 
 Because φ depends on the timestep only, a stylized FiLM vector is a function of (style, step): the
 merged weights W' = W + BA (:meth:`HyperLoRA.merged_weights`) or the per-step tables
-(:meth:`HyperLoRA.film_table`) can be computed once per reference (DESIGN.md §4, "Why precompute pays").
+(:meth:`HyperLoRA.film_table`) can be computed once per reference (docs/design.md §4, "Why precompute pays").
 """
 from __future__ import annotations
 

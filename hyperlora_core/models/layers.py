@@ -1,4 +1,4 @@
-"""Denoiser layers (DESIGN.md §4; SALAD's ``models/denoiser/{model,transformer}.py``, names kept).
+"""Denoiser layers (docs/design.md §4; SALAD's ``models/denoiser/{model,transformer}.py``, names kept).
 
 * :class:`STTransformerLayer` -- pre-LayerNorm temporal self-attention (per latent joint, across
   frames; padded frames are not keys) -> skeletal self-attention (per frame, across the 7 joints) ->
@@ -56,20 +56,31 @@ def sinusoid(positions: torch.Tensor, dim: int) -> torch.Tensor:
 
 
 class TimestepEmbedding(nn.Module):
-    """Sinusoid of the integer timestep -> ``time_embed`` MLP (Linear, SiLU, Linear) -> e_t ``[B, W]``.
-
-    Not verified against the reference: SALAD's ``models/denoiser/embedding.py`` was not found in any
-    public copy we could read, so the MDM-style layout (sin/cos interleaved table, key names
-    ``timestep_emb.time_embed.{0,2}``) is our choice; the checkpoint loader reports any mismatch by key.
+    """SALAD's timestep embedding (docs/design.md §4): a ``freq_dim``-wide sinusoid of t, cosine half
+    first then sine, frequencies ``10000^(-i/half)`` (GLIDE's layout), then ``mlp = Linear(freq_dim, W),
+    SiLU, Linear(W, W)`` -> e_t ``[B, W]``. Keys ``timestep_emb.mlp.{0,2}.*``, first weight ``[W, 256]``,
+    as in the reference's ``salad/models/denoiser/embedding.py``.
     """
 
-    def __init__(self, width: int):
+    def __init__(self, width: int, freq_dim: int = 256):
         super().__init__()
         self.width = width
-        self.time_embed = nn.Sequential(nn.Linear(width, width), nn.SiLU(), nn.Linear(width, width))
+        self.freq_dim = freq_dim
+        self.mlp = nn.Sequential(nn.Linear(freq_dim, width), nn.SiLU(), nn.Linear(width, width))
+
+    @staticmethod
+    def frequencies(t: torch.Tensor, dim: int, max_period: float = 10000.0) -> torch.Tensor:
+        """``[N] -> [N, dim]``: cos(t·f_i) for i < dim/2, then sin(t·f_i); a zero column pads odd dims."""
+        half = dim // 2
+        freqs = torch.exp(-math.log(max_period) * torch.arange(half, dtype=torch.float32, device=t.device) / half)
+        args = t.reshape(-1).to(torch.float32)[:, None] * freqs[None]
+        emb = torch.cat([args.cos(), args.sin()], dim=-1)
+        if dim % 2:
+            emb = torch.cat([emb, torch.zeros_like(emb[:, :1])], dim=-1)
+        return emb
 
     def forward(self, t: torch.Tensor) -> torch.Tensor:
-        return self.time_embed(sinusoid(t, self.width).to(self.time_embed[0].weight.dtype))
+        return self.mlp(self.frequencies(t, self.freq_dim).to(self.mlp[0].weight.dtype))
 
 
 class PositionalEmbedding(nn.Module):
@@ -111,7 +122,7 @@ class OutputProcess(nn.Module):
 
 
 class STTransformerLayer(nn.Module):
-    """One skeleto-temporal transformer layer with four FiLM generators (DESIGN.md §4)."""
+    """One skeleto-temporal transformer layer with four FiLM generators (docs/design.md §4)."""
 
     def __init__(self, cfg: DenoiserConfig):
         super().__init__()

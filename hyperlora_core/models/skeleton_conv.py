@@ -1,4 +1,4 @@
-"""Skeleto-temporal building blocks of the ST-VAE (DESIGN.md §4; SALAD's skeleton conv / pool layers).
+"""Skeleto-temporal building blocks of the ST-VAE (docs/design.md §4; SALAD's skeleton conv / pool layers).
 
 Everything works on ``[B, T, J, D]`` tensors (batch, frames, joints, channels):
 

@@ -1,4 +1,4 @@
-"""Style encoder f_θ (DESIGN.md §4; the paper's style encoder, section number not verified; style-salad's
+"""Style encoder f_θ (docs/design.md §4; the paper's style encoder, section number not verified; style-salad's
 ``StyleMLP``).
 
 A per-token MLP on the VAE latent (``mlp``: Linear D->H, ReLU, ..., Linear H->S; reference 32->256x4),
@@ -7,7 +7,7 @@ a masked mean over real latent frames and all 7 joints, then L2 normalisation: s
 The reference divides the token sum by the number of real *frames* (not frames × joints); the L2
 normalisation that follows cancels that constant, so our true mean gives the same s. The attribute is
 ``mlp`` so adapter keys ``style_encoder.mlp.<i>.weight`` load as they are. Callers should encode a
-style reference with the VAE *mean* (DESIGN.md §4): the same reference then always gives the same s.
+style reference with the VAE *mean* (docs/design.md §4): the same reference then always gives the same s.
 """
 from __future__ import annotations
 

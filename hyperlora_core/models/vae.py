@@ -1,4 +1,4 @@
-"""ST-VAE: 263-d HumanML3D frames <-> latent ``[T/4, 7, D]`` (DESIGN.md §4; SALAD's skeleton-aware VAE).
+"""ST-VAE: 263-d HumanML3D frames <-> latent ``[T/4, 7, D]`` (docs/design.md §4; SALAD's skeleton-aware VAE).
 
 Encoder: the frame is split into 22 per-joint vectors (:func:`joint_feature_indices`) -- root
 ``[rot vel, lin vel x z, height, local vel]`` (7), joints 1..21 ``[ric 3, rot6d 6, local vel 3]`` (12)
@@ -146,7 +146,7 @@ class STConvDecoder(nn.Module):
 
 
 class STVAE(nn.Module):
-    """The skeleto-temporal VAE of DESIGN.md §4 (SALAD's VAE, the frozen backbone).
+    """The skeleto-temporal VAE of docs/design.md §4 (SALAD's VAE, the frozen backbone).
 
     ``encode(x [B,T,263], mask [B,T]) -> (mean, logvar)`` each ``[B, T/4, 7, D]``;
     ``decode(z [B,T',7,D]) -> [B, 4T', 263]``; inputs and outputs are normalised features.

@@ -1,4 +1,4 @@
-"""Global joint positions -> HumanML3D 263-d features (the dataset's ``process_file``, DESIGN.md §3).
+"""Global joint positions -> HumanML3D 263-d features (the dataset's ``process_file``, docs/design.md §3).
 
 Reproduces the reference processing including its quirks, so that features we compute from joints
 match the released ``new_joint_vecs``: the joint-rotation forward direction is built from

@@ -1,6 +1,6 @@
 """Per-clip joint-space metrics on (T, 22, 3) positions in metres, y up, 20 fps.
 
-``foot_skating_ratio`` is the GMD / SMooDi definition used in the paper's Table 1 (DESIGN.md §6).
+``foot_skating_ratio`` is the GMD / SMooDi definition used in the paper's Table 1 (docs/design.md §6).
 """
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""HumanML3D 263-d features -> joint positions (the dataset's ``recover_from_ric``, DESIGN.md §3).
+"""HumanML3D 263-d features -> joint positions (the dataset's ``recover_from_ric``, docs/design.md §3).
 
 Integrates the half-angle root yaw velocity to a y-rotation and the root-frame linear velocity to
 a root path, then places the root-relative (ric) joint positions around it.

@@ -1,4 +1,4 @@
-"""SMPL-22 skeleton of HumanML3D (DESIGN.md §3): joint order, parents, chains, offsets.
+"""SMPL-22 skeleton of HumanML3D (docs/design.md §3): joint order, parents, chains, offsets.
 
 Numbers are the dataset's: the raw offset directions and kinematic chains of HumanML3D's
 ``paramUtil`` and the target bone lengths that every processed clip is retargeted to.
@@ -70,7 +70,7 @@ MIRROR_PERMUTATION = np.arange(NUM_JOINTS)
 MIRROR_PERMUTATION[list(LEFT_JOINTS)] = RIGHT_JOINTS
 MIRROR_PERMUTATION[list(RIGHT_JOINTS)] = LEFT_JOINTS
 
-# Slices of the 263-d feature vector (DESIGN.md §3).
+# Slices of the 263-d feature vector (docs/design.md §3).
 ROOT_ROT_VEL = slice(0, 1)
 ROOT_LIN_VEL = slice(1, 3)
 ROOT_HEIGHT = slice(3, 4)

@@ -1,4 +1,4 @@
-"""Content-addressed safetensors cache on any fsspec filesystem (DESIGN.md §5 step 2).
+"""Content-addressed safetensors cache on any fsspec filesystem (docs/design.md §5 step 2).
 
 Precomputed text features and style entries (embedding + per-step FiLM tables) are stored as
 ``<root>/<kind>/<key>.safetensors``, where the key hashes the model bundle's content hash with the

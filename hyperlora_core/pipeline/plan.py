@@ -1,4 +1,4 @@
-"""The plan of a batch job (DESIGN.md §5 step 1): stable ids, deterministic seeds, shards — lazily.
+"""The plan of a batch job (docs/design.md §5 step 1): stable ids, deterministic seeds, shards — lazily.
 
 An augment job is the cross product prompts × style slots × variants; a transfer job is sources ×
 style slots. Plan index ``i`` maps to its (prompt|source, style, variant) by integer arithmetic, so

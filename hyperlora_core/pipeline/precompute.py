@@ -1,4 +1,4 @@
-"""Precompute (DESIGN.md §5 step 2): text features per prompt chunk, style entry per reference.
+"""Precompute (docs/design.md §5 step 2): text features per prompt chunk, style entry per reference.
 
 The job wraps these in Ray tasks; they are plain functions of a model bundle so they run (and are
 tested) without Ray. Each writes its result into the :class:`~.cache.TensorCache` under a content key

@@ -1,4 +1,4 @@
-"""Sample and write one shard (DESIGN.md §5 steps 3–4): the body of the job's actor, without Ray.
+"""Sample and write one shard (docs/design.md §5 steps 3–4): the body of the job's actor, without Ray.
 
 A :class:`ShardWorker` loads the model bundle once, then for each shard index: takes the shard's
 clip tasks from the plan, reads their precomputed text features and style entries from the cache,

@@ -2,7 +2,7 @@
 
 Clips are cut to the VAE's time unit (4 frames) and at most 196 frames, normalised with the
 dataset's Mean/Std, and padded per batch with a frame mask. Style batches follow the paper's
-adapter recipe (DESIGN.md §4, Training): ``n_styles`` styles × ``per_style`` clips, each target paired
+adapter recipe (docs/design.md §4, Training): ``n_styles`` styles × ``per_style`` clips, each target paired
 with a *different* clip of the same style as its reference, with different content where the style
 has it, so the adapter cannot copy content from the reference.
 """

@@ -1,4 +1,4 @@
-"""Losses of the three training stages (DESIGN.md §4, Training)."""
+"""Losses of the three training stages (docs/design.md §4, Training)."""
 from __future__ import annotations
 
 import torch

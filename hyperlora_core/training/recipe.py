@@ -17,8 +17,9 @@ from typing import Callable
 import torch
 
 from ..data import Style100
+from ..diffusion.schedule import DDIMSchedule
 from ..models.bundle import ModelBundle
-from ..models.config import ModelConfig
+from ..models.config import DiffusionConfig, ModelConfig
 from .data import ContentSet, StyleSet
 from .loop import LoopConfig
 from .stages import AdapterTrainConfig, DenoiserTrainConfig, VAETrainConfig, train_adapter, train_denoiser, train_vae
@@ -52,30 +53,37 @@ class Recipe:
         return d
 
 
-# The adapter's learning rate is above the paper's 1e-4 because this recipe runs ~50x fewer steps.
-# The VAE loss weights root-relative joints and feet (foot heights and velocities): grouped Std
-# normalisation underweights foot heights, and global positions are dominated by root drift. The
-# denoiser runs 6,000 steps, cosine-decayed over the second half. Measured numbers: README, "Models".
+# The adapter's learning rate is above the paper's 1e-4 because this recipe runs fewer steps.
+# Fidelity fixes (measured in docs/fidelity.md): the schedule is rescaled to zero terminal SNR
+# (ModelConfig.embedded); the VAE sees half its batches from the style clips and its loss adds the root
+# height and the clip-mean posture in metres (with a quarter of style clips and a per-frame loss it decoded
+# every pelvis height, trunk lean and stance width at the content mean: offsets content clips never
+# have), and the backbone is trained on content clips only, as the paper's SALAD is on
+# HumanML3D: style clips captioned with their content alone taught the text "walks forward" to mean the
+# average of 27 styles. 100STYLE trains the adapter only.
 EMBEDDED = Recipe(
     name="embedded",
     model=ModelConfig.embedded(),
-    vae=VAETrainConfig(loop=LoopConfig(steps=1800, lr=1e-3, log_every=50, save_every=200),
-                       joint_weight=2.0, global_weight=0.5, foot_weight=4.0),
-    denoiser=DenoiserTrainConfig(loop=LoopConfig(steps=6000, lr=5e-4, log_every=50, save_every=200,
-                                                 decay_start=0.5)),
+    vae=VAETrainConfig(loop=LoopConfig(steps=1500, lr=1e-3, log_every=50, save_every=200),
+                       joint_weight=2.0, global_weight=0.5, foot_weight=4.0, root_height_weight=5.0,
+                       posture_weight=4.0, style_share=0.5),
+    denoiser=DenoiserTrainConfig(loop=LoopConfig(steps=3000, lr=5e-4, log_every=50, save_every=200,
+                                                 decay_start=0.5), style_share=0.0),
     adapter=AdapterTrainConfig(loop=LoopConfig(steps=1000, lr=5e-4, log_every=50, save_every=200)),
 )
-# The paper's SupCon ablation (Table 4): the same backbone and adapter steps, L_vel only.
+# The paper's SupCon ablation (Table 3, tab:ablation): the same backbone and adapter steps, L_vel only.
 EMBEDDED_NO_SUPCON = dataclasses.replace(EMBEDDED, name="embedded-nosupcon",
                                          adapter=dataclasses.replace(EMBEDDED.adapter, supcon=False))
-# The first shipped recipe (bundle 14e14c77...): VAE loss on global positions only, 1,200 VAE and 2,000
-# constant-rate denoiser steps; its VAE reconstructions skate (test FSR 0.244, MPJPE 0.178 m). Kept to
-# reproduce the numbers measured with it.
-EMBEDDED_V1 = dataclasses.replace(
-    EMBEDDED, name="embedded-v1",
-    vae=VAETrainConfig(loop=LoopConfig(steps=1200, lr=1e-3, log_every=50, save_every=200)),
-    denoiser=DenoiserTrainConfig(loop=LoopConfig(steps=2000, lr=5e-4, log_every=50, save_every=200)))
-RECIPES = {"embedded": EMBEDDED, "embedded-nosupcon": EMBEDDED_NO_SUPCON, "embedded-v1": EMBEDDED_V1}
+# The second shipped recipe (bundle c31a112b): SALAD's schedule (ᾱ_999 = 0.0047), backbone on content +
+# style clips, no root-height term; its clips carried no style. Kept to reproduce that failure (on the
+# current, SALAD-conformant timestep embedding, so not bit for bit that bundle).
+EMBEDDED_V2 = dataclasses.replace(
+    EMBEDDED, name="embedded-v2", model=ModelConfig.embedded().replace(diffusion=DiffusionConfig()),
+    vae=dataclasses.replace(EMBEDDED.vae, root_height_weight=0.0, posture_weight=0.0, style_share=0.25,
+                            loop=dataclasses.replace(EMBEDDED.vae.loop, steps=1800)),
+    denoiser=dataclasses.replace(EMBEDDED.denoiser, style_share=0.25,
+                                 loop=dataclasses.replace(EMBEDDED.denoiser.loop, steps=6000)))
+RECIPES = {"embedded": EMBEDDED, "embedded-nosupcon": EMBEDDED_NO_SUPCON, "embedded-v2": EMBEDDED_V2}
 
 
 def run_recipe(recipe: Recipe, corpus_dir: str | Path, run_dir: str | Path,
@@ -95,13 +103,14 @@ def run_recipe(recipe: Recipe, corpus_dir: str | Path, run_dir: str | Path,
     bundle = ModelBundle.create(recipe.model, seed=0, mean=torch.from_numpy(content.mean), std=torch.from_numpy(content.std))
     vae, denoiser, style_encoder, hyperlora = bundle.vae, bundle.denoiser, bundle.style_encoder, bundle.hyperlora
     text_encoder = bundle.text_encoder
+    schedule = DDIMSchedule.from_config(recipe.model.diffusion)  # the bundle records it; sampling reads it back
     history, times = {}, {}
     for name, run in (
         ("vae", lambda: train_vae(vae, content, styles, recipe.vae, run_dir / "vae", log)),
         ("denoiser", lambda: train_denoiser(denoiser, vae, text_encoder, content, styles, recipe.denoiser,
-                                            run_dir / "denoiser", log=log)),
+                                            run_dir / "denoiser", schedule=schedule, log=log)),
         ("adapter", lambda: train_adapter(style_encoder, hyperlora, denoiser, vae, text_encoder, styles,
-                                          recipe.adapter, run_dir / "adapter", log=log)),
+                                          recipe.adapter, run_dir / "adapter", schedule=schedule, log=log)),
     ):
         started = time.perf_counter()
         state = run()

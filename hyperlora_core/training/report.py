@@ -11,7 +11,6 @@ from ..motion import features_to_joints
 from ..motion.metrics import foot_skating_ratio
 from ..errors import InputError
 from ..motion.skeleton import MAX_FRAMES
-from ..viz import render_strip
 from .data import unit_length
 
 
@@ -52,34 +51,41 @@ def style_references(ds: Style100, styles, missing_ok: bool = False) -> dict[str
 
 
 def style_strip(bundle, style_dir: str | Path, out_png: str | Path, prompt: str = "a person walks forward.",
-                styles: tuple[str, ...] = ("Crouched", "ArmsAboveHead", "Zombie"), frames: int = 120,
-                seed: int = 0, cfg=None) -> dict:
-    """Render ``prompt`` under each style (the first clip of that style as reference), one row each."""
-    from PIL import Image
+                styles: tuple[str, ...] = ("Crouched", "ArmsAboveHead", "Zombie", "LeanLeft", "WideLegs"),
+                frames: int = 120, seed: int = 0, cfg=None) -> dict:
+    """Render ``prompt`` unstylized and under each style (the first clip of that style as reference), one
+    row each: the style's name, the reference clip (grey background) and the generated clip, same seed."""
+    from PIL import Image, ImageDraw
 
     from ..diffusion.config import SamplerConfig
     from ..diffusion.generate import generate
+    from ..viz.render import strip_image
 
     found = style_references(Style100(style_dir), styles, missing_ok=True)
     names, refs = list(found), list(found.values())
     cfg = cfg or SamplerConfig()
     result = generate(bundle, [prompt] * (len(refs) + 1), [None] + refs, [frames] * (len(refs) + 1),
                       [seed] * (len(refs) + 1), cfg)
+    size, label_w, ref_frames = 120, 110, 3
+    gen = [strip_image(j, n_frames=6, size=size) for j in result.joints]
+    ref_w = size * ref_frames
+    sheet = Image.new("RGB", (label_w + ref_w + gen[0].width, size * len(gen)), (255, 255, 255))
+    draw = ImageDraw.Draw(sheet)
+    for k, row in enumerate(gen):
+        y = k * size
+        draw.text((6, y + size // 2 - 12), "no style" if k == 0 else names[k - 1], fill=(0, 0, 0))
+        draw.text((6, y + size // 2 + 2), "reference | generated" if k else "(text only)", fill=(110, 110, 110))
+        if k:
+            ref = strip_image(features_to_joints(refs[k - 1][:frames]), n_frames=ref_frames, size=size)
+            grey = Image.new("RGB", ref.size, (232, 232, 232))
+            sheet.paste(Image.blend(ref, grey, 0.35), (label_w, y))
+        sheet.paste(row, (label_w + ref_w, y))
+        draw.line([(0, y), (sheet.width, y)], fill=(200, 200, 200))
     out_png = Path(out_png)
-    rows = []
-    for k, joints in enumerate(result.joints):
-        rows.append(Image.open(render_strip(joints, out_png.with_name(f"{out_png.stem}_{k}.png"), n_frames=6, size=120)))
-    sheet = Image.new("RGB", (rows[0].width, sum(r.height for r in rows)), (255, 255, 255))
-    y = 0
-    for r in rows:
-        sheet.paste(r, (0, y))
-        y += r.height
     out_png.parent.mkdir(parents=True, exist_ok=True)
     sheet.save(out_png)
-    for k in range(len(rows)):
-        out_png.with_name(f"{out_png.stem}_{k}.png").unlink()
     sims = [float(np.dot(a, b)) for a, b in zip(result.style_embeddings[1:], result.generated_style_embeddings[1:])]
-    return {"png": str(out_png), "rows": ["no style"] + names, "prompt": prompt,
+    return {"png": str(out_png), "rows": ["no style"] + names, "prompt": prompt, "columns": "reference | generated",
             "style_cosine": dict(zip(names, sims))}
 
 

@@ -1,4 +1,4 @@
-"""The three training stages of DESIGN.md §4: ST-VAE, denoiser (the backbone), HyperLoRA adapter.
+"""The three training stages of docs/design.md §4: ST-VAE, denoiser (the backbone), HyperLoRA adapter.
 
 The backbone (VAE + denoiser) is what the paper takes from SALAD; here it is trained on the embedded
 corpus so the project runs with no download. The adapter stage is the paper's (Sec. 3.3 Training):
@@ -17,7 +17,7 @@ import torch
 from ..diffusion.schedule import DDIMSchedule
 from ..models.vae import latent_mask_from_frames
 from ..motion.recover import features_to_joints_torch
-from ..motion.skeleton import FOOT_LEFT, FOOT_RIGHT
+from ..motion.skeleton import FEATURE_SLICES, FOOT_LEFT, FOOT_RIGHT
 from .data import Batch, ContentSet, StyleSet, pad_batch
 from .loop import LoopConfig, train_loop
 from .losses import gaussian_kl, masked_mse, masked_smooth_l1, supcon_loss
@@ -28,11 +28,18 @@ class VAETrainConfig:
     loop: LoopConfig = field(default_factory=lambda: LoopConfig(steps=1500, lr=2e-4))
     batch_size: int = 32
     style_share: float = 0.25  # fraction of each batch drawn from the (seen) style clips
-    # Joint-space terms, in metres. The defaults are global positions only (recipe "embedded-v1"); the
+    # Joint-space terms, in metres. The defaults are global positions only (SALAD-style; the first shipped bundle); the
     # shipped recipe "embedded" weights root-relative positions and feet instead (see training/recipe.py).
     joint_weight: float = 0.0  # L1 on root-relative joint positions
     global_weight: float = 2.0  # L1 on global joint positions (the trajectory)
     foot_weight: float = 0.0  # L1 on foot heights and foot velocities (skating shows here)
+    # L1 on the root height (feature 3, metres). The feature loss spreads one dim's error over 263 and the
+    # joint terms see the pelvis as 1 joint of 22, so without it the VAE decoded every clip's pelvis at
+    # the content mean (0.90 m for Neutral, Crouched and Tiptoe alike; docs/fidelity.md).
+    root_height_weight: float = 0.0
+    # L1 (m) between the clip-mean root-relative joint positions of reconstruction and target: the posture
+    # a style holds for the whole clip (a lean, a stance width), which a per-frame loss averages away.
+    posture_weight: float = 0.0
     kl_weight: float = 1e-4
 
 
@@ -80,6 +87,7 @@ def _denormalize(x: torch.Tensor, mean: np.ndarray, std: np.ndarray) -> torch.Te
 
 
 _FOOT_JOINTS = list(FOOT_LEFT + FOOT_RIGHT)
+ROOT_HEIGHT = FEATURE_SLICES["root_height"].start
 
 
 def joint_losses(joints: torch.Tensor, target: torch.Tensor, mask: torch.Tensor
@@ -99,6 +107,24 @@ def joint_losses(joints: torch.Tensor, target: torch.Tensor, mask: torch.Tensor
     return frames(rel, m), frames(glob, m), frames(height, m) + frames(vel, step_mask)
 
 
+def root_height_error(recon: torch.Tensor, x: torch.Tensor, mask: torch.Tensor, std: np.ndarray) -> torch.Tensor:
+    """Masked mean |Δ root height| in metres between normalised feature tensors ``[B, T, 263]``."""
+    m = mask.to(recon)
+    err = (recon[..., ROOT_HEIGHT] - x[..., ROOT_HEIGHT]).abs() * float(std[ROOT_HEIGHT])
+    return (err * m).sum() / m.sum().clamp_min(1.0)
+
+
+def posture_error(joints: torch.Tensor, target: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
+    """Mean over clips and joints of |Δ clip-mean root-relative position| (m), joints ``[B, T, 22, 3]``."""
+    m = mask.to(joints)[:, :, None, None]
+    n = m.sum(1).clamp_min(1.0)
+
+    def posture(j: torch.Tensor) -> torch.Tensor:
+        return ((j - j[:, :, :1]) * m).sum(1) / n  # [B, 22, 3]
+
+    return (posture(joints) - posture(target)).abs().sum(-1).mean()
+
+
 def train_vae(vae, content: ContentSet, styles: StyleSet | None, cfg: VAETrainConfig, run_dir: Path,
               log: Callable[[str], None] = print):
     """Reconstruction (smooth L1 on normalised features + L1 on joints and feet) + β·KL."""
@@ -113,8 +139,12 @@ def train_vae(vae, content: ContentSet, styles: StyleSet | None, cfg: VAETrainCo
         target = features_to_joints_torch(_denormalize(x, mean, std), lengths)
         rel, glob, foot = joint_losses(joints, target, mask)
         kl = gaussian_kl(mu, logvar, latent_mask_from_frames(mask))
-        loss = rec + cfg.joint_weight * rel + cfg.global_weight * glob + cfg.foot_weight * foot + cfg.kl_weight * kl
-        return {"loss": loss, "rec": rec, "joint_m": rel, "global_m": glob, "foot_m": foot, "kl": kl}
+        root_h = root_height_error(recon, x, mask, std)
+        posture = posture_error(joints, target, mask)
+        loss = (rec + cfg.joint_weight * rel + cfg.global_weight * glob + cfg.foot_weight * foot
+                + cfg.root_height_weight * root_h + cfg.posture_weight * posture + cfg.kl_weight * kl)
+        return {"loss": loss, "rec": rec, "joint_m": rel, "global_m": glob, "foot_m": foot, "root_h_m": root_h,
+                "posture_m": posture, "kl": kl}
 
     return train_loop("vae", run_dir, {"vae": vae}, list(vae.parameters()), step, cfg.loop, log)
 
@@ -128,7 +158,7 @@ def _freeze(*modules) -> None:
 
 @torch.no_grad()
 def encode_latents(vae, x: torch.Tensor, mask: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-    """Encoder mean (never a sample, DESIGN.md §4) and the latent frame mask."""
+    """Encoder mean (never a sample, docs/design.md §4) and the latent frame mask."""
     mu, _ = vae.encode(x, mask)
     return mu, latent_mask_from_frames(mask)
 

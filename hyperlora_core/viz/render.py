@@ -65,14 +65,20 @@ def _frames(joints: np.ndarray, size: int, follow_root: bool) -> list[Image.Imag
     return images
 
 
-def render_strip(joints: np.ndarray, path: str | Path, n_frames: int = 8, size: int = 160) -> Path:
-    """Write a PNG of ``n_frames`` evenly spaced poses side by side; returns the path."""
+def strip_image(joints: np.ndarray, n_frames: int = 8, size: int = 160) -> Image.Image:
+    """``n_frames`` evenly spaced poses side by side, as an image."""
     joints = _check(joints)
     idx = np.linspace(0, len(joints) - 1, min(n_frames, len(joints))).round().astype(int)
     tiles = _frames(joints[idx], size, follow_root=True)
     strip = Image.new("RGB", (size * len(tiles), size), (255, 255, 255))
     for k, tile in enumerate(tiles):
         strip.paste(tile, (k * size, 0))
+    return strip
+
+
+def render_strip(joints: np.ndarray, path: str | Path, n_frames: int = 8, size: int = 160) -> Path:
+    """Write a PNG of ``n_frames`` evenly spaced poses side by side; returns the path."""
+    strip = strip_image(joints, n_frames, size)
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     strip.save(path)

@@ -83,8 +83,15 @@ def test_betas_endpoints_and_alphas_cumprod():
     assert float(ab[-1]) == pytest.approx(0.0047, abs=2e-4)
 
 
+def test_timesteps_default_to_the_references_leading_spacing_without_offset():
+    # the reference builds diffusers' DDIMScheduler with library defaults: steps_offset 0
+    ts = DDIMSchedule().timesteps(50)
+    assert ts[0] == 980 and ts[-1] == 0
+    assert DDIMSchedule().timesteps(1).tolist() == [0]
+
+
 def test_timesteps_leading_spacing_with_offset():
-    sch = DDIMSchedule()
+    sch = DDIMSchedule(steps_offset=1)
     ts = sch.timesteps(50)
     assert ts.dtype == torch.long and ts.shape == (50,)
     assert ts[0] == 981 and ts[-1] == 1
@@ -93,7 +100,7 @@ def test_timesteps_leading_spacing_with_offset():
     assert prev[-1] == -19 and bool((prev[:-1] == ts[1:]).all())
     assert float(sch.alpha_bar(-19)) == 1.0
     assert DDIMSchedule(steps_offset=0).timesteps(50)[-1] == 0
-    assert DDIMSchedule().timesteps(1).tolist() == [1]
+    assert sch.timesteps(1).tolist() == [1]
     assert sch.inversion_pairs(3) == [(t_prev, t) for t, t_prev in reversed(sch.step_pairs(3))]
     with pytest.raises(ValueError):
         sch.timesteps(0)
@@ -181,3 +188,30 @@ def test_sampler_config_defaults_and_round_trip():
         SamplerConfig.from_dict({"stepz": 3})
     with pytest.raises(Exception):
         cfg.steps = 3  # frozen
+
+
+def test_zero_terminal_snr_ends_at_pure_noise_and_keeps_the_first_level():
+    plain, zt = DDIMSchedule(), DDIMSchedule(zero_terminal_snr=True)
+    assert float(zt.alpha_bar(999)) == 0.0  # SALAD's schedule leaves 0.0047 of signal there
+    assert float(zt.alpha_bar(0)) == pytest.approx(float(plain.alpha_bar(0)), rel=1e-12)
+    ab = zt.alphas_cumprod
+    assert bool((ab[1:] < ab[:-1]).all())  # still strictly decreasing
+    assert torch.allclose(ab, torch.cumprod(1 - zt.betas, 0))  # betas stay consistent with ᾱ
+    # sqrt(ᾱ) is an affine map of the original one (Lin et al. 2024, Alg. 1)
+    a, b = plain.alphas_cumprod.sqrt(), ab.sqrt()
+    ratio = (b[1:] - b[:-1]) / (a[1:] - a[:-1])
+    assert torch.allclose(ratio, ratio[0].expand_as(ratio))
+    # at the terminal level v-prediction reads x0 = -v, and a DDIM step from there is well defined
+    x0, noise = torch.randn(2, 5), torch.randn(2, 5)
+    z = zt.add_noise(x0, noise, 999)
+    assert torch.allclose(z, noise)
+    assert torch.allclose(zt.predict_x0(z, zt.v_target(x0, noise, 999), 999), x0)
+
+
+def test_schedule_from_model_config():
+    from hyperlora_core.models.config import DiffusionConfig, ModelConfig
+
+    sch = DDIMSchedule.from_config(DiffusionConfig(zero_terminal_snr=True), steps_offset=1)
+    assert sch.zero_terminal_snr and sch.steps_offset == 1 and float(sch.alpha_bar(999)) == 0.0
+    assert not DDIMSchedule.from_config(ModelConfig.salad().diffusion).zero_terminal_snr
+    assert ModelConfig.embedded().diffusion.zero_terminal_snr

@@ -35,3 +35,11 @@ def test_the_report_checks_the_papers_directions_with_numbers(tmp_path):
     paths = write_report(tmp_path, results, TABLE_ROWS, sweep_rows([0, 1]), {"corpus": "c", "prompts": 4, "steps": 2})
     assert (tmp_path / "sra_vs_fid.png").stat().st_size > 0 and "plot" in paths
     assert "does NOT hold" not in (tmp_path / "report.md").read_text().split("raises SRA")[1].split("\n")[0]
+
+
+def test_the_table_reports_sra_top5_with_its_95_percent_interval():
+    table = format_table({"1": {"sra_top1": 0.5, "sra_top5": 0.75, "sra_n": 64}, "6": {"r_precision_top3": 0.6}},
+                         TABLE_ROWS)
+    assert "SRA top-5 % (95% CI)" in table
+    assert "| 75.0 ± 10.6 |" in table  # 1.96 * sqrt(0.75 * 0.25 / 64) = 0.106
+    assert table.splitlines()[0].count("|") == table.splitlines()[2].count("|")

@@ -26,7 +26,8 @@ def test_train_job_writes_a_bundle_and_a_report(tmp_path, tiny_corpus):
     report = json.loads((tmp_path / "bundle" / "training_report.json").read_text())
     assert report["content_hash"] == ModelBundle.load(tmp_path / "bundle").content_hash()
     assert report["vae_reconstruction"]["clips"] > 0 and report["vae_reconstruction"]["mpjpe_m"] > 0
-    assert report["style_strip"]["rows"][0] == "no style" and len(report["style_strip"]["rows"]) == 4
+    assert report["style_strip"]["rows"] == ["no style", "Crouched", "ArmsAboveHead", "Zombie", "LeanLeft", "WideLegs"]
+    assert report["style_strip"]["columns"] == "reference | generated"
     assert (tmp_path / "bundle" / "style_strip.png").stat().st_size > 0
 
     again = _train(tmp_path, tiny_corpus)

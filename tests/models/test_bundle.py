@@ -60,3 +60,18 @@ def test_the_text_encoder_is_built_on_first_use_only():
     sentinel = object()
     bundle.text_encoder = sentinel
     assert bundle.text_encoder is sentinel
+
+
+def test_the_format_and_the_schedule_are_recorded_and_an_old_format_is_refused(tmp_path):
+    import json
+
+    ModelBundle.create(CFG, seed=0).save(tmp_path / "b")
+    doc = json.loads((tmp_path / "b" / "config.json").read_text())
+    assert doc["format"] == 2
+    assert doc["config"]["diffusion"] == {"num_train_steps": 1000, "beta_start": 0.00085, "beta_end": 0.012,
+                                          "zero_terminal_snr": True}
+    doc["format"] = 1
+    (tmp_path / "b" / "config.json").write_text(json.dumps(doc))
+    with pytest.raises(InputError) as err:
+        ModelBundle.load(tmp_path / "b")
+    assert err.value.field == "format" and "timestep embedding" in str(err.value) and "config.json" in str(err.value)

@@ -63,9 +63,9 @@ def salad_denoiser_shapes(w: int = 256, d: int = 32, ff: int = 1024, e: int = 51
         "output_process.layers.0.weight": (w,), "output_process.layers.0.bias": (w,),
         "output_process.layers.1.weight": (w, w), "output_process.layers.1.bias": (w,),
         "output_process.layers.3.weight": (d, w), "output_process.layers.3.bias": (d,),
-        # time embedding MLP: layout not verified against the reference (see layers.TimestepEmbedding)
-        "timestep_emb.time_embed.0.weight": (w, w), "timestep_emb.time_embed.0.bias": (w,),
-        "timestep_emb.time_embed.2.weight": (w, w), "timestep_emb.time_embed.2.bias": (w,),
+        # SALAD's TimestepEmbedding: a 256-wide sinusoid into mlp = Linear(256, W), SiLU, Linear(W, W)
+        "timestep_emb.mlp.0.weight": (w, 256), "timestep_emb.mlp.0.bias": (w,),
+        "timestep_emb.mlp.2.weight": (w, w), "timestep_emb.mlp.2.bias": (w,),
         "word_emb.weight": (w, e), "word_emb.bias": (w,),
     }
     for layer in LAYERS:

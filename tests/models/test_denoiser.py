@@ -128,3 +128,20 @@ def test_state_dict_uses_salads_key_names():
     }.items():
         assert tuple(sd[key].shape) == shape, key
     assert not any(k.startswith("clip_model.") for k in sd)
+
+
+def test_timestep_embedding_is_salads_cosine_first_sinusoid_into_a_256_wide_mlp():
+    """SALAD's TimestepEmbedding: keys timestep_emb.mlp.{0,2}, input 256 = [cos(t f_i), sin(t f_i)],
+    f_i = 10000^(-i/128); a real checkpoint's (W, 256) first weight must load."""
+    den = make()
+    keys = {k: tuple(v.shape) for k, v in den.state_dict().items() if k.startswith("timestep_emb.")}
+    assert keys == {"timestep_emb.mlp.0.weight": (32, 256), "timestep_emb.mlp.0.bias": (32,),
+                    "timestep_emb.mlp.2.weight": (32, 32), "timestep_emb.mlp.2.bias": (32,)}
+    t = torch.tensor([0, 7, 999])
+    i = torch.arange(128, dtype=torch.float64)
+    f = 10000.0 ** (-i / 128)
+    arg = t.double()[:, None] * f
+    expected_in = torch.cat([arg.cos(), arg.sin()], dim=1).float()
+    mlp = den.timestep_emb.mlp
+    expected = mlp[2](torch.nn.functional.silu(mlp[0](expected_in)))
+    torch.testing.assert_close(den.time_embedding(t), expected, atol=1e-5, rtol=1e-5)

@@ -9,7 +9,7 @@ import pytest
 from hyperlora_core.diffusion.config import SamplerConfig
 from hyperlora_core.diffusion.generate import generate
 from hyperlora_core.motion.skeleton import BONE_LENGTHS, bone_lengths
-from hyperlora_core.weights import EMBEDDED_DIR, load_embedded_bundle
+from hyperlora_core.weights import EMBEDDED_DIR, EMBEDDED_W_STYLE, EMBEDDED_W_TEXT, load_embedded_bundle
 
 
 @pytest.fixture(scope="module")
@@ -36,3 +36,30 @@ def test_shipped_bundle_generates_finite_motion_that_depends_on_the_style(bundle
     assert np.abs(a - b).max() > 1e-3  # the style reference changes the clip
     # joints come from features of a model, not the skeleton: bones are close to, not at, target
     assert np.abs(bone_lengths(a)[:, 1:] - BONE_LENGTHS[1:]).mean() < 0.1
+
+
+def test_shipped_bundle_raises_the_arms_for_an_arms_above_head_reference(bundle, tiny_corpus):
+    """Judged in the joints, not by a learned score: same prompt and seeds, with and without the style."""
+    from hyperlora_core.data import Style100
+    from hyperlora_core.motion.style_stats import wrist_above_head
+
+    styles = Style100(tiny_corpus / "100style")
+    ref = styles.get(styles.ids_for_style("ArmsAboveHead")[0]).features[:120]
+    n = 3
+    out = generate(bundle, ["a person walks forward."] * 2 * n, [None] * n + [ref] * n, [80] * 2 * n,
+                   list(range(n)) * 2, SamplerConfig(steps=10, w_text=EMBEDDED_W_TEXT, w_style=EMBEDDED_W_STYLE))
+    plain = np.mean([wrist_above_head(j) for j in out.joints[:n]])
+    styled = np.mean([wrist_above_head(j) for j in out.joints[n:]])
+    # the corpus's ArmsAboveHead walks hold the wrists 0.98 m higher than Neutral ones (docs/fidelity.md)
+    assert styled - plain > 0.4, (plain, styled)
+
+
+def test_the_embedded_job_configs_sample_with_the_bundles_measured_weights():
+    from pathlib import Path
+
+    import yaml
+
+    configs = Path(__file__).resolve().parents[2] / "jobs" / "configs"
+    for name in ("embedded_augment.yaml", "embedded_transfer.yaml"):
+        sampler = yaml.safe_load((configs / name).read_text())["sampler"]
+        assert (sampler["w_text"], sampler["w_style"]) == (EMBEDDED_W_TEXT, EMBEDDED_W_STYLE), name

@@ -70,7 +70,7 @@ def test_merged_weights_equal_the_low_rank_film(models):
     den, hyper, _ = models
     randomise_B(hyper)
     s = styles(2)
-    t = torch.tensor([981, 21])
+    t = torch.tensor([980, 20])
     phi = den.film_inputs(den.time_embedding(t))
     _, bias = den.film_weight()
     merged = torch.einsum("nfow,nw->nfo", hyper.merged_weights(s, den), phi) + bias  # W' φ + b
@@ -84,7 +84,7 @@ def test_film_table_equals_computing_film_per_step(models):
     den, hyper, _ = models
     randomise_B(hyper)
     s = styles(3)
-    steps = torch.tensor([981, 961, 500, 21, 1])
+    steps = torch.tensor([980, 960, 500, 20, 0])
     table = hyper.film_table(s, den, steps)
     for k, step in enumerate(steps):
         per_step = hyper.stylized_film(s, step.repeat(3), den)

@@ -120,3 +120,39 @@ def test_vae_joint_losses_separate_root_drift_from_pose_and_see_feet_on_the_floo
     half = mask.clone()
     half[:, 5:] = False  # padded frames never count
     assert joint_losses(pressed, target, half)[2].item() < 10.0
+
+
+def test_root_height_and_posture_terms_see_what_per_frame_terms_average_away():
+    import numpy as np
+
+    from hyperlora_core.training.stages import ROOT_HEIGHT, posture_error, root_height_error
+
+    std = np.ones(263, np.float32)
+    std[ROOT_HEIGHT] = 0.05
+    x = torch.zeros(2, 8, 263)
+    mask = torch.ones(2, 8, dtype=torch.bool)
+    low = x.clone()
+    low[..., ROOT_HEIGHT] -= 3.0  # 3 σ lower: 0.15 m
+    assert root_height_error(low, x, mask, std).item() == pytest.approx(0.15)
+    mask[:, 4:] = False
+    low[:, 4:, ROOT_HEIGHT] = 100.0  # padding never counts
+    assert root_height_error(low, x, mask, std).item() == pytest.approx(0.15)
+
+    g = torch.Generator().manual_seed(0)
+    target = torch.rand((2, 10, 22, 3), generator=g)
+    full = torch.ones((2, 10), dtype=torch.bool)
+    assert posture_error(target + torch.tensor([2.0, 0.0, 0.0]), target, full).item() < 1e-6  # drift is no posture
+    leaned = target.clone()
+    leaned[:, :, 12, 0] += 0.22  # the neck held 0.22 m to the side for the whole clip
+    assert posture_error(leaned, target, full).item() == pytest.approx(0.22 / 22, rel=1e-4)
+    wobble = target.clone()
+    wobble[:, ::2, 12, 0] += 0.22  # the same offset alternating frame to frame mostly cancels in the clip mean
+    wobble[:, 1::2, 12, 0] -= 0.22
+    assert posture_error(wobble, target, full).item() < 1e-6
+
+
+def test_the_embedded_recipe_keeps_style_out_of_the_backbone_and_the_noise():
+    # docs/fidelity.md: zero terminal SNR, content-only denoiser, style-heavy VAE with height/posture terms
+    assert EMBEDDED.model.diffusion.zero_terminal_snr
+    assert EMBEDDED.denoiser.style_share == 0.0
+    assert EMBEDDED.vae.style_share >= 0.5 and EMBEDDED.vae.root_height_weight > 0 and EMBEDDED.vae.posture_weight > 0

@@ -1,0 +1,261 @@
+"""The style ladder: how much of a style survives each stage of the model (docs/fidelity.md).
+
+For each style of the embedded corpus with a defining physical statistic
+(:data:`~hyperlora_core.motion.style_stats.STYLE_STATISTIC`), clips of the style and Neutral clips with
+the same contents (forward, backward, sideways walks) are carried up six rungs:
+
+1. ``real``       the corpus clips: effect = mean stat(style) − mean stat(Neutral), the denominator;
+2. ``vae``        their VAE reconstructions (encoder mean, decoded);
+3. ``x0@t``       teacher-forced one-step x̂0 of the noised latents at a few timesteps, with the adapter
+                  (the reference is another clip of the same style) and without; the baseline is the
+                  Neutral clips' x̂0 without adapter. Also the latent MSE of x̂0, with vs without;
+4. ``no_cfg``     full samples with w_text = w_style = 1 and no style guidance (v = v_ts);
+5. ``cfg``        full samples at the sampler's CFG weights, no style guidance;
+6. ``guided``     as 5 with style-encoder guidance.
+
+On rungs 2 and 3 the effect is against the Neutral clips treated the same way; on rungs 4–6 against the
+unstylized sample of the same prompt and seed. Every effect is reported as a ratio to the corpus's own
+effect (1 = the full style, 0 = none), beside the style classifier's recognition of the reference style
+(top-1 and top-5) where there is a clip to classify. Unseen styles (kept out of training) are reported
+apart and never used to choose anything.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Callable, Sequence
+
+import numpy as np
+import torch
+
+from ..data import Style100
+from ..diffusion import SamplerConfig, generate
+from ..diffusion.generate import encode_motion, encode_style_refs
+from ..diffusion.schedule import DDIMSchedule
+from ..diffusion.sampler import lengths_to_mask
+from ..motion.recover import features_to_joints
+from ..motion.style_stats import STATISTICS, STYLE_STATISTIC
+from ..errors import InputError
+from ..training.data import CONTENT_CAPTIONS
+
+__all__ = ["LadderConfig", "StyleClips", "corpus_style_clips", "run_ladder", "ladder_markdown", "RUNGS"]
+
+RUNGS = ("real", "vae", "x0", "no_cfg", "cfg", "guided")
+WALK_CONTENTS = ("FW", "BW", "SW")
+
+
+@dataclass(frozen=True)
+class LadderConfig:
+    clips_per_style: int = 6
+    frames: int = 120  # generated clip length (the corpus walks are cut to it too)
+    steps: int = 20
+    timesteps: tuple[int, ...] = (500, 800, 980, 999)  # rung 3
+    sampler: SamplerConfig = field(default_factory=SamplerConfig)
+    seed: int = 0
+
+
+@dataclass
+class StyleClips:
+    """Denormalised ``(T, 263)`` clips of one style, their content codes and their classifier label."""
+
+    style: str
+    clips: list[np.ndarray]
+    contents: list[str]
+    seen: bool
+
+
+def corpus_style_clips(style_dir, styles: Sequence[str] | None = None,
+                       contents: Sequence[str] = WALK_CONTENTS) -> tuple[list[StyleClips], StyleClips]:
+    """The ladder's clips from a 100STYLE-layout directory: every style with a defining statistic (or
+    those in ``styles``), walks only, seen/unseen from the directory's ``unseen_styles.txt``; and Neutral."""
+    ds = Style100(style_dir)
+    unseen = set(ds.unseen_styles())
+    wanted = [s for s in (styles or STYLE_STATISTIC) if s in STYLE_STATISTIC]
+    by: dict[str, StyleClips] = {}
+    for clip in ds:
+        if clip.content not in contents or (clip.style not in wanted and clip.style != "Neutral"):
+            continue
+        sc = by.setdefault(clip.style, StyleClips(clip.style, [], [], clip.style not in unseen))
+        sc.clips.append(clip.features)
+        sc.contents.append(clip.content)
+    missing = [s for s in wanted if s not in by]
+    if styles is not None and missing:
+        raise InputError(str(style_dir), "no walking clips of a requested style", field=missing[0],
+                         expected=f"clips with content in {list(contents)}", found="none")
+    if "Neutral" not in by:
+        raise InputError(str(style_dir), "the style ladder needs Neutral clips", field="Neutral",
+                         expected=f"clips of style Neutral with content in {list(contents)}", found="none")
+    return [by[s] for s in wanted if s in by], by["Neutral"]
+
+
+def _stat(name: str, feats: Sequence[np.ndarray]) -> np.ndarray:
+    fn = STATISTICS[name][0]
+    return np.array([fn(features_to_joints(f)) for f in feats])
+
+
+def _caption(content: str) -> str:
+    return CONTENT_CAPTIONS.get(content, ("a person walks forward.",))[0]
+
+
+@torch.no_grad()
+def _reconstruct(bundle, feats: Sequence[np.ndarray]) -> list[np.ndarray]:
+    z, lat_len = encode_motion(bundle, list(feats), what="ladder clip")
+    dec = bundle.denormalize(bundle.vae.decode(z)).cpu().numpy()
+    return [dec[i, : int(lat_len[i]) * 4] for i in range(len(feats))]
+
+
+@torch.no_grad()
+def _noised(bundle, schedule: DDIMSchedule, feats: Sequence[np.ndarray], t: int, seed: int):
+    """(z_t, z0, latent mask, latent lengths): each clip's VAE-mean latent noised to ``t`` with seeded noise."""
+    z0, lat_len = encode_motion(bundle, list(feats), what="ladder clip")
+    lmask = lengths_to_mask(lat_len, z0.shape[1]).to(z0.device)
+    g = torch.Generator().manual_seed(seed + t)
+    noise = torch.randn(z0.shape, generator=g)
+    tt = torch.full((z0.shape[0],), t, dtype=torch.long)
+    z_t = schedule.add_noise(z0, noise, tt)
+    return z_t, z0, lmask, lat_len
+
+
+def _x0(bundle, schedule, z_t, tt, texts, lmask, style=None) -> torch.Tensor:
+    tokens, tmask = bundle.text_encoder.encode(list(texts))
+    film = None
+    if style is not None:
+        film = bundle.hyperlora.stylized_film(style, tt, bundle.denoiser)
+    v = bundle.denoiser(z_t, tt, tokens, tmask, lmask, film=film)
+    return schedule.predict_x0(z_t, v, tt) * lmask[:, :, None, None]
+
+
+def _decode(bundle, z: torch.Tensor, lat_len: torch.Tensor) -> list[np.ndarray]:
+    dec = bundle.denormalize(bundle.vae.decode(z)).cpu().numpy()
+    return [dec[i, : int(lat_len[i]) * 4] for i in range(z.shape[0])]
+
+
+def _recognition(classifier, feats: Sequence[np.ndarray], style: str) -> tuple[float, float]:
+    if classifier is None or style not in classifier.classes:
+        return float("nan"), float("nan")
+    probs = classifier.predict(list(feats))
+    k = classifier.classes.index(style)
+    rank = (probs > probs[:, k : k + 1]).sum(axis=1)
+    return float((rank < 1).mean()), float((rank < 5).mean())
+
+
+def _cut(clip: np.ndarray, frames: int) -> np.ndarray:
+    n = min(len(clip), frames) // 4 * 4
+    return clip[:n]
+
+
+def run_ladder(bundle, styles: Sequence[StyleClips], neutral: StyleClips, cfg: LadderConfig = LadderConfig(),
+               classifier=None, log: Callable[[str], None] = print) -> dict:
+    """Measure every rung for every style; returns a JSON-able report (see :func:`ladder_markdown`)."""
+    torch.manual_seed(cfg.seed)
+    schedule = DDIMSchedule.from_config(bundle.config.diffusion, cfg.sampler.steps_offset)
+    n = cfg.clips_per_style
+    neu = [_cut(c, cfg.frames) for c in neutral.clips[:n]]
+    neu_texts = [_caption(c) for c in neutral.contents[:n]]
+    neu_vae = _reconstruct(bundle, neu)
+    rows = []
+    neutral_x0 = {}
+    for t in cfg.timesteps:
+        z_t, _, lmask, lat_len = _noised(bundle, schedule, neu, t, cfg.seed)
+        tt = torch.full((z_t.shape[0],), t, dtype=torch.long)
+        with torch.no_grad():
+            neutral_x0[t] = _decode(bundle, _x0(bundle, schedule, z_t, tt, neu_texts, lmask), lat_len)
+    samplers = {
+        "no_cfg": cfg.sampler.replace(steps=cfg.steps, w_text=1.0, w_style=1.0, style_guidance=False),
+        "cfg": cfg.sampler.replace(steps=cfg.steps, style_guidance=False),
+        "guided": cfg.sampler.replace(steps=cfg.steps, style_guidance=True),
+    }
+    for sc in styles:
+        stat = STYLE_STATISTIC[sc.style]
+        clips = [_cut(c, cfg.frames) for c in sc.clips[:n]]
+        texts = [_caption(c) for c in sc.contents[:n]]
+        m = len(clips)
+        # each clip's reference: the next clip of the same style (different content where the list has it)
+        refs = [sc.clips[(i + 1) % len(sc.clips)] for i in range(m)]
+        corpus = float(_stat(stat, clips).mean() - _stat(stat, neu).mean())
+        row = {"style": sc.style, "seen": sc.seen, "statistic": stat, "unit": STATISTICS[stat][1],
+               "corpus_effect": corpus, "clips": m, "ratio": {}, "effect": {}, "top1": {}, "top5": {}}
+
+        def put(rung: str, effect: float, feats=None):
+            row["effect"][rung] = effect
+            row["ratio"][rung] = effect / corpus if corpus else float("nan")
+            if feats is not None:
+                row["top1"][rung], row["top5"][rung] = _recognition(classifier, feats, sc.style)
+
+        put("real", corpus, clips)
+        rec = _reconstruct(bundle, clips)
+        put("vae", float(_stat(stat, rec).mean() - _stat(stat, neu_vae).mean()), rec)
+        s = encode_style_refs(bundle, refs)
+        row["x0_mse"] = {}
+        for t in cfg.timesteps:
+            z_t, z0, lmask, lat_len = _noised(bundle, schedule, clips, t, cfg.seed)
+            tt = torch.full((m,), t, dtype=torch.long)
+            base = float(_stat(stat, neutral_x0[t]).mean())
+            with torch.no_grad():
+                for tag, style in (("adapter", s), ("backbone", None)):
+                    x0 = _x0(bundle, schedule, z_t, tt, texts, lmask, style)
+                    put(f"x0@{t}/{tag}", float(_stat(stat, _decode(bundle, x0, lat_len)).mean() - base))
+                    err = ((x0 - z0) ** 2).sum() / (lmask.sum() * z0.shape[2] * z0.shape[3])
+                    row["x0_mse"][f"{t}/{tag}"] = float(err)
+        seeds = [cfg.seed + i for i in range(m)]
+        lengths = [len(c) for c in clips]
+        for rung, scfg in samplers.items():
+            styl = generate(bundle, texts, refs, lengths, seeds, scfg)
+            plain = generate(bundle, texts, None, lengths, seeds, scfg)
+            put(rung, float(_stat(stat, styl.features).mean() - _stat(stat, plain.features).mean()), styl.features)
+        log(f"{sc.style:14s} {stat:17s} corpus {corpus:+.3f} " + " ".join(
+            f"{k} {v:+.2f}" for k, v in row["ratio"].items() if "/" not in k or k.endswith("adapter")))
+        rows.append(row)
+    return {"config": {"clips_per_style": n, "frames": cfg.frames, "steps": cfg.steps,
+                       "timesteps": list(cfg.timesteps), "sampler": cfg.sampler.to_dict()},
+            "rows": rows, "summary": _summary(rows, cfg.timesteps)}
+
+
+def _nanmean(values: Sequence[float]) -> float:
+    arr = np.asarray(values, dtype=np.float64)
+    return float(arr[~np.isnan(arr)].mean()) if (~np.isnan(arr)).any() else float("nan")
+
+
+def _summary(rows: list[dict], timesteps: Sequence[int]) -> dict:
+    rungs = ["vae"] + [f"x0@{t}/adapter" for t in timesteps] + [f"x0@{t}/backbone" for t in timesteps] \
+        + ["no_cfg", "cfg", "guided"]
+    out = {}
+    for group, seen in (("seen", True), ("unseen", False)):
+        sel = [r for r in rows if r["seen"] == seen]
+        if not sel:
+            continue
+        med = {k: float(np.median([r["ratio"][k] for r in sel])) for k in rungs}
+        rec = {f"top{k}": {r: _nanmean([row[f"top{k}"].get(r, np.nan) for row in sel])
+                           for r in ("real", "vae", "no_cfg", "cfg", "guided")} for k in (1, 5)}
+        lost = next((k for k in ("vae", "no_cfg", "cfg", "guided") if med[k] < 0.5), None)
+        out[group] = {"median_ratio": med, **rec, "first_rung_below_half": lost}
+    return out
+
+
+def ladder_markdown(report: dict) -> str:
+    """The report as Markdown tables: effect ratios per style and rung, recognition, x̂0 errors."""
+    ts = report["config"]["timesteps"]
+    cols = ["vae"] + [f"x0@{t}/adapter" for t in ts] + ["no_cfg", "cfg", "guided"]
+    head = ["style", "statistic", "corpus effect"] + [c.replace("/adapter", " +A") for c in cols] \
+        + [f"x0@{ts[-1]} no A", "top-1 real/vae/cfg/guided"]
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for r in report["rows"]:
+        rec = "/".join("—" if np.isnan(r["top1"].get(k, np.nan)) else f"{100 * r['top1'][k]:.0f}%"
+                       for k in ("real", "vae", "cfg", "guided"))
+        cells = [r["style"] + ("" if r["seen"] else " (unseen)"), r["statistic"],
+                 f"{r['corpus_effect']:+.3f} {r['unit']}"] + [f"{r['ratio'][c]:+.2f}" for c in cols] \
+            + [f"{r['ratio'][f'x0@{ts[-1]}/backbone']:+.2f}", rec]
+        lines.append("| " + " | ".join(cells) + " |")
+    lines.append("")
+    for group, s in report["summary"].items():
+        med = s["median_ratio"]
+        lines.append(f"- {group} styles, median effect ratio: " + ", ".join(
+            f"{k} {med[k]:+.2f}" for k in ["vae"] + [f"x0@{t}/adapter" for t in ts] + ["no_cfg", "cfg", "guided"])
+            + f"; first rung below 0.5: {s['first_rung_below_half'] or 'none'}")
+        for k in ("top1", "top5"):
+            lines.append(f"- {group} styles, classifier {k[:3]}-{k[3:]} of the reference style: " + ", ".join(
+                f"{r} {100 * v:.0f}%" for r, v in s[k].items()))
+    lines.append("")
+    lines.append("x̂0 latent MSE (with adapter / backbone only), mean over styles: " + ", ".join(
+        f"t={t}: {np.mean([r['x0_mse'][f'{t}/adapter'] for r in report['rows']]):.3f} / "
+        f"{np.mean([r['x0_mse'][f'{t}/backbone'] for r in report['rows']]):.3f}" for t in ts))
+    return "\n".join(lines) + "\n"

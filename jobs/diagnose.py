@@ -1,0 +1,73 @@
+"""The style ladder (docs/fidelity.md): at which stage of the model does a style disappear?
+
+    python jobs/diagnose.py                                   # shipped bundle, embedded corpus
+    python jobs/diagnose.py --weights out/train/embedded/bundle --clips 4 --steps 10
+
+For each style with a physical defining statistic (pelvis height, wrists above the head, arms forward,
+trunk lean, forward bend, stance width, knee height, arm span, cadence), measures the effect against
+Neutral on real clips, VAE reconstructions, teacher-forced x̂0 with and without the adapter, and full
+samples without CFG, with CFG and with style guidance, beside the style classifier's recognition.
+Writes OUT/ladder.json and OUT/ladder.md.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+if str(REPO) not in sys.path:
+    sys.path.insert(0, str(REPO))
+
+import torch  # noqa: E402
+
+from hyperlora_core.diffusion import SamplerConfig  # noqa: E402
+from hyperlora_core.eval.classifier import load_classifier  # noqa: E402
+from hyperlora_core.eval.classifier_train import CLASSIFIER_NAME  # noqa: E402
+from hyperlora_core.eval.clip_scores import resolve_scorers  # noqa: E402
+from hyperlora_core.eval.ladder import LadderConfig, corpus_style_clips, ladder_markdown, run_ladder  # noqa: E402
+from hyperlora_core.models.bundle import ModelBundle  # noqa: E402
+from hyperlora_core.pipeline.sources import ensure_corpus  # noqa: E402
+from hyperlora_core.weights import EMBEDDED_DIR  # noqa: E402
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--weights", type=Path, default=EMBEDDED_DIR, help="model bundle directory")
+    p.add_argument("--corpus", type=Path, default=REPO / "out" / "corpus")
+    p.add_argument("--scorers", default="embedded", help="'embedded', 'none' or a scorer directory")
+    p.add_argument("--out", type=Path, default=REPO / "out" / "diagnose")
+    p.add_argument("--styles", default=None, help="comma-separated styles (default: every style with a statistic)")
+    p.add_argument("--clips", type=int, default=LadderConfig.clips_per_style, help="clips per style")
+    p.add_argument("--steps", type=int, default=LadderConfig.steps, help="DDIM steps of the sampled rungs")
+    d = SamplerConfig()
+    p.add_argument("--w-text", type=float, default=d.w_text, help="text CFG weight of rungs 5 and 6")
+    p.add_argument("--w-style", type=float, default=d.w_style, help="style CFG weight of rungs 5 and 6")
+    p.add_argument("--guidance-lambda", type=float, default=d.guidance_lambda, help="style-guidance step of rung 6")
+    p.add_argument("--threads", type=int, default=2)
+    args = p.parse_args(argv)
+    torch.set_num_threads(args.threads)
+    started = time.perf_counter()
+    bundle = ModelBundle.load(args.weights)
+    scorers = resolve_scorers(args.scorers)
+    classifier = load_classifier(scorers, CLASSIFIER_NAME) if scorers is not None else None
+    styles, neutral = corpus_style_clips(ensure_corpus(args.corpus, "100style"),
+                                         args.styles.split(",") if args.styles else None)
+    sampler = SamplerConfig(w_text=args.w_text, w_style=args.w_style, guidance_lambda=args.guidance_lambda)
+    cfg = LadderConfig(clips_per_style=args.clips, steps=args.steps, sampler=sampler)
+    report = run_ladder(bundle, styles, neutral, cfg, classifier, log=lambda m: print(m, flush=True))
+    report["weights"] = str(args.weights)
+    report["model_hash"] = bundle.content_hash()
+    report["seconds"] = round(time.perf_counter() - started, 1)
+    args.out.mkdir(parents=True, exist_ok=True)
+    (args.out / "ladder.json").write_text(json.dumps(report, indent=1))
+    (args.out / "ladder.md").write_text(ladder_markdown(report))
+    print(ladder_markdown(report))
+    print(f"wrote {args.out / 'ladder.md'} in {report['seconds']} s")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,56 @@
+"""The style ladder measures style on real clips and on every model stage, against Neutral."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from hyperlora_core.data.corpus.styles import STYLE_NAMES
+from hyperlora_core.diffusion import SamplerConfig
+from hyperlora_core.eval.ladder import LadderConfig, corpus_style_clips, ladder_markdown, run_ladder
+from hyperlora_core.errors import InputError
+from hyperlora_core.models.bundle import ModelBundle
+from hyperlora_core.models.config import ModelConfig
+
+ALL_CONTENTS = ("FW", "BW", "FR", "BR", "SW", "SR", "ID", "TR1")
+
+
+@pytest.fixture(scope="module")
+def ladder_report(tiny_corpus):
+    styles, neutral = corpus_style_clips(tiny_corpus / "100style", ["Crouched", "ArmsAboveHead"], ALL_CONTENTS)
+    bundle = ModelBundle.create(ModelConfig.embedded(), seed=0).eval()  # the adapter starts at ΔW = 0
+    cfg = LadderConfig(clips_per_style=2, frames=40, steps=2, timesteps=(999,),
+                       sampler=SamplerConfig(guidance_lambda=0.75))
+    return run_ladder(bundle, styles, neutral, cfg, classifier=None, log=lambda m: None)
+
+
+def test_the_real_rung_is_the_corpus_effect_and_it_has_the_styles_sign(ladder_report):
+    rows = {r["style"]: r for r in ladder_report["rows"]}
+    assert set(rows) == {"Crouched", "ArmsAboveHead"}
+    assert rows["Crouched"]["corpus_effect"] < -0.05  # crouched pelvis sits lower than Neutral's
+    assert rows["ArmsAboveHead"]["corpus_effect"] > 0.3  # wrists above the head
+    for r in rows.values():
+        assert r["ratio"]["real"] == pytest.approx(1.0)
+
+
+def test_an_adapter_that_does_nothing_shows_no_style_on_any_model_rung(ladder_report):
+    for r in ladder_report["rows"]:
+        # ΔW = 0: the stylized x̂0 equals the backbone's, and v_ts = v_t so samples equal unstylized ones
+        assert r["ratio"]["x0@999/adapter"] == pytest.approx(r["ratio"]["x0@999/backbone"], abs=1e-9)
+        assert r["x0_mse"]["999/adapter"] == pytest.approx(r["x0_mse"]["999/backbone"], rel=1e-6)
+        # (up to float rounding: the stylized rows run in a 3B-row batch, the unstylized in a 2B-row one)
+        assert r["ratio"]["no_cfg"] == pytest.approx(0.0, abs=1e-5)
+        assert r["ratio"]["cfg"] == pytest.approx(0.0, abs=1e-5)
+        assert np.isfinite(r["ratio"]["vae"]) and np.isfinite(r["ratio"]["guided"])
+
+
+def test_the_report_names_the_first_rung_where_style_is_lost(ladder_report):
+    summary = ladder_report["summary"]["seen"]
+    assert summary["first_rung_below_half"] in ("vae", "no_cfg", "cfg", "guided")
+    md = ladder_markdown(ladder_report)
+    assert "| Crouched | pelvis_height |" in md and "first rung below 0.5" in md
+
+
+def test_missing_styles_are_named(tiny_corpus):
+    with pytest.raises(InputError, match="Zombie"):
+        corpus_style_clips(tiny_corpus / "100style", ["Zombie"], contents=("XX",))
+    assert "Neutral" in STYLE_NAMES
