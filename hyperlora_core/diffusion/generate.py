@@ -26,9 +26,9 @@ from hyperlora_core.motion import features_to_joints_torch
 from hyperlora_core.motion.skeleton import FEATURE_DIM
 
 from .config import SamplerConfig
-from .schedule import DDIMSchedule
 from .constraints import VAE_UNIT, ConstraintGuide, MotionConstraints, decode_latents, denormalize
 from .sampler import StylizedSampler, initial_noise, lengths_to_mask
+from .schedule import DDIMSchedule
 
 StyleRef = "np.ndarray | None"
 

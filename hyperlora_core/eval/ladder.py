@@ -29,13 +29,14 @@ import torch
 
 from ..data import Style100
 from ..diffusion import SamplerConfig, generate
+from ..diffusion.constraints import VAE_UNIT, decode_latents
 from ..diffusion.generate import encode_motion, encode_style_refs
 from ..diffusion.schedule import DDIMSchedule
 from ..diffusion.sampler import lengths_to_mask
 from ..motion.recover import features_to_joints
 from ..motion.style_stats import STATISTICS, STYLE_STATISTIC
 from ..errors import InputError
-from ..training.data import CONTENT_CAPTIONS
+from ..training.data import CONTENT_CAPTIONS, GENERIC_CAPTION
 
 __all__ = ["LadderConfig", "StyleClips", "corpus_style_clips", "run_ladder", "ladder_markdown", "RUNGS"]
 
@@ -93,40 +94,36 @@ def _stat(name: str, feats: Sequence[np.ndarray]) -> np.ndarray:
 
 
 def _caption(content: str) -> str:
-    return CONTENT_CAPTIONS.get(content, ("a person walks forward.",))[0]
+    return CONTENT_CAPTIONS.get(content, (GENERIC_CAPTION,))[0]
 
 
 @torch.no_grad()
-def _reconstruct(bundle, feats: Sequence[np.ndarray]) -> list[np.ndarray]:
-    z, lat_len = encode_motion(bundle, list(feats), what="ladder clip")
-    dec = bundle.denormalize(bundle.vae.decode(z)).cpu().numpy()
-    return [dec[i, : int(lat_len[i]) * 4] for i in range(len(feats))]
-
-
-@torch.no_grad()
-def _noised(bundle, schedule: DDIMSchedule, feats: Sequence[np.ndarray], t: int, seed: int):
-    """(z_t, z0, latent mask, latent lengths): each clip's VAE-mean latent noised to ``t`` with seeded noise."""
+def _latents(bundle, feats: Sequence[np.ndarray]) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """(z0, latent lengths, latent mask): each clip's VAE-mean latent."""
     z0, lat_len = encode_motion(bundle, list(feats), what="ladder clip")
-    lmask = lengths_to_mask(lat_len, z0.shape[1]).to(z0.device)
-    g = torch.Generator().manual_seed(seed + t)
-    noise = torch.randn(z0.shape, generator=g)
-    tt = torch.full((z0.shape[0],), t, dtype=torch.long)
-    z_t = schedule.add_noise(z0, noise, tt)
-    return z_t, z0, lmask, lat_len
+    return z0, lat_len, lengths_to_mask(lat_len, z0.shape[1]).to(z0.device)
 
 
-def _x0(bundle, schedule, z_t, tt, texts, lmask, style=None) -> torch.Tensor:
+def _noised(schedule: DDIMSchedule, z0: torch.Tensor, t: int, seed: int) -> torch.Tensor:
+    """z0 noised to level ``t`` with noise seeded by (seed, t)."""
+    noise = torch.randn(z0.shape, generator=torch.Generator().manual_seed(seed + t))
+    return schedule.add_noise(z0, noise, torch.full((z0.shape[0],), t, dtype=torch.long))
+
+
+@torch.no_grad()
+def _x0(bundle, schedule, z_t, t: int, texts, lmask, style=None) -> torch.Tensor:
+    """The one-step prediction x̂0 at level ``t`` (prompt ``texts``; with the adapter when ``style`` is given)."""
+    tt = torch.full((z_t.shape[0],), t, dtype=torch.long)
     tokens, tmask = bundle.text_encoder.encode(list(texts))
-    film = None
-    if style is not None:
-        film = bundle.hyperlora.stylized_film(style, tt, bundle.denoiser)
+    film = None if style is None else bundle.hyperlora.stylized_film(style, tt, bundle.denoiser)
     v = bundle.denoiser(z_t, tt, tokens, tmask, lmask, film=film)
     return schedule.predict_x0(z_t, v, tt) * lmask[:, :, None, None]
 
 
+@torch.no_grad()
 def _decode(bundle, z: torch.Tensor, lat_len: torch.Tensor) -> list[np.ndarray]:
-    dec = bundle.denormalize(bundle.vae.decode(z)).cpu().numpy()
-    return [dec[i, : int(lat_len[i]) * 4] for i in range(z.shape[0])]
+    dec = bundle.denormalize(decode_latents(bundle.vae, z, lat_len)).cpu().numpy()
+    return [dec[i, : int(lat_len[i]) * VAE_UNIT] for i in range(z.shape[0])]
 
 
 def _recognition(classifier, feats: Sequence[np.ndarray], style: str) -> tuple[float, float]:
@@ -139,26 +136,21 @@ def _recognition(classifier, feats: Sequence[np.ndarray], style: str) -> tuple[f
 
 
 def _cut(clip: np.ndarray, frames: int) -> np.ndarray:
-    n = min(len(clip), frames) // 4 * 4
-    return clip[:n]
+    return clip[: min(len(clip), frames) // VAE_UNIT * VAE_UNIT]
 
 
 def run_ladder(bundle, styles: Sequence[StyleClips], neutral: StyleClips, cfg: LadderConfig = LadderConfig(),
                classifier=None, log: Callable[[str], None] = print) -> dict:
     """Measure every rung for every style; returns a JSON-able report (see :func:`ladder_markdown`)."""
-    torch.manual_seed(cfg.seed)
     schedule = DDIMSchedule.from_config(bundle.config.diffusion, cfg.sampler.steps_offset)
     n = cfg.clips_per_style
     neu = [_cut(c, cfg.frames) for c in neutral.clips[:n]]
     neu_texts = [_caption(c) for c in neutral.contents[:n]]
-    neu_vae = _reconstruct(bundle, neu)
+    z_neu, neu_len, neu_mask = _latents(bundle, neu)
+    neu_vae = _decode(bundle, z_neu, neu_len)
     rows = []
-    neutral_x0 = {}
-    for t in cfg.timesteps:
-        z_t, _, lmask, lat_len = _noised(bundle, schedule, neu, t, cfg.seed)
-        tt = torch.full((z_t.shape[0],), t, dtype=torch.long)
-        with torch.no_grad():
-            neutral_x0[t] = _decode(bundle, _x0(bundle, schedule, z_t, tt, neu_texts, lmask), lat_len)
+    neutral_x0 = {t: _decode(bundle, _x0(bundle, schedule, _noised(schedule, z_neu, t, cfg.seed), t, neu_texts,
+                                         neu_mask), neu_len) for t in cfg.timesteps}
     samplers = {
         "no_cfg": cfg.sampler.replace(steps=cfg.steps, w_text=1.0, w_style=1.0, style_guidance=False),
         "cfg": cfg.sampler.replace(steps=cfg.steps, style_guidance=False),
@@ -182,20 +174,19 @@ def run_ladder(bundle, styles: Sequence[StyleClips], neutral: StyleClips, cfg: L
                 row["top1"][rung], row["top5"][rung] = _recognition(classifier, feats, sc.style)
 
         put("real", corpus, clips)
-        rec = _reconstruct(bundle, clips)
+        z0, lat_len, lmask = _latents(bundle, clips)
+        rec = _decode(bundle, z0, lat_len)
         put("vae", float(_stat(stat, rec).mean() - _stat(stat, neu_vae).mean()), rec)
         s = encode_style_refs(bundle, refs)
         row["x0_mse"] = {}
         for t in cfg.timesteps:
-            z_t, z0, lmask, lat_len = _noised(bundle, schedule, clips, t, cfg.seed)
-            tt = torch.full((m,), t, dtype=torch.long)
+            z_t = _noised(schedule, z0, t, cfg.seed)
             base = float(_stat(stat, neutral_x0[t]).mean())
-            with torch.no_grad():
-                for tag, style in (("adapter", s), ("backbone", None)):
-                    x0 = _x0(bundle, schedule, z_t, tt, texts, lmask, style)
-                    put(f"x0@{t}/{tag}", float(_stat(stat, _decode(bundle, x0, lat_len)).mean() - base))
-                    err = ((x0 - z0) ** 2).sum() / (lmask.sum() * z0.shape[2] * z0.shape[3])
-                    row["x0_mse"][f"{t}/{tag}"] = float(err)
+            for tag, style in (("adapter", s), ("backbone", None)):
+                x0 = _x0(bundle, schedule, z_t, t, texts, lmask, style)
+                put(f"x0@{t}/{tag}", float(_stat(stat, _decode(bundle, x0, lat_len)).mean() - base))
+                err = ((x0 - z0) ** 2).sum() / (lmask.sum() * z0.shape[2] * z0.shape[3])
+                row["x0_mse"][f"{t}/{tag}"] = float(err)
         seeds = [cfg.seed + i for i in range(m)]
         lengths = [len(c) for c in clips]
         for rung, scfg in samplers.items():

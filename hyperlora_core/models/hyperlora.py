@@ -1,6 +1,5 @@
 """HyperLoRA f_ψ: style embedding -> low-rank updates of every FiLM generator (docs/design.md §4; the
-paper's hypernetwork-driven LoRA -- its section/equation numbers are not verified here, the paper text
-was not available offline).
+paper's Sec. 4.1 "Style Adapter", Eqs. 11-12: (A(s), B(s)) = split(f_ψ(s)), (γ, β) = split((W + B(s)A(s)) φ(e_t) + b)).
 
 One hypernetwork per FiLM generator f (``nets[f]``, generator order = ``Denoiser.film_names()``):
 
@@ -11,7 +10,8 @@ One hypernetwork per FiLM generator f (``nets[f]``, generator order = ``Denoiser
 
 ``head_B``'s last Linear starts at zero, so ΔW = 0 and the adapted denoiser equals the frozen one until
 training moves it. Layer structure, GELU, LayerNorm, the index of the last Linear (``head_A.3``) and the
-init are style-salad's ``HyperLoRA`` (``model/lora.py``; config rank 2, scale 1, style 256, hidden 512);
+init are style-salad's ``HyperLoRA`` (``src/style_salad/models/lora.py``: kaiming-uniform A head, zero B
+head; ``configs/ours.yaml``: rank 2, scale 1, style 256, hidden 512);
 the reference nests each net as ``denoiser.transformer.<layer>.<x>_film.lora`` -- checkpoint.py maps
 those keys onto ``nets.<f>``.
 

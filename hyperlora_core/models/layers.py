@@ -86,7 +86,9 @@ class TimestepEmbedding(nn.Module):
 class PositionalEmbedding(nn.Module):
     """Adds a sinusoid over the flattened token index (t * J + j), then dropout -- as SALAD's
     denoiser does on ``x.reshape(B, T*J, W)``. Parameter-free; the table is recomputed per call (a
-    few hundred rows), so no buffer enters the state dict. Table layout not verified (see above)."""
+    few hundred rows), so no buffer enters the state dict. The layout equals SALAD's ``pos_emb.pe`` buffer
+    (``salad/models/denoiser/embedding.py``: sin on even, cos on odd channels, frequencies 10000^(-2i/W));
+    a real checkpoint's table is checked against ours and dropped (``checkpoint.py``)."""
 
     def __init__(self, width: int, dropout: float = 0.0):
         super().__init__()

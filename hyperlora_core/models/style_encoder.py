@@ -1,11 +1,12 @@
-"""Style encoder f_θ (docs/design.md §4; the paper's style encoder, section number not verified; style-salad's
-``StyleMLP``).
+"""Style encoder f_θ (docs/design.md §4; the paper's Sec. 4.1, Eq. 7: s = f_θ(z_0^ref); style-salad's
+``StyleMLP`` in ``src/style_salad/models/style.py``).
 
 A per-token MLP on the VAE latent (``mlp``: Linear D->H, ReLU, ..., Linear H->S; reference 32->256x4),
 a masked mean over real latent frames and all 7 joints, then L2 normalisation: s = f_θ(z) ∈ S^{S-1}.
 
-The reference divides the token sum by the number of real *frames* (not frames × joints); the L2
-normalisation that follows cancels that constant, so our true mean gives the same s. The attribute is
+The reference's ``StyleMLP`` divides the token sum by the number of real *frames* (not frames × joints) and
+returns it unnormalised; its caller (``t2sm.py``, ``_extract_style_embedding``) L2-normalises, which cancels
+that constant, so our true mean followed by the normalisation gives the same s. The attribute is
 ``mlp`` so adapter keys ``style_encoder.mlp.<i>.weight`` load as they are. Callers should encode a
 style reference with the VAE *mean* (docs/design.md §4): the same reference then always gives the same s.
 """
