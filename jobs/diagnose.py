@@ -70,4 +70,6 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    raise SystemExit(main())
+    from hyperlora_core.shutdown import run_then_exit
+
+    run_then_exit(main)

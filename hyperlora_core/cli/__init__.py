@@ -28,5 +28,8 @@ def _register() -> None:
 
 
 def main() -> None:
+    """The console script: run the command, then leave without native teardown (see shutdown.py)."""
+    from ..shutdown import run_then_exit
+
     _register()
-    app()
+    run_then_exit(app)
