@@ -10,6 +10,8 @@ from dataclasses import dataclass
 from typing import Any, Mapping
 
 _INVERSION_CONDITIONS = ("uncond", "text")
+_GUIDANCE_RULES = ("paper", "reference")
+_INVERSION_STARTS = ("reference", "clean")
 
 
 @dataclass(frozen=True)
@@ -33,6 +35,15 @@ class SamplerConfig:
                      reference's, gives 980, 960, …, 0 for 50 steps over 1000 train steps
     inversion_condition  "uncond" (the paper's transfer: invert with the unconditional prediction) or
                      "text" (invert with the text-conditioned prediction of the source caption)
+    guidance_rule    "paper": L = ‖f_θ(ẑ0) − s‖² on the unit embedding (the paper's Eq. for L_style) and the
+                     step λ g/(‖g‖+ε); "reference": style-salad's ``sampling_guidance`` ("combined" mode):
+                     L = mean((StyleMLP(ẑ0) − s)²) with the *unnormalised* StyleMLP output (token sum over
+                     real frames) and the step g/max(‖g‖, 1e-6), whose length is 1 whatever λ is
+                     (docs/design.md "Where we differ from the reference")
+    inversion_start  "reference": the clean source latent is taken as the sample at t = 0 and inverted
+                     by K − 1 moves 0 → t_{K-1} → … → t_1 (style-salad's ``_invert_source_motion``);
+                     "clean": one extra move first, from the clean level (ᾱ = 1) to t = 0, so the
+                     inversion undoes exactly the sampler's last step
     """
 
     steps: int = 50
@@ -48,6 +59,8 @@ class SamplerConfig:
     keyframe_weight: float = 1.0
     steps_offset: int = 0
     inversion_condition: str = "uncond"
+    guidance_rule: str = "paper"
+    inversion_start: str = "reference"
 
     def __post_init__(self) -> None:
         if not isinstance(self.steps, int) or isinstance(self.steps, bool) or self.steps < 1:
@@ -63,6 +76,9 @@ class SamplerConfig:
                 raise ValueError(f"SamplerConfig.{name}: expected >= 0, found {getattr(self, name)!r}")
         if not isinstance(self.steps_offset, int) or self.steps_offset < 0:
             raise ValueError(f"SamplerConfig.steps_offset: expected an int >= 0, found {self.steps_offset!r}")
+        for name, allowed in (("guidance_rule", _GUIDANCE_RULES), ("inversion_start", _INVERSION_STARTS)):
+            if getattr(self, name) not in allowed:
+                raise ValueError(f"SamplerConfig.{name}: expected one of {allowed}, found {getattr(self, name)!r}")
         if self.inversion_condition not in _INVERSION_CONDITIONS:
             raise ValueError(f"SamplerConfig.inversion_condition: expected one of {_INVERSION_CONDITIONS}, "
                              f"found {self.inversion_condition!r}")

@@ -45,15 +45,36 @@ def style_loss(style_encoder, z0_hat: torch.Tensor, latent_mask: torch.Tensor, t
     return (s_hat - target.to(s_hat.dtype)).pow(2).sum(-1)
 
 
+def reference_style_loss(style_encoder, z0_hat: torch.Tensor, latent_mask: torch.Tensor,
+                         target: torch.Tensor) -> torch.Tensor:
+    """style-salad's guidance loss per sample ([B]): mean over dims of (StyleMLP(ẑ0) − s)², where
+    StyleMLP divides the token sum by real frames only (= J × our token mean) and is not normalised,
+    while s is the unit embedding (``t2sm.py`` ``_style_guidance_loss``)."""
+    raw = style_encoder.pooled(z0_hat, latent_mask) * z0_hat.shape[2]
+    return (raw - target.to(raw.dtype)).pow(2).mean(-1)
+
+
 def style_guidance_grad(style_encoder, schedule, z_t: torch.Tensor, v_hat: torch.Tensor, t: int,
-                        latent_mask: torch.Tensor, target: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-    """g = ∇_{z_t} ‖f_θ(α_t z_t − σ_t v̂) − s‖² with v̂ detached; returns (g, L [B]).
+                        latent_mask: torch.Tensor, target: torch.Tensor, rule: str = "paper"
+                        ) -> tuple[torch.Tensor, torch.Tensor]:
+    """g = ∇_{z_t} L(f_θ(α_t z_t − σ_t v̂), s) with v̂ detached; returns (g, L [B]). ``rule`` picks L:
+    "paper" (:func:`style_loss`) or "reference" (:func:`reference_style_loss`).
 
     Only ``z_t`` receives a gradient: the style encoder's parameters are never accumulated into.
     """
+    loss_fn = {"paper": style_loss, "reference": reference_style_loss}[rule]
     with torch.enable_grad():
         z = z_t.detach().requires_grad_(True)
         z0_hat = schedule.predict_x0(z, v_hat.detach(), t)
-        loss = style_loss(style_encoder, z0_hat, latent_mask, target)
+        loss = loss_fn(style_encoder, z0_hat, latent_mask, target)
         (grad,) = torch.autograd.grad(loss.sum(), z)
     return grad, loss.detach()
+
+
+def reference_unit_step(grad: torch.Tensor, latent_mask: torch.Tensor, eps: float = 1e-6) -> torch.Tensor:
+    """style-salad's move g / max(‖g‖, eps), norm per sample (length 1: its scale multiplies the loss
+    and is normalised away); padded frames get no step."""
+    m = latent_frame_mask(latent_mask, grad)
+    g = grad * m
+    norm = g.flatten(1).pow(2).sum(1).sqrt().clamp_min(eps)
+    return g / norm.view((-1,) + (1,) * (g.ndim - 1))

@@ -4,9 +4,11 @@ The source clip is encoded with the VAE mean, run *up* the deterministic DDIM sc
 with the unconditional prediction (the paper's choice; ``cfg.inversion_condition = "text"`` uses the
 source caption's conditional prediction instead, without CFG, which is known to make inversion
 drift), and the standard stylized reverse process then runs from that noise under the target text
-and style. The inversion visits the same levels as the reverse process, last step first: the clean
-source (treated as ᾱ = 1, see ``schedule.py``) → t_K → … → t_1, the model at each move being
-evaluated at the level it starts from (the clean level is labelled 0).
+and style. The inversion visits the reverse process's levels, last step first, the model at each move
+being evaluated at the level it starts from. By default (``start="reference"``, style-salad's
+``_invert_source_motion``) the clean latent is taken as the sample at t_K = 0 and moved t_K → … → t_1
+(K − 1 moves); ``start="clean"`` first moves it from the clean level (ᾱ = 1, labelled 0) to t_K, so
+the inversion undoes the sampler's last step exactly (K moves).
 """
 from __future__ import annotations
 
@@ -26,7 +28,7 @@ from .schedule import DDIMSchedule
 @torch.no_grad()
 def ddim_invert(denoiser, schedule: DDIMSchedule, z0: torch.Tensor, latent_mask: torch.Tensor,
                 text: torch.Tensor, text_mask: torch.Tensor, steps: int, *,
-                return_trajectory: bool = False):
+                start: str = "reference", return_trajectory: bool = False):
     """Deterministic DDIM inversion of clean latents z0 [B, T', J, D] to the noise level of the first
     sampler timestep. ``text``/``text_mask`` are the conditioning for every row ([1 or B, L, E]; the
     encoding of "" for the unconditional prediction). The base (unstylized) FiLM is used.
@@ -44,7 +46,12 @@ def ddim_invert(denoiser, schedule: DDIMSchedule, z0: torch.Tensor, latent_mask:
     if tok.shape[0] == 1 and B != 1:
         tok, tmask = tok.expand(B, -1, -1), tmask.expand(B, -1)
     traj = [z.clone()] if return_trajectory else None
-    for t_prev, t in schedule.inversion_pairs(steps):
+    pairs = schedule.inversion_pairs(steps)
+    if start == "reference":
+        pairs = pairs[1:]  # the clean latent stands for the sample at t_K: no move clean -> t_K
+    elif start != "clean":
+        raise ValueError(f"ddim_invert: start must be 'reference' or 'clean', found {start!r}")
+    for t_prev, t in pairs:
         label = schedule.model_timestep(t_prev)
         v = denoiser(z, torch.full((B,), label, dtype=torch.long, device=dev), tok, tmask, lm) * m
         z = schedule.inversion_step(z, v, t_prev, t) * m
@@ -77,7 +84,7 @@ def transfer(bundle, sources: Sequence[np.ndarray], texts: Sequence[str], style_
         tok, mask = torch.as_tensor(text_features[2]).float(), torch.as_tensor(text_features[3]).bool()
     else:
         _, _, tok, mask = _encode_texts(bundle, [""])
-    z_T = ddim_invert(bundle.denoiser, sampler.schedule, z0, lm, tok, mask, cfg.steps)
+    z_T = ddim_invert(bundle.denoiser, sampler.schedule, z0, lm, tok, mask, cfg.steps, start=cfg.inversion_start)
     return run_from_noise(bundle, sampler, z_T, lat_len, list(texts), style_refs, [-1] * B,
                           style_embeddings=style_embeddings, film_tables=film_tables, constraints=constraints,
                           text_features=text_features)

@@ -16,7 +16,8 @@ what an unstylized step costs and rows may carry different styles.
 
 Style-encoder guidance (rows with a style, ``cfg.style_guidance``, inside the guidance window):
 ẑ0 = α_t z_t − σ_t v̂ (v̂ detached), L = ‖f_θ(ẑ0) − s‖², g = ∇_{z_t} L,
-z_t ← z_t − λ g/(‖g‖+ε) with the norm per sample over real frames; constraint guidance (rows with
+z_t ← z_t − λ g/(‖g‖+ε) with the norm per sample over real frames (``cfg.guidance_rule = "reference"``:
+style-salad's loss and unit-length move instead, see config.py); constraint guidance (rows with
 constraints) adds its own normalised step computed at the same z_t; then the DDIM step runs with
 (z_t^guided, v̂). Padded latent frames stay exactly zero throughout and never enter a norm, the style
 encoder (masked) or a decoder (``decode_latents`` decodes each length on its own).
@@ -36,7 +37,7 @@ import torch
 
 from .config import SamplerConfig
 from .constraints import ConstraintGuide, MotionConstraints
-from .guidance import cfg_combine, latent_frame_mask, normalized_step, style_guidance_grad
+from .guidance import cfg_combine, latent_frame_mask, normalized_step, reference_unit_step, style_guidance_grad
 from .schedule import DDIMSchedule
 
 
@@ -240,8 +241,10 @@ class StylizedSampler:
                 move = torch.zeros_like(z)
                 if guide_style:
                     g, loss = style_guidance_grad(self.style_encoder, sch, z.index_select(0, sidx_d),
-                                                  v.index_select(0, sidx_d), t, lm_s, s_ref)
-                    move = move.index_add(0, sidx_d, normalized_step(g, lm_s, cfg.guidance_lambda, cfg.eps))
+                                                  v.index_select(0, sidx_d), t, lm_s, s_ref, cfg.guidance_rule)
+                    step = (reference_unit_step(g, lm_s) if cfg.guidance_rule == "reference"
+                            else normalized_step(g, lm_s, cfg.guidance_lambda, cfg.eps))
+                    move = move.index_add(0, sidx_d, step)
                     out.style_losses.append((k, nan.clone().index_copy(0, sidx, loss.float().cpu())))
                 if cidx is not None:
                     g, loss = self.constraint_guide.grad(sch, z.index_select(0, cidx_d), v.index_select(0, cidx_d),

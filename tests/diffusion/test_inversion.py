@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 import torch
 
 from hyperlora_core.diffusion.config import SamplerConfig
@@ -16,7 +17,7 @@ def _rel(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
     return ((a - b).flatten(1).norm(dim=1) / b.flatten(1).norm(dim=1))
 
 
-def _roundtrip(tiny, steps: int, condition: str):
+def _roundtrip(tiny, steps: int, condition: str, start: str = "reference"):
     lengths = [8, 6]
     lm = lengths_to_mask(torch.tensor(lengths))
     z0 = 0.8 * initial_noise([5, 6], lengths, tiny.J, tiny.D)
@@ -26,16 +27,19 @@ def _roundtrip(tiny, steps: int, condition: str):
     cfg = SamplerConfig(steps=steps, w_text=0.0 if condition == "uncond" else 1.0, style_guidance=False)
     sampler = StylizedSampler(tiny.denoiser, tiny.style_encoder, tiny.hyperlora, cfg=cfg)
     c_tok, c_mask = (ut, um) if condition == "uncond" else (tok, mask)
-    z_T, traj = ddim_invert(tiny.denoiser, sampler.schedule, z0, lm, c_tok, c_mask, steps, return_trajectory=True)
-    assert len(traj) == steps + 1 and torch.equal(traj[-1], z_T)
+    z_T, traj = ddim_invert(tiny.denoiser, sampler.schedule, z0, lm, c_tok, c_mask, steps, start=start,
+                            return_trajectory=True)
+    # "reference": the clean latent stands for t = 0 (K - 1 moves); "clean": one move more, from ᾱ = 1
+    assert len(traj) == steps + (start == "clean") and torch.equal(traj[-1], z_T)
     assert bool((z_T[1, 6:] == 0).all())
     rec = sampler.sample(z_T, lm, tok, mask, ut, um).z0
     return _rel(rec, z0), z0, z_T, lm
 
 
-def test_inversion_then_unstylized_reverse_reconstructs_the_latent(tiny):
-    err20, z0, z_T, lm = _roundtrip(tiny, 20, "uncond")
-    err50, *_ = _roundtrip(tiny, 50, "uncond")
+@pytest.mark.parametrize("start", ["reference", "clean"])
+def test_inversion_then_unstylized_reverse_reconstructs_the_latent(tiny, start):
+    err20, z0, z_T, lm = _roundtrip(tiny, 20, "uncond", start)
+    err50, *_ = _roundtrip(tiny, 50, "uncond", start)
     # measured on this tiny random model: ~0.125 (20 steps), ~0.054 (50 steps); first order in the step
     assert bool((err20 < 0.2).all()), err20
     assert bool((err50 < 0.5 * err20).all()), (err50, err20)
@@ -77,3 +81,18 @@ def test_transfer_end_to_end(tiny_bundle):
     both = transfer(bundle, sources, ["walk", "jump"], None, SamplerConfig(steps=4, inversion_condition="text"),
                     source_texts=["a person walks", "a person jumps"])
     assert len(both) == 2
+
+
+def test_the_two_inversion_starts_differ_by_the_first_move_only(tiny):
+    """"clean" = one move clean -> t_K, then exactly the "reference" moves from there."""
+    lengths = [8]
+    lm = lengths_to_mask(torch.tensor(lengths))
+    z0 = 0.8 * initial_noise([5], lengths, tiny.J, tiny.D)
+    ut, um = uncond_text()
+    sch = StylizedSampler(tiny.denoiser, cfg=SamplerConfig(steps=10)).schedule
+    _, clean = ddim_invert(tiny.denoiser, sch, z0, lm, ut, um, 10, start="clean", return_trajectory=True)
+    ref = ddim_invert(tiny.denoiser, sch, clean[1], lm, ut, um, 10, start="reference")
+    assert torch.allclose(ref, clean[-1], atol=1e-6)
+    assert not torch.allclose(ddim_invert(tiny.denoiser, sch, z0, lm, ut, um, 10), clean[-1], atol=1e-4)
+    with pytest.raises(ValueError, match="start"):
+        ddim_invert(tiny.denoiser, sch, z0, lm, ut, um, 10, start="noise")

@@ -3,8 +3,8 @@
 (README.md there says how they were made). The reference's checkpoints are loaded through our
 real-checkpoint loaders; every comparison is to 1e-4 of the output's scale (max |ours - ref| / max |ref|).
 
-Not compared here, because ours differs from the reference by design (README.md, "Known differences"):
-the style-guidance move itself and ``ddim_invert``'s extra first move from the clean latent.
+The style-guidance move is compared with ``SamplerConfig(guidance_rule="reference")``; the paper's rule
+(our default, docs/design.md "Where we differ from the reference") is not the reference's.
 """
 from __future__ import annotations
 
@@ -15,6 +15,7 @@ import torch
 from safetensors.torch import load_file
 
 from hyperlora_core.diffusion import SamplerConfig, StylizedSampler, cfg3_combine
+from hyperlora_core.diffusion.inversion import ddim_invert
 from hyperlora_core.diffusion.schedule import DDIMSchedule
 from hyperlora_core.models.checkpoint import load_hyperlora_adapter, load_salad_checkpoint
 from hyperlora_core.models.config import (DenoiserConfig, HyperLoRAConfig, ModelConfig, StyleEncoderConfig,
@@ -152,6 +153,32 @@ def test_every_step_s_guided_prediction_matches_the_reference(models, run_name, 
             assert_matches(r.guided_v(models, r.z_entering(k), k, t), r.f["v"][k], f"guided v at step {k} (t={t})")
 
 
+def test_a_reverse_process_with_the_reference_s_style_guidance_rule_matches_it(models, guided_run):
+    """Style-encoder guidance every step (style-salad's "combined" mode: MSE of the unnormalised StyleMLP
+    output against the unit target, unit-length move): every latent and the decoded motion match."""
+    vae, den, style_encoder, hyperlora = models
+    r = guided_run
+    cfg = SamplerConfig(steps=STEPS, w_text=W_TEXT, w_style=W_STYLE, guidance_rule="reference")
+    out = StylizedSampler(den, style_encoder, hyperlora, cfg=cfg).sample(
+        r.f["z_T"], r.latent_mask, r.text, r.text_mask, r.uncond, r.uncond_mask, style=r.style,
+        return_trajectory=True)
+    for k in range(1, STEPS):
+        assert_matches(out.trajectory[k], r.f["z_step_out"][k - 1], f"latent entering step {k}")
+    assert_matches(out.z0, r.f["z0"], "final latent")
+    with torch.no_grad():
+        assert_matches(vae.decode(out.z0), r.f["motion"], "decoded motion")
+
+
+def test_the_paper_s_style_guidance_rule_is_not_the_reference_s(models, guided_run):
+    """Our default rule moves differently (this is the documented difference, not an accident)."""
+    vae, den, style_encoder, hyperlora = models
+    r = guided_run
+    out = StylizedSampler(den, style_encoder, hyperlora, cfg=SamplerConfig(steps=STEPS, w_text=W_TEXT,
+                          w_style=W_STYLE)).sample(r.f["z_T"], r.latent_mask, r.text, r.text_mask, r.uncond,
+                                                   r.uncond_mask, style=r.style)
+    assert relative_error(out.z0, r.f["z0"]) > 1e-2
+
+
 def test_every_ddim_update_matches_the_reference_with_style_guidance_on(guided_run):
     """The DDIM update runs from the guided latent with the pre-guidance prediction (η = 0, v-prediction)."""
     r = guided_run
@@ -195,13 +222,14 @@ def test_every_unconditional_inversion_move_matches_the_reference(models, invers
             assert_matches(sch.inversion_step(z, v, t_from, t_to), f["z_to"][k], f"move {t_from} -> {t_to}")
 
 
-def test_the_chained_inversion_from_the_source_latent_reaches_the_reference_noise(models, inversion):
-    """Our moves chained from our source latent, over the reference's levels 0 -> 900, reach its z_T."""
+def test_ddim_invert_by_default_reaches_the_reference_noise(models, inversion):
+    """``ddim_invert`` (start "reference": the clean latent stands for t = 0) from our source latent
+    reaches the reference's z_T; start "clean" (one extra move from ᾱ = 1) does not."""
     _, den, _, _ = models
     f, z, uncond, uncond_mask, lm = inversion
     sch = DDIMSchedule()
-    with torch.no_grad():
-        for t_from, t_to in sch.inversion_pairs(STEPS)[1:]:
-            v = den(z, torch.full((z.shape[0],), t_from, dtype=torch.long), uncond, uncond_mask, lm)
-            z = sch.inversion_step(z, v, t_from, t_to)
-    assert_matches(z, f["z_T"], "inverted noise z_T")
+    z_T, traj = ddim_invert(den, sch, z, lm, uncond, uncond_mask, STEPS, return_trajectory=True)
+    for k in range(len(f["z_to"])):
+        assert_matches(traj[k + 1], f["z_to"][k], f"inversion level {k + 1}")
+    assert_matches(z_T, f["z_T"], "inverted noise z_T")
+    assert relative_error(ddim_invert(den, sch, z, lm, uncond, uncond_mask, STEPS, start="clean"), f["z_T"]) > TOL
