@@ -24,6 +24,7 @@ def _register() -> None:
     from . import train  # noqa: F401
     from . import generate  # noqa: F401
     from . import inspect  # noqa: F401
+    from . import bundle  # noqa: F401
     from . import jobs  # noqa: F401
 
 
