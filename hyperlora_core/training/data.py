@@ -87,9 +87,10 @@ class ContentSet:
     def __len__(self) -> int:
         return len(self.clips)
 
-    def sample(self, rng: np.random.Generator, batch_size: int, text_dropout: float = 0.0) -> Batch:
+    def sample(self, rng: np.random.Generator, batch_size: int, text_dropout: float = 0.0,
+               max_frames: int = MAX_FRAMES) -> Batch:
         idx = rng.integers(0, len(self.clips), size=batch_size)
-        clips = [random_window(self.clips[i], rng) for i in idx]
+        clips = [random_window(self.clips[i], rng, max_frames) for i in idx]
         texts = []
         for i in idx:
             caps = self.captions[i]
@@ -123,7 +124,7 @@ class StyleSet:
             raise ValueError(f"{root}: no style with at least two usable clips ({self.report.summary()})")
 
     def sample(self, rng: np.random.Generator, n_styles: int = 16, per_style: int = 4,
-               text_dropout: float = 0.1) -> Batch:
+               text_dropout: float = 0.1, max_frames: int = MAX_FRAMES) -> Batch:
         """Targets with captions from their content code, and a same-style reference per target."""
         chosen = rng.choice(len(self.styles), size=min(n_styles, len(self.styles)), replace=False)
         targets, refs, texts, labels = [], [], [], []
@@ -136,8 +137,8 @@ class StyleSet:
                 others = [k for k in range(len(clips)) if k != ti and clips[k][1] != content]
                 others = others or [k for k in range(len(clips)) if k != ti]
                 ref, _ = clips[int(rng.choice(others))]
-                targets.append(random_window(target, rng))
-                refs.append(random_window(ref, rng))
+                targets.append(random_window(target, rng, max_frames))
+                refs.append(random_window(ref, rng, max_frames))
                 caps = CONTENT_CAPTIONS.get(content or "", (GENERIC_CAPTION,))
                 texts.append("" if rng.random() < text_dropout else caps[int(rng.integers(len(caps)))])
                 labels.append(self.labels[style])

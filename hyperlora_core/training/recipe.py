@@ -25,6 +25,9 @@ from .loop import LoopConfig
 from .stages import AdapterTrainConfig, DenoiserTrainConfig, VAETrainConfig, train_adapter, train_denoiser, train_vae
 
 
+VAE_STEPS = 3000
+
+
 @dataclass(frozen=True)
 class Recipe:
     name: str
@@ -55,22 +58,27 @@ class Recipe:
 
 # The adapter's learning rate is above the paper's 1e-4 because this recipe runs fewer steps.
 # Fidelity fixes (measured in docs/fidelity.md): the schedule is rescaled to zero terminal SNR
-# (ModelConfig.embedded); the VAE sees half its batches from the style clips and its loss adds the root
-# height and the clip-mean posture in metres (with a quarter of style clips and a per-frame loss it decoded
-# every pelvis height, trunk lean and stance width at the content mean: offsets content clips never
-# have), and the backbone is trained on content clips only, as the paper's SALAD is on
-# HumanML3D: style clips captioned with their content alone taught the text "walks forward" to mean the
-# average of 27 styles. 100STYLE trains the adapter only.
+# (ModelConfig.embedded); the VAE sees half its batches from the style clips, its loss adds the root
+# height and the clip-mean posture in metres, and it trains on 64-frame windows: on 196-frame windows it
+# decoded every pelvis height, trunk lean and stance width at the content mean (effect ratio 0.00-0.18
+# after 1,500 steps), on 64-frame windows a fresh VAE reaches ~1.0 for Crouched and LeanLeft in 500
+# steps. The backbone is trained on content clips only, as the paper's SALAD is on HumanML3D: style clips
+# captioned with their content alone taught the text "walks forward" to mean the average of 27 styles.
+# 100STYLE trains the adapter only.
 EMBEDDED = Recipe(
     name="embedded",
     model=ModelConfig.embedded(),
-    vae=VAETrainConfig(loop=LoopConfig(steps=1500, lr=1e-3, log_every=50, save_every=200),
+    vae=VAETrainConfig(loop=LoopConfig(steps=VAE_STEPS, lr=1e-3, log_every=50, save_every=200),
                        joint_weight=2.0, global_weight=0.5, foot_weight=4.0, root_height_weight=5.0,
-                       posture_weight=4.0, style_share=0.5),
+                       posture_weight=4.0, style_share=0.5, window_frames=64),
     denoiser=DenoiserTrainConfig(loop=LoopConfig(steps=3000, lr=5e-4, log_every=50, save_every=200,
                                                  decay_start=0.5), style_share=0.0),
     adapter=AdapterTrainConfig(loop=LoopConfig(steps=1000, lr=5e-4, log_every=50, save_every=200)),
 )
+# The third shipped recipe (bundle 3f5cde2d): as "embedded" with 1,500 VAE steps on 196-frame windows.
+EMBEDDED_V3 = dataclasses.replace(
+    EMBEDDED, name="embedded-v3",
+    vae=dataclasses.replace(EMBEDDED.vae, window_frames=196, loop=dataclasses.replace(EMBEDDED.vae.loop, steps=1500)))
 # The paper's SupCon ablation (Table 3, tab:ablation): the same backbone and adapter steps, L_vel only.
 EMBEDDED_NO_SUPCON = dataclasses.replace(EMBEDDED, name="embedded-nosupcon",
                                          adapter=dataclasses.replace(EMBEDDED.adapter, supcon=False))
@@ -80,10 +88,11 @@ EMBEDDED_NO_SUPCON = dataclasses.replace(EMBEDDED, name="embedded-nosupcon",
 EMBEDDED_V2 = dataclasses.replace(
     EMBEDDED, name="embedded-v2", model=ModelConfig.embedded().replace(diffusion=DiffusionConfig()),
     vae=dataclasses.replace(EMBEDDED.vae, root_height_weight=0.0, posture_weight=0.0, style_share=0.25,
-                            loop=dataclasses.replace(EMBEDDED.vae.loop, steps=1800)),
+                            window_frames=196, loop=dataclasses.replace(EMBEDDED.vae.loop, steps=1800)),
     denoiser=dataclasses.replace(EMBEDDED.denoiser, style_share=0.25,
                                  loop=dataclasses.replace(EMBEDDED.denoiser.loop, steps=6000)))
-RECIPES = {"embedded": EMBEDDED, "embedded-nosupcon": EMBEDDED_NO_SUPCON, "embedded-v2": EMBEDDED_V2}
+RECIPES = {"embedded": EMBEDDED, "embedded-nosupcon": EMBEDDED_NO_SUPCON, "embedded-v3": EMBEDDED_V3,
+           "embedded-v2": EMBEDDED_V2}
 
 
 def run_recipe(recipe: Recipe, corpus_dir: str | Path, run_dir: str | Path,

@@ -17,7 +17,7 @@ import torch
 from ..diffusion.schedule import DDIMSchedule
 from ..models.vae import latent_mask_from_frames
 from ..motion.recover import features_to_joints_torch
-from ..motion.skeleton import FEATURE_SLICES, FOOT_LEFT, FOOT_RIGHT
+from ..motion.skeleton import FEATURE_SLICES, FOOT_LEFT, FOOT_RIGHT, MAX_FRAMES, MIN_FRAMES
 from .data import Batch, ContentSet, StyleSet, pad_batch
 from .loop import LoopConfig, train_loop
 from .losses import gaussian_kl, masked_mse, masked_smooth_l1, supcon_loss
@@ -41,6 +41,16 @@ class VAETrainConfig:
     # a style holds for the whole clip (a lean, a stance width), which a per-frame loss averages away.
     posture_weight: float = 0.0
     kl_weight: float = 1e-4
+    # Frames per training window. The VAE is convolutional (a few frames of receptive field), so short
+    # windows lose nothing; with 64 instead of 196 a step is ~3x cheaper and, measured on the embedded
+    # mix, a fresh VAE reconstructs Crouched's pelvis height at 0.46 of the corpus effect after 250 steps,
+    # where 196-frame windows stay at 0.0-0.04 through 1,500 (docs/fidelity.md).
+    window_frames: int = MAX_FRAMES
+
+    def __post_init__(self) -> None:
+        if not MIN_FRAMES <= self.window_frames <= MAX_FRAMES or self.window_frames % 4:
+            raise ValueError(f"VAETrainConfig.window_frames: expected a multiple of 4 in [{MIN_FRAMES}, {MAX_FRAMES}], "
+                             f"found {self.window_frames!r}")
 
 
 @dataclass(frozen=True)
@@ -69,13 +79,15 @@ def _tensor(batch: Batch) -> tuple[torch.Tensor, torch.Tensor]:
 
 
 def mixed_batch(rng: np.random.Generator, content: ContentSet, styles: StyleSet | None, size: int, style_share: float,
-                text_dropout: float = 0.0) -> Batch:
-    """Content clips plus a share of style clips (captioned by their content code)."""
+                text_dropout: float = 0.0, max_frames: int = MAX_FRAMES) -> Batch:
+    """Content clips plus a share of style clips (captioned by their content code), each a random
+    window of at most ``max_frames``."""
     n_style = int(round(size * style_share)) if styles is not None else 0
-    parts = [content.sample(rng, size - n_style, text_dropout)]
+    parts = [content.sample(rng, size - n_style, text_dropout, max_frames)]
     if n_style:
         per = 2
-        sb = styles.sample(rng, n_styles=max(1, n_style // per), per_style=per, text_dropout=text_dropout)
+        sb = styles.sample(rng, n_styles=max(1, n_style // per), per_style=per, text_dropout=text_dropout,
+                           max_frames=max_frames)
         parts.append(sb)
     clips = [b.features[i, :n] for b in parts for i, n in enumerate(b.lengths)]
     texts = [t for b in parts for t in b.texts]
@@ -131,7 +143,8 @@ def train_vae(vae, content: ContentSet, styles: StyleSet | None, cfg: VAETrainCo
     mean, std = content.mean, content.std
 
     def step(rng: np.random.Generator, _: int) -> dict[str, torch.Tensor]:
-        x, mask = _tensor(mixed_batch(rng, content, styles, cfg.batch_size, cfg.style_share))
+        x, mask = _tensor(mixed_batch(rng, content, styles, cfg.batch_size, cfg.style_share,
+                                      max_frames=cfg.window_frames))
         recon, mu, logvar = vae(x, mask)
         rec = masked_smooth_l1(recon, x, mask)
         lengths = mask.sum(1)
