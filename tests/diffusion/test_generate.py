@@ -47,7 +47,8 @@ def test_generate_is_batch_independent_and_deterministic(tiny_bundle):
     refs = [clips[0], None, clips[1]]
     a = generate(bundle, texts, refs, [36, 24, 40], [1, 2, 3], CFG)
     b = generate(bundle, texts, refs, [36, 24, 40], [1, 2, 3], CFG)
-    assert all(np.array_equal(x, y) for x, y in zip(a.features, b.features))  # byte-identical
+    assert len(a.features) == len(b.features) == 3 and a.lengths.tolist() == [36, 24, 40]
+    assert all(np.array_equal(x, y) for x, y in zip(a.features, b.features, strict=True))  # byte-identical
     c = generate(bundle, [texts[2], texts[0]], [refs[2], refs[0]], [40, 36], [3, 1], CFG)
     assert np.allclose(a.features[0], c.features[1], atol=1e-3)
     assert np.allclose(a.features[2], c.features[0], atol=1e-3)
@@ -63,7 +64,8 @@ def test_precomputed_embeddings_and_tables_match_references(tiny_bundle):
     s = encode_style_refs(bundle, refs)
     tables = make_sampler(bundle, CFG).film_tables(s)
     cached = generate(bundle, texts, None, [32, 32], [5, 6], CFG, style_embeddings=s, film_tables=tables)
-    assert all(np.allclose(x, y, atol=1e-5) for x, y in zip(direct.features, cached.features))
+    assert len(direct.features) == len(cached.features) == 2
+    assert all(np.allclose(x, y, atol=1e-5) for x, y in zip(direct.features, cached.features, strict=True))
     # NaN rows in precomputed embeddings mean "no style"
     s2 = s.clone()
     s2[1] = float("nan")

@@ -231,3 +231,47 @@ def test_normalized_step_is_per_sample_and_ignores_padding():
     assert step[1].norm().item() == pytest.approx(0.75, rel=1e-6)
     assert bool((step[1, 2] == 0).all())
     assert torch.equal(cfg_combine(torch.zeros(1), torch.ones(1), 7.5), torch.tensor([7.5]))
+
+
+def _one_guided_step_by_hand(m, z, lm, tok, mask, style, t, t_prev, w_text, w_style, lam, rule):
+    """One reverse step written out against the modules (no sampler or guidance code): 3-way CFG v at z,
+    ẑ0 = α z − σ v (v fixed), the style loss of the chosen rule, its gradient, the move, then DDIM."""
+    from hyperlora_core.diffusion.schedule import DDIMSchedule
+
+    sch = DDIMSchedule()
+    ut, um = uncond_text()
+    B = z.shape[0]
+    tt = torch.full((B,), t)
+    with torch.no_grad():
+        film = m.hyperlora.film_table(style, m.denoiser, torch.tensor([t]))[:, 0]
+        v_u = m.denoiser(z, tt, ut.expand(B, -1, -1), um.expand(B, -1), lm)
+        v_t = m.denoiser(z, tt, tok, mask, lm)
+        v_ts = m.denoiser(z, tt, tok, mask, lm, film=film)
+        v = (v_u + w_text * (v_t - v_u) + w_style * (v_ts - v_t)) * lm[:, :, None, None]
+    zg = z.clone().requires_grad_(True)
+    ab = sch.alpha_bar(t).float()
+    z0_hat = ab.sqrt() * zg - (1 - ab).sqrt() * v
+    if rule == "paper":
+        loss = (m.style_encoder(z0_hat, lm) - style).pow(2).sum()
+    else:  # the reference's: unnormalised token sum over real frames, mean squared error
+        raw = m.style_encoder.pooled(z0_hat, lm) * z.shape[2]
+        loss = (raw - style).pow(2).mean(-1).sum()
+    (g,) = torch.autograd.grad(loss, zg)
+    norm = g.flatten(1).norm(dim=1).view(-1, 1, 1, 1)
+    move = lam * g / (norm + 1e-8) if rule == "paper" else g / norm.clamp_min(1e-6)
+    return sch.step(z - move, v, t, t_prev) * lm[:, :, None, None]
+
+
+@pytest.mark.parametrize("rule", ["paper", "reference"])
+def test_a_guided_step_is_the_documented_arithmetic(tiny, rule):
+    """steps=1 (t 0 -> clean): the sampler's output equals the step written out by hand, for both rules,
+    with the paper's λ, per-sample norms and full-length rows."""
+    lengths, seeds = [6, 6], [41, 42]
+    z, lm, tok, mask = _inputs(tiny, lengths, seeds, text_seed=3)
+    style = random_styles(2, tiny.S, 9)
+    cfg = dict(steps=1, w_text=2.0, w_style=1.5, guidance_lambda=0.75, guidance_rule=rule)
+    out = _run(_sampler(tiny, **cfg), tiny, lengths, seeds, tok, mask, style=style)
+    by_hand = _one_guided_step_by_hand(tiny, z, lm, tok, mask, style, 0, -1, 2.0, 1.5, 0.75, rule)
+    unguided = _run(_sampler(tiny, **{**cfg, "style_guidance": False}), tiny, lengths, seeds, tok, mask, style=style)
+    assert torch.allclose(out.z0, by_hand, atol=1e-5), (out.z0 - by_hand).abs().max()
+    assert not torch.allclose(out.z0, unguided.z0, atol=1e-3)  # the move is not negligible here

@@ -100,7 +100,9 @@ def test_a_shard_is_byte_identical_when_rerun_and_does_not_depend_on_the_worker(
     other = dataclasses.replace(settings, out=str(tmp_path / "again"))
     ShardWorker(job.plan, other).run_shard(1)
     a, b = read_shard(shard_url(settings.out, 1)), read_shard(shard_url(other.out, 1))
-    for x, y in zip(a.joints, b.joints):
+    expected = [t.clip_id for t in job.plan.shard_tasks(1)]
+    assert a.clip_id.tolist() == b.clip_id.tolist() == expected  # same rows, same order, none missing
+    for x, y in zip(a.joints, b.joints, strict=True):
         assert x.tobytes() == y.tobytes()
 
 
@@ -109,7 +111,8 @@ def test_a_clip_does_not_depend_on_its_batch(augment_run, tmp_path):
     single = dataclasses.replace(settings, out=str(tmp_path / "single"), batch_size=1)
     ShardWorker(job.plan, single).run_shard(0)
     a, b = read_shard(shard_url(settings.out, 0)), read_shard(shard_url(single.out, 0))
-    for x, y in zip(a.joints, b.joints):
+    assert a.clip_id.tolist() == b.clip_id.tolist() == [t.clip_id for t in job.plan.shard_tasks(0)]
+    for x, y in zip(a.joints, b.joints, strict=True):
         np.testing.assert_allclose(x, y, atol=1e-4)
 
 
@@ -232,6 +235,6 @@ def test_retry_errors_reruns_only_the_shards_with_failed_clips_and_replaces_thei
     assert summary["errors"] == 0 and summary["rows"] == len(job.plan.shard_tasks(0))
     assert errored_shards(str(out)) == set()  # the stale error rows are gone
     a, b = read_shard(shard_url(settings.out, 0)), read_shard(shard_url(str(out), 0))
-    assert a.clip_id.tolist() == b.clip_id.tolist()
-    for x, y in zip(a.joints, b.joints):
+    assert a.clip_id.tolist() == b.clip_id.tolist() == [t.clip_id for t in job.plan.shard_tasks(0)]
+    for x, y in zip(a.joints, b.joints, strict=True):
         assert x.tobytes() == y.tobytes()
