@@ -1,12 +1,11 @@
 """Our DDIM schedule and reverse pass equal diffusers' DDIMScheduler as the reference configures it."""
 from __future__ import annotations
 
+import diffusers  # a test dependency (pip install -e '.[test]'): missing means a broken install
 import pytest
 import torch
 
 from hyperlora_core.diffusion.schedule import DDIMSchedule
-
-diffusers = pytest.importorskip("diffusers", reason="diffusers is a test dependency (pip install -e '.[test]')")
 
 
 def reference_scheduler(**extra):

@@ -164,10 +164,7 @@ def test_retrieval_metrics_the_t2m_way():
 def minilm():
     from hyperlora_core.models.text import TextEncoderConfig, load_text_encoder
 
-    try:
-        return load_text_encoder(TextEncoderConfig(max_tokens=32))
-    except ImportError as e:
-        pytest.skip(f"MiniLM text encoder unavailable: {e}")
+    return load_text_encoder(TextEncoderConfig(max_tokens=32))  # a dependency: a broken install fails, never skips
 
 
 @pytest.fixture()

@@ -21,7 +21,7 @@ from hyperlora_core.models.text import (
     minilm_model_dir,
 )
 
-transformers = pytest.importorskip("transformers")
+import transformers  # noqa: E402  (a project dependency: missing means a broken install, never a skip)
 
 HIDDEN = 32
 MERGES = ["w a", "wa l", "wal k</w>", "p e", "pe r", "per s", "pers o", "perso n</w>"]
