@@ -21,6 +21,7 @@ from schemas.clip_shard import CLIP_SHARD_VERSION
 from schemas.manifest import MANIFEST_VERSION
 
 from ..errors import InputError
+from ..diffusion.schedule import DDIMSchedule
 from .cache import style_key
 from .config import AugmentConfig, JobConfig, TransferConfig, identity_diff
 from .plan import AugmentPlan, Plan, TransferPlan
@@ -140,6 +141,21 @@ def style_labels(cfg: JobConfig) -> list[str] | None:
     return sorted(unseen) if spec == "unseen" else [s for s in data.styles() if s not in unseen]
 
 
+def check_sampler_fits_schedule(sampler, bundle, weights: str) -> None:
+    """Refuse sampler settings the bundle's noise schedule cannot take (too many steps, an offset past the
+    last level) before Ray starts or ``plan.json`` pins them."""
+    schedule = DDIMSchedule.from_config(bundle.config.diffusion, sampler.steps_offset)
+    n = schedule.num_train_steps
+    if sampler.steps > n:
+        raise InputError("sampler.steps", "more DDIM steps than the model's noise schedule has levels",
+                         expected=f"1..{n} (the schedule of {weights})", found=str(sampler.steps))
+    first = (sampler.steps - 1) * (n // sampler.steps) + sampler.steps_offset
+    if first >= n:
+        raise InputError("sampler.steps_offset", "the offset pushes the first DDIM timestep past the last level",
+                         expected=f"an offset <= {n - 1 - (sampler.steps - 1) * (n // sampler.steps)} for "
+                                  f"{sampler.steps} steps over {n} levels", found=str(sampler.steps_offset))
+
+
 def prepare(cfg: JobConfig, log: Callable[[str], None] = print) -> PreparedJob:
     """Validate everything, build the plan, reconcile with what ``cfg.out`` already holds."""
     started = time.perf_counter()
@@ -150,6 +166,7 @@ def prepare(cfg: JobConfig, log: Callable[[str], None] = print) -> PreparedJob:
     check_writable(cfg.out)
     check_writable(cache_url(cfg))
     bundle = load_bundle(cfg.weights)
+    check_sampler_fits_schedule(sampler, bundle, cfg.weights)
     model_hash = bundle.content_hash()
     scorer_hash = scorer_content_hash(cfg.scorers, bundle.text_encoder)
     if cfg.style_source == NO_STYLES:

@@ -2,10 +2,13 @@
 from __future__ import annotations
 
 import dataclasses
+from pathlib import Path
 
 import numpy as np
 import pytest
 
+from hyperlora_core.diffusion.config import SamplerConfig
+from hyperlora_core.errors import InputError
 from hyperlora_core.pipeline.cache import STYLE
 from hyperlora_core.pipeline.config import AugmentConfig, TransferConfig
 from hyperlora_core.pipeline.job import prepare
@@ -238,3 +241,16 @@ def test_retry_errors_reruns_only_the_shards_with_failed_clips_and_replaces_thei
     assert a.clip_id.tolist() == b.clip_id.tolist() == [t.clip_id for t in job.plan.shard_tasks(0)]
     for x, y in zip(a.joints, b.joints, strict=True):
         assert x.tobytes() == y.tobytes()
+
+
+@pytest.mark.parametrize(("changes", "field", "bound"), [
+    (dict(steps=100000), "sampler.steps", "1..1000"),
+    (dict(steps=50, sampler=SamplerConfig(steps_offset=990)), "sampler.steps_offset", "offset <= 19"),
+])
+def test_sampler_values_the_schedule_cannot_take_are_refused_before_anything_is_planned(
+        tmp_path, tiny_corpus, changes, field, bound):
+    cfg = _config(tmp_path, tiny_corpus, **changes)
+    with pytest.raises(InputError) as err:
+        prepare(cfg, log=lambda _: None)
+    assert err.value.source == field and bound in str(err.value)
+    assert not (Path(cfg.out) / "plan.json").exists()  # a corrected rerun is not pinned to the bad value
