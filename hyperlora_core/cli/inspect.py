@@ -52,6 +52,13 @@ def _read_humanml3d(path: str, strict: bool, split: str | None, show: Callable[[
         segments += entry.name != entry.clip_id
         show(f"{entry.name}  {entry.length} frames  {len(entry.captions)} captions  {entry.captions[0].text!r}")
     typer.echo(f"ids: {len(data)}  entries: {entries} ({segments} segments)  captions: {captions}")
+    try:  # training and the evaluator need them; a dataset without them is not usable as one
+        mean, std = data.mean_std()
+        typer.echo(f"statistics: Mean.npy/Std.npy ({mean.shape[0]},), std {float(std.min()):.4g}..{float(std.max()):.4g}")
+    except InputError as err:
+        if strict:
+            raise
+        typer.echo(f"statistics: problem: {err}")
     return data.report
 
 

@@ -48,3 +48,17 @@ def test_generate_names_an_unknown_style(tiny_corpus, tmp_path):
     result = runner.invoke(app, ["generate", "--corpus", str(tiny_corpus), "--out", str(tmp_path), "--style", "Moonwalk"])
     assert result.exit_code != 0
     assert "Moonwalk" in result.output
+
+
+def test_validate_of_a_humanml3d_folder_reports_missing_statistics(tiny_corpus, tmp_path):
+    import shutil
+
+    hml = tmp_path / "humanml3d"
+    shutil.copytree(tiny_corpus / "humanml3d", hml)
+    ok = runner.invoke(app, ["validate", str(hml), "--kind", "humanml3d", "--split", "test"])
+    assert ok.exit_code == 0 and "statistics: Mean.npy/Std.npy (263,)" in ok.output
+    (hml / "Std.npy").unlink()
+    lax = runner.invoke(app, ["validate", str(hml), "--kind", "humanml3d", "--split", "test"])
+    assert lax.exit_code == 0 and "statistics: problem" in lax.output and "Std.npy" in lax.output
+    strict = runner.invoke(app, ["validate", str(hml), "--kind", "humanml3d", "--split", "test", "--strict"])
+    assert strict.exit_code == 1 and "Std.npy" in strict.output
