@@ -117,3 +117,15 @@ def test_random_pairing_gives_each_prompt_variant_one_style_drawn_from_the_seed(
         assert (twin.clip_id, twin.seed, twin.name) == (t.clip_id, t.seed, t.name)
     with pytest.raises(ValueError):
         AugmentPlan(_prompts(1), _styles(1), variants=1, pairing="zip")
+
+
+def test_a_clip_s_id_and_seed_follow_its_ids_not_the_order_of_the_prompts():
+    prompts, styles = _prompts(5), _styles(3)
+    forward = {(t.prompt_id, t.style_id, t.variant): (t.clip_id, t.seed)
+               for t in AugmentPlan(prompts, styles, variants=2, seed=4).tasks()}
+    shuffled = [prompts[i] for i in (3, 0, 4, 2, 1)]
+    backward = {(t.prompt_id, t.style_id, t.variant): (t.clip_id, t.seed)
+                for t in AugmentPlan(shuffled, styles[::-1], variants=2, seed=4).tasks()}
+    assert backward == forward and len(forward) == 30
+    other_seed = {(t.prompt_id, t.style_id, t.variant): t.seed for t in AugmentPlan(prompts, styles, variants=2, seed=5).tasks()}
+    assert all(other_seed[k] != v[1] for k, v in forward.items())
