@@ -6,6 +6,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import torch
 
 from hyperlora_core.diffusion.config import SamplerConfig
 from hyperlora_core.errors import InputError
@@ -254,3 +255,16 @@ def test_sampler_values_the_schedule_cannot_take_are_refused_before_anything_is_
         prepare(cfg, log=lambda _: None)
     assert err.value.source == field and bound in str(err.value)
     assert not (Path(cfg.out) / "plan.json").exists()  # a corrected rerun is not pinned to the bad value
+
+
+def test_a_rerun_with_other_model_weights_is_refused_naming_the_model_hash(augment_run, tmp_path):
+    job, _, _, _ = augment_run
+    from hyperlora_core.weights import load_embedded_bundle
+
+    bundle = load_embedded_bundle()
+    with torch.no_grad():
+        next(bundle.hyperlora.parameters()).add_(1e-3)  # a retrained adapter, same sizes
+    bundle.save(tmp_path / "other_weights")
+    with pytest.raises(InputError) as err:
+        prepare(dataclasses.replace(job.cfg, weights=str(tmp_path / "other_weights")), log=lambda _: None)
+    assert "model_hash" in str(err.value) and "plan.json" in str(err.value)
