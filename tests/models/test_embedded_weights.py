@@ -63,3 +63,19 @@ def test_the_embedded_job_configs_sample_with_the_bundles_measured_weights():
     for name in ("embedded_augment.yaml", "embedded_transfer.yaml"):
         sampler = yaml.safe_load((configs / name).read_text())["sampler"]
         assert (sampler["w_text"], sampler["w_style"]) == (EMBEDDED_W_TEXT, EMBEDDED_W_STYLE), name
+
+
+def test_shipped_bundle_crouches_for_a_crouched_reference(bundle, tiny_corpus):
+    """Whole-body height, the style the previous VAE could not carry: the pelvis goes down."""
+    from hyperlora_core.data import Style100
+    from hyperlora_core.motion.style_stats import pelvis_height
+
+    styles = Style100(tiny_corpus / "100style")
+    ref = styles.get(styles.ids_for_style("Crouched")[0]).features[:120]
+    n = 3
+    out = generate(bundle, ["a person walks forward."] * 2 * n, [None] * n + [ref] * n, [80] * 2 * n,
+                   list(range(n)) * 2, SamplerConfig(steps=10, w_text=EMBEDDED_W_TEXT, w_style=EMBEDDED_W_STYLE))
+    plain = np.mean([pelvis_height(j) for j in out.joints[:n]])
+    styled = np.mean([pelvis_height(j) for j in out.joints[n:]])
+    # the corpus's Crouched walks carry the pelvis 0.178 m lower than Neutral ones (docs/fidelity.md)
+    assert plain - styled > 0.09, (plain, styled)
