@@ -9,8 +9,8 @@ styles: 4
 steps: 20
 batch_size: 12
 shard_size: 12
-# The shipped bundle's own CFG weights, chosen by a sweep of the style ladder on seen styles
-# (docs/fidelity.md): at the paper's 7.5 / 1.5 the text term drowns the style (median effect 0.12).
+# The shipped bundle's own CFG weights, chosen on seen styles (docs/fidelity.md): at the paper's
+# 7.5 / 1.5 the text term drowns the style; 3 / 2 keeps it with more of the text than 1.5 / 2.
 sampler:
-  w_text: 1.5
+  w_text: 3.0
   w_style: 2.0
