@@ -14,7 +14,7 @@ import pytest
 
 from hyperlora_core.pipeline.shard_check import validate_output
 from hyperlora_core.pipeline.shard_read import read_output
-from hyperlora_core.pipeline.shards import finished_shards
+from hyperlora_core.pipeline.shards import finished_shards, shard_url
 from schemas.clip_shard import CLIP_SHARD_SCHEMA
 
 REPO = Path(__file__).resolve().parents[2]
@@ -76,11 +76,20 @@ def test_a_stopped_job_resumes_and_writes_each_clip_exactly_once(head, tmp_path,
     assert finished_shards(str(out)), "no shard was written in time"
     subprocess.run([RAY, "job", "stop", "--address", head.dashboard, job_id], env=head.env, capture_output=True,
                    timeout=120)
+    time.sleep(2)  # a shard in flight when the stop arrived lands now or never
     partial = finished_shards(str(out))
     assert len(partial) < 24, "the job finished before it could be stopped; make it longer"
+
+    def written(i: int) -> tuple[int, bytes]:
+        path = Path(shard_url(str(out), i))
+        return path.stat().st_mtime_ns, path.read_bytes()
+
+    before = {i: written(i) for i in partial}
     again = _submit(head, *args)
     assert again.returncode == 0, again.stdout[-4000:]
-    assert f"{len(partial)} already written" in again.stdout or "already written" in again.stdout
+    assert "already written" in again.stdout
+    # the finished shards were neither sampled nor written again: same bytes, same modification time
+    assert {i: written(i) for i in partial} == before
     report = validate_output(str(out))
     assert report.ok and report.rows == 24, report.summary()
     arrays = read_output(str(out))
