@@ -38,18 +38,23 @@ def test_shipped_bundle_generates_finite_motion_that_depends_on_the_style(bundle
     assert np.abs(bone_lengths(a)[:, 1:] - BONE_LENGTHS[1:]).mean() < 0.1
 
 
-def test_shipped_bundle_raises_the_arms_for_an_arms_above_head_reference(bundle, tiny_corpus):
-    """Judged in the joints, not by a learned score: same prompt and seeds, with and without the style."""
+def _style_effect(bundle, corpus, style: str, statistic, n: int = 3) -> tuple[float, float]:
+    """Mean ``statistic`` of n clips of "a person walks forward." without and with the first ``style`` clip as
+    reference: same prompt, seeds and the bundle's own CFG weights, judged in the joints."""
     from hyperlora_core.data import Style100
-    from hyperlora_core.motion.style_stats import wrist_above_head
 
-    styles = Style100(tiny_corpus / "100style")
-    ref = styles.get(styles.ids_for_style("ArmsAboveHead")[0]).features[:120]
-    n = 3
+    styles = Style100(corpus / "100style")
+    ref = styles.get(styles.ids_for_style(style)[0]).features[:120]
     out = generate(bundle, ["a person walks forward."] * 2 * n, [None] * n + [ref] * n, [80] * 2 * n,
                    list(range(n)) * 2, SamplerConfig(steps=10, w_text=EMBEDDED_W_TEXT, w_style=EMBEDDED_W_STYLE))
-    plain = np.mean([wrist_above_head(j) for j in out.joints[:n]])
-    styled = np.mean([wrist_above_head(j) for j in out.joints[n:]])
+    return (float(np.mean([statistic(j) for j in out.joints[:n]])),
+            float(np.mean([statistic(j) for j in out.joints[n:]])))
+
+
+def test_shipped_bundle_raises_the_arms_for_an_arms_above_head_reference(bundle, tiny_corpus):
+    from hyperlora_core.motion.style_stats import wrist_above_head
+
+    plain, styled = _style_effect(bundle, tiny_corpus, "ArmsAboveHead", wrist_above_head)
     # the corpus's ArmsAboveHead walks hold the wrists 0.98 m higher than Neutral ones (docs/fidelity.md)
     assert styled - plain > 0.4, (plain, styled)
 
@@ -67,16 +72,9 @@ def test_the_embedded_job_configs_sample_with_the_bundles_measured_weights():
 
 def test_shipped_bundle_crouches_for_a_crouched_reference(bundle, tiny_corpus):
     """Whole-body height, the style the previous VAE could not carry: the pelvis goes down."""
-    from hyperlora_core.data import Style100
     from hyperlora_core.motion.style_stats import pelvis_height
 
-    styles = Style100(tiny_corpus / "100style")
-    ref = styles.get(styles.ids_for_style("Crouched")[0]).features[:120]
-    n = 3
-    out = generate(bundle, ["a person walks forward."] * 2 * n, [None] * n + [ref] * n, [80] * 2 * n,
-                   list(range(n)) * 2, SamplerConfig(steps=10, w_text=EMBEDDED_W_TEXT, w_style=EMBEDDED_W_STYLE))
-    plain = np.mean([pelvis_height(j) for j in out.joints[:n]])
-    styled = np.mean([pelvis_height(j) for j in out.joints[n:]])
+    plain, styled = _style_effect(bundle, tiny_corpus, "Crouched", pelvis_height)
     # the corpus's Crouched walks carry the pelvis 0.178 m lower than Neutral ones (docs/fidelity.md); measured
     # here 0.080 m at 10 steps and the bundle's 3 / 2 weights, the previous bundle's VAE gave 0.001 m
     assert plain - styled > 0.05, (plain, styled)
