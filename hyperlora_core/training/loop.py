@@ -26,12 +26,27 @@ class LoopConfig:
     # function of the step alone, so a run resumed from any checkpoint follows the same schedule.
     decay_start: float = 1.0
     min_lr_ratio: float = 0.1
+    # Warm restarts (SGDR, Loshchilov & Hutter 2017): the steps split into ``cycles`` equal cycles, each
+    # with the stable-then-decay shape above. A run extended from n to k·n steps with ``cycles=k`` repeats
+    # the first run's schedule exactly, so its checkpoint resumes into the longer recipe unchanged.
+    cycles: int = 1
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.cycles, int) or self.cycles < 1 or self.steps % self.cycles:
+            raise ValueError(f"LoopConfig.cycles: expected a positive int dividing steps={self.steps}, "
+                             f"found {self.cycles!r}")
 
     def lr_at(self, step: int) -> float:
-        start = self.decay_start * self.steps
-        if step < start or self.steps <= start:
+        length = self.steps // self.cycles
+        if step >= self.steps:
+            step = self.steps  # past the end: the last cycle's floor
+            offset = length
+        else:
+            offset = step % length
+        start = self.decay_start * length
+        if offset < start or length <= start:
             return self.lr
-        progress = min(1.0, (step - start) / (self.steps - start))
+        progress = min(1.0, (offset - start) / (length - start))
         floor = self.lr * self.min_lr_ratio
         return floor + 0.5 * (self.lr - floor) * (1.0 + math.cos(math.pi * progress))
 

@@ -42,7 +42,8 @@ class Recipe:
         """The same recipe with every stage's step count multiplied by ``factor`` (quick runs, tests)."""
         def scale(stage):
             loop = stage.loop
-            steps = max(1, int(round(loop.steps * factor)))
+            per_cycle = max(1, int(round(loop.steps / loop.cycles * factor)))
+            steps = per_cycle * loop.cycles
             new_loop = dataclasses.replace(loop, steps=steps, log_every=max(1, min(loop.log_every, steps)),
                                            save_every=max(1, min(loop.save_every, steps)))
             return dataclasses.replace(stage, loop=new_loop)
@@ -71,13 +72,18 @@ EMBEDDED = Recipe(
     vae=VAETrainConfig(loop=LoopConfig(steps=VAE_STEPS, lr=1e-3, log_every=50, save_every=200),
                        joint_weight=2.0, global_weight=0.5, foot_weight=4.0, root_height_weight=5.0,
                        posture_weight=4.0, style_share=0.5, window_frames=64),
-    denoiser=DenoiserTrainConfig(loop=LoopConfig(steps=3000, lr=5e-4, log_every=50, save_every=200,
-                                                 decay_start=0.5), style_share=0.0),
+    denoiser=DenoiserTrainConfig(loop=LoopConfig(steps=6000, lr=5e-4, log_every=50, save_every=200,
+                                                 decay_start=0.5, cycles=2), style_share=0.0),
     adapter=AdapterTrainConfig(loop=LoopConfig(steps=1000, lr=5e-4, log_every=50, save_every=200)),
 )
+# The fourth shipped recipe (bundle b3a51727): as "embedded" with the denoiser's first cycle only (3,000 steps).
+# Its clips skated (FSR 0.49): their gait was irregular, the stance foot never still (docs/fidelity.md).
+EMBEDDED_V4 = dataclasses.replace(
+    EMBEDDED, name="embedded-v4",
+    denoiser=dataclasses.replace(EMBEDDED.denoiser, loop=dataclasses.replace(EMBEDDED.denoiser.loop, steps=3000, cycles=1)))
 # The third shipped recipe (bundle 3f5cde2d): as "embedded" with 1,500 VAE steps on 196-frame windows.
 EMBEDDED_V3 = dataclasses.replace(
-    EMBEDDED, name="embedded-v3",
+    EMBEDDED_V4, name="embedded-v3",
     vae=dataclasses.replace(EMBEDDED.vae, window_frames=196, loop=dataclasses.replace(EMBEDDED.vae.loop, steps=1500)))
 # The paper's SupCon ablation (Table 3, tab:ablation): the same backbone and adapter steps, L_vel only.
 EMBEDDED_NO_SUPCON = dataclasses.replace(EMBEDDED, name="embedded-nosupcon",
@@ -90,8 +96,8 @@ EMBEDDED_V2 = dataclasses.replace(
     vae=dataclasses.replace(EMBEDDED.vae, root_height_weight=0.0, posture_weight=0.0, style_share=0.25,
                             window_frames=196, loop=dataclasses.replace(EMBEDDED.vae.loop, steps=1800)),
     denoiser=dataclasses.replace(EMBEDDED.denoiser, style_share=0.25,
-                                 loop=dataclasses.replace(EMBEDDED.denoiser.loop, steps=6000)))
-RECIPES = {"embedded": EMBEDDED, "embedded-nosupcon": EMBEDDED_NO_SUPCON, "embedded-v3": EMBEDDED_V3,
+                                 loop=dataclasses.replace(EMBEDDED.denoiser.loop, steps=6000, cycles=1)))
+RECIPES = {"embedded": EMBEDDED, "embedded-nosupcon": EMBEDDED_NO_SUPCON, "embedded-v4": EMBEDDED_V4, "embedded-v3": EMBEDDED_V3,
            "embedded-v2": EMBEDDED_V2}
 
 

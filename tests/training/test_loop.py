@@ -56,3 +56,19 @@ def test_a_resumed_run_follows_the_same_schedule_as_an_uninterrupted_one(tmp_pat
     # interrupted at step 4 (a checkpoint), then resumed with the full schedule
     resumed, _ = run(tmp_path / "b", stop_at=4)
     assert resumed[4:] == pytest.approx(whole[4:])
+
+
+def test_warm_restarts_repeat_the_single_cycle_schedule_exactly():
+    one = LoopConfig(steps=100, lr=1e-3, decay_start=0.5, min_lr_ratio=0.1)
+    two = LoopConfig(steps=200, lr=1e-3, decay_start=0.5, min_lr_ratio=0.1, cycles=2)
+    # An extended run resumes from the shorter run's checkpoint: its first cycle must be that run's schedule.
+    assert [two.lr_at(s) for s in range(100)] == [one.lr_at(s) for s in range(100)]
+    assert [two.lr_at(s) for s in range(100, 200)] == [one.lr_at(s) for s in range(100)]
+    assert two.lr_at(100) == 1e-3 and two.lr_at(99) < 2e-4  # the restart jumps back to the full rate
+    assert two.lr_at(200) == pytest.approx(1e-4)
+
+
+@pytest.mark.parametrize("cycles", [0, 3, 1.5])
+def test_cycles_must_divide_the_steps(cycles):
+    with pytest.raises(ValueError, match="LoopConfig.cycles"):
+        LoopConfig(steps=100, cycles=cycles)
