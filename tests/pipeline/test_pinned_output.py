@@ -1,0 +1,61 @@
+"""The bytes a small run writes are pinned: a refactor of the pipeline must not change a single clip.
+
+The bundle is freshly initialised from a seed (not the shipped weights, which are retrained from time to
+time), so the pin changes only when the model code, the sampler, the plan or the shard writer changes —
+which is exactly when a user's clips would change too. Update the digests only for a deliberate change,
+and say so in the commit.
+"""
+from __future__ import annotations
+
+import hashlib
+
+import numpy as np
+import pytest
+import torch
+
+from hyperlora_core.models.bundle import ModelBundle
+from hyperlora_core.models.config import ModelConfig
+from hyperlora_core.pipeline.config import AugmentConfig
+from hyperlora_core.pipeline.job import prepare
+from hyperlora_core.pipeline.precompute import UNCOND_KEY_TEXTS, style_task, text_chunks, text_task
+from hyperlora_core.pipeline.shard_read import read_shard
+from hyperlora_core.pipeline.shards import shard_url
+from hyperlora_core.pipeline.worker import ShardWorker, WorkerSettings
+
+pytestmark = pytest.mark.filterwarnings("ignore::DeprecationWarning")
+
+PINNED_CLIP_IDS = [4095669075974607791, 8421117689493061620, 3363187214007176104, 4006712236125890011,
+                   1509297242867347117, 2611617006446056601]
+PINNED_JOINTS_SHA256 = "b82b031652ce33c4862a9d0ce97bdebe5eed3cc7c98b944857f183eaccd8e39c"
+
+
+def _digest(arrays) -> str:
+    h = hashlib.sha256()
+    for j in arrays.joints:
+        h.update(np.ascontiguousarray(j, dtype=np.float32).tobytes())
+    return h.hexdigest()
+
+
+def test_a_small_run_writes_the_pinned_joints(tmp_path, tiny_corpus):
+    corpus_mean = np.zeros(263, np.float32)
+    bundle = ModelBundle.create(ModelConfig.embedded(), seed=7, mean=torch.from_numpy(corpus_mean),
+                                std=torch.ones(263))
+    bundle.save(tmp_path / "weights")
+    cfg = AugmentConfig(out=str(tmp_path / "out"), corpus=str(tiny_corpus), weights=str(tmp_path / "weights"),
+                        prompts=2, styles=2, variants=1, steps=3, batch_size=4, shard_size=8, scorers="none", include_unstylized=True)
+    job = prepare(cfg, log=lambda _: None)
+    sampler = cfg.sampler_config()
+    chunks = [t for _, t in text_chunks(job.plan.texts(), 256)] + [list(UNCOND_KEY_TEXTS)]
+    text_task(cfg.weights, job.model_hash, chunks, job.cache)
+    style_task(cfg.weights, job.model_hash, [(s.id, s.features) for s in job.styles], sampler, job.cache)
+    settings = WorkerSettings(out=cfg.out, cache=job.cache, weights=cfg.weights, sampler=sampler,
+                              batch_size=cfg.batch_size, write_features=cfg.write_features, text_chunk=256,
+                              scorers=cfg.scorers)
+    worker = ShardWorker(job.plan, settings)
+    for k in job.pending:
+        worker.run_shard(k)
+    arrays = read_shard(shard_url(cfg.out, 0))
+    assert len(arrays) == len(job.plan) == 6  # 2 prompts x (2 styles + unstylized) x 1 variant
+    ids = [int(i) for i in arrays.clip_id]
+    assert ids == PINNED_CLIP_IDS
+    assert _digest(arrays) == PINNED_JOINTS_SHA256
