@@ -11,7 +11,6 @@ under OUT/models).
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 import time
 from pathlib import Path
@@ -22,6 +21,7 @@ if str(REPO) not in sys.path:
 
 from hyperlora_core.diffusion import SamplerConfig  # noqa: E402
 from hyperlora_core.errors import InputError  # noqa: E402
+from hyperlora_core.fileio import read_json  # noqa: E402
 from hyperlora_core.eval.assets import AssetSettings, load_assets  # noqa: E402
 from hyperlora_core.eval.protocol import (GROUND_TRUTH, TABLE_ROWS, EvalSettings, row_config,  # noqa: E402
                                           row_weights, score_clips, sweep_rows)
@@ -93,7 +93,7 @@ def main(argv: list[str] | None = None) -> int:
             log(f"row {row.key} ({row.title}) -> {cfg.out}")
             run(cfg, log=log)
             arrays = read_output(cfg.out)
-            manifest = json.loads((Path(cfg.out) / "manifest.json").read_text())
+            manifest = read_json(Path(cfg.out) / "manifest.json", missing_ok=False)
             scores = score_clips(arrays.features, arrays.prompts, arrays.style_labels,
                                  arrays.metrics["foot_skating_ratio"], assets.classifier, assets.scorer, real_emb)
             cps = manifest.get("clips_per_actor_s")

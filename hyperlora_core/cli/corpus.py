@@ -7,6 +7,7 @@ from pathlib import Path
 import numpy as np
 import typer
 
+from ..fileio import read_json
 from ..data.corpus import DEFAULT_CLIPS, DEFAULT_STYLE_CLIPS, content_plan, write_corpus
 from ..data.corpus.writer import CorpusSummary
 from ..motion import features_to_joints
@@ -19,7 +20,7 @@ def render_examples(out: Path, count: int) -> list[Path]:
     renders = out / "renders"
     written = []
     hml = out / "humanml3d"
-    seed = json.loads((out / "corpus.json").read_text())["seed"]
+    seed = read_json(out / "corpus.json", what="a corpus.json written by hyperlora corpus", missing_ok=False)["seed"]
     originals = [cid for cid in (hml / "all.txt").read_text().split() if not cid.startswith("M")]
     for cid in originals[:count]:
         action = content_plan(seed, int(cid))[0]

@@ -7,6 +7,7 @@ import numpy as np
 import typer
 
 from . import app
+from ..fileio import atomic_write, npy_bytes
 
 
 @app.command()
@@ -42,8 +43,8 @@ def generate(
     out.mkdir(parents=True, exist_ok=True)
     for k, name in enumerate(names):
         stem = out / safe_name(f"{seed}_{name}")
-        np.save(stem.with_suffix(".joints.npy"), result.joints[k])
-        np.save(stem.with_suffix(".features.npy"), result.features[k])
+        atomic_write(stem.with_suffix(".joints.npy"), npy_bytes(result.joints[k]))
+        atomic_write(stem.with_suffix(".features.npy"), npy_bytes(result.features[k]))
         render_strip(result.joints[k], stem.with_suffix(".png"))
         fsr = clip_metrics(result.joints[k])["foot_skating_ratio"]
         sim = "" if k == 0 else f", style cosine {float(np.dot(result.style_embeddings[k], result.generated_style_embeddings[k])):.3f}"

@@ -15,6 +15,7 @@ from typing import Callable
 import numpy as np
 
 from ..data import HumanML3D
+from ..fileio import read_json
 from ..motion.skeleton import MAX_FRAMES
 from .classifier import StyleClassifierConfig, TrainedStyleClassifier, load_classifier
 from .classifier_train import CLASSIFIER_NAME, train_style_classifier
@@ -42,7 +43,7 @@ class EvalAssets:
 
 
 def _json(path: Path) -> dict:
-    return json.loads(path.read_text()) if path.is_file() else {}
+    return read_json(path, what="a training report") or {}
 
 
 def style_classifier(style_dir: Path, models: Path, s: AssetSettings, log: Callable[[str], None]):

@@ -40,6 +40,7 @@ from ..data.arrays import load_npy
 from ..data.humanml3d import base_id
 from ..data.style100 import Style100, StyleClip, windows
 from ..errors import InputError
+from ..fileio import write_text
 from ..motion.skeleton import FEATURE_DIM, MIN_FRAMES
 from ..training.loop import LoopConfig, train_loop
 from .classifier import StyleClassifier, StyleClassifierConfig, TrainedStyleClassifier, pad_batch, save_classifier
@@ -190,7 +191,7 @@ def train_style_classifier(style_dir: str | os.PathLike, cfg: StyleClassifierCon
                       heldout_clip_top1=None)
     save_classifier(trained, run_dir, CLASSIFIER_NAME)
     report["seconds"] = round(time.perf_counter() - started, 3)
-    (Path(run_dir) / f"{CLASSIFIER_NAME}_report.json").write_text(json.dumps(report, indent=2) + "\n")
+    write_text(Path(run_dir) / f"{CLASSIFIER_NAME}_report.json", json.dumps(report, indent=2) + "\n")
     shown = ", ".join(f"{k} {report[k]:.3f}" for k in ("train_acc", "heldout_top1", "heldout_top3", "heldout_top5")
                       if report[k] is not None)
     log(f"[{CLASSIFIER_NAME}] {len(classes)} styles, {len(train_ids)} train / {len(held_ids)} held-out clips: {shown}")

@@ -20,12 +20,12 @@ from __future__ import annotations
 import dataclasses
 import json
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Any, Sequence
 
 import numpy as np
 
 from ..diffusion.config import SamplerConfig
+from ..fileio import write_text
 from ..weights import EMBEDDED_W_STYLE, EMBEDDED_W_TEXT
 from ..pipeline.config import AugmentConfig
 from .metrics import diversity, fid_from_embeddings, matching_score, r_precision, topk_accuracy
@@ -168,5 +168,4 @@ def format_table(results: dict[str, dict[str, Any]], rows: Sequence[EvalRow]) ->
 
 
 def write_json(path, doc: Any) -> None:
-    Path(path).parent.mkdir(parents=True, exist_ok=True)
-    Path(path).write_text(json.dumps(doc, indent=1, sort_keys=True, default=float) + "\n")
+    write_text(path, json.dumps(doc, indent=1, sort_keys=True, default=float) + "\n")

@@ -5,6 +5,7 @@ from pathlib import Path
 from typing import Any, Sequence
 
 from ..viz.plot import scatter_plot
+from ..fileio import write_text
 from .protocol import EvalRow, format_table, write_json
 
 
@@ -61,6 +62,6 @@ def write_report(out: str | Path, results: dict[str, dict[str, Any]], rows: Sequ
         md += ["| λ | SRA top-1 % | FID |", "|---|---|---|"]
         md += [f"| {lab} | {y:.1f} | {x:.3f} |" for (x, y), lab in zip(points, labels)]
     out.mkdir(parents=True, exist_ok=True)
-    (out / "report.md").write_text("\n".join(md) + "\n")
+    write_text(out / "report.md", "\n".join(md) + "\n")
     write_json(out / "report.json", {"results": results, "context": context})
     return paths

@@ -23,6 +23,7 @@ from typing import Any
 import torch
 
 from hyperlora_core.errors import InputError
+from hyperlora_core.fileio import write_text
 from hyperlora_core.motion.skeleton import FEATURE_DIM
 
 from .checkpoint import load_model, save_model
@@ -135,7 +136,7 @@ class ModelBundle:
         hashes[_STATS] = hashlib.sha256(stats).hexdigest()
         cfg = self.config.to_dict()
         doc = {"format": BUNDLE_FORMAT, "config": cfg, "hashes": hashes, "content_hash": _canonical_hash(cfg, hashes)}
-        (d / "config.json").write_text(json.dumps(doc, indent=2, sort_keys=True) + "\n", encoding="utf-8")
+        write_text(d / "config.json", json.dumps(doc, indent=2, sort_keys=True) + "\n")
         return doc["content_hash"]
 
     @classmethod

@@ -15,7 +15,9 @@ from typing import Any, Mapping
 import torch
 import torch.nn as nn
 
+from hyperlora_core import fileio
 from hyperlora_core.errors import InputError
+from hyperlora_core.fileio import atomic_write
 
 __all__ = ["file_sha256", "state_bytes", "state_sha256", "tensor_file_paths", "save_tensor_file",
            "load_tensor_file", "read_json"]
@@ -45,9 +47,7 @@ def state_sha256(tensors: Mapping[str, torch.Tensor] | nn.Module) -> str:
 
 
 def _write_atomic(path: Path, data: bytes) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_bytes(data)
-    os.replace(tmp, path)
+    atomic_write(path, data)
 
 
 # The entries save_tensor_file writes itself; the caller's doc supplies everything else (config, ...).
@@ -129,6 +129,6 @@ def load_tensor_file(directory: str | os.PathLike, name: str, kind: str, *, what
 def read_json(path: Path, problem: str):
     """Parse a JSON file, or raise an InputError naming it (``problem`` says which file it was meant to be)."""
     try:
-        return json.loads(Path(path).read_text(encoding="utf-8"))
-    except (json.JSONDecodeError, UnicodeDecodeError) as e:
-        raise InputError(str(path), problem, expected="a JSON object", found=f"{type(e).__name__}: {e}") from None
+        return fileio.read_json(path, what="a JSON object", missing_ok=False)
+    except InputError as e:
+        raise InputError(str(path), problem, expected=e.expected, found=e.found) from None

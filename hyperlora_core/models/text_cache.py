@@ -4,7 +4,6 @@ from __future__ import annotations
 import hashlib
 import json
 import os
-import tempfile
 import threading
 from collections import OrderedDict
 from pathlib import Path
@@ -13,6 +12,7 @@ from typing import TYPE_CHECKING
 import torch
 
 from hyperlora_core.errors import InputError
+from hyperlora_core.fileio import atomic_write
 
 from .text_hf import _check_texts
 
@@ -109,20 +109,12 @@ class CachedTextEncoder:
         return (tok, msk) if ok else None
 
     def _disk_put(self, text: str, entry) -> None:
-        from safetensors.torch import save_file
+        from safetensors.torch import save
 
-        f = self._disk_path(text)
-        f.parent.mkdir(parents=True, exist_ok=True)
         meta = {"prompt": text, "encoder": self.name, "weights_id": self._weights_id,
                 "max_tokens": str(self.max_tokens), "format": "hyperlora-text-cache/1"}
-        fd, tmp = tempfile.mkstemp(dir=f.parent, prefix=".tmp-", suffix=".safetensors")
-        os.close(fd)
-        try:
-            save_file({"tokens": entry[0].contiguous(), "mask": entry[1].contiguous()}, tmp, metadata=meta)
-            os.replace(tmp, f)
-        except BaseException:
-            Path(tmp).unlink(missing_ok=True)
-            raise
+        atomic_write(self._disk_path(text), save({"tokens": entry[0].contiguous(), "mask": entry[1].contiguous()},
+                                                 metadata=meta), problem="cannot write text-cache entry")
 
     def _remember(self, text: str, entry) -> None:
         if self.max_items == 0:

@@ -9,7 +9,6 @@ from __future__ import annotations
 import re
 from dataclasses import dataclass
 
-import fsspec
 import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
@@ -18,6 +17,7 @@ from schemas.clip_shard import CLIP_SHARD_VERSION, JOBS, SCHEMA_VERSION_KEY, sch
 
 from ..data.arrays import PROBLEM_NON_FINITE, PROBLEM_UNREADABLE, is_safe_id
 from ..errors import InputError
+from ..fileio import filesystem, is_temporary
 from ..motion.skeleton import FEATURE_DIM, NUM_JOINTS
 
 PROBLEM_LENGTH = "length mismatch"
@@ -25,7 +25,6 @@ PROBLEM_NULL = "null value"
 
 JOINT_VALUES = NUM_JOINTS * 3
 _SHARD_RE = re.compile(r"^shard-(\d{6,})\.parquet$")
-_TMP_MARK = ".tmp-"
 _EMBEDDINGS = ("style_embedding", "generated_style_embedding")
 
 
@@ -35,13 +34,7 @@ def _join(out: str, *parts: str) -> str:
     return "/".join([str(out).rstrip("/")] + list(parts))
 
 
-def _filesystem(url: str) -> tuple[fsspec.AbstractFileSystem, str]:
-    try:
-        fs, path = fsspec.core.url_to_fs(str(url))
-    except (ValueError, ImportError) as exc:  # unknown protocol, or its package is not installed
-        raise InputError(str(url), "unsupported URL", expected="a local path or an fsspec URL",
-                         found=str(exc)) from None
-    return fs, path.rstrip("/") or "/"
+_filesystem = filesystem
 
 
 def _split(path: str) -> tuple[str, str]:
@@ -68,7 +61,7 @@ def _scan(out: str, sub: str) -> _Listing:
         match = _SHARD_RE.match(name)
         if match:
             listing.final[int(match.group(1))] = path
-        elif _TMP_MARK in name and name.startswith("."):
+        elif is_temporary(name):
             listing.tmp.append(name)
         else:
             listing.other.append(name)

@@ -9,7 +9,6 @@ place, so a killed writer never leaves a half entry under the final name.
 from __future__ import annotations
 
 import hashlib
-import uuid
 from typing import Mapping, Sequence
 
 import fsspec
@@ -20,6 +19,7 @@ from safetensors.torch import load as st_load
 from safetensors.torch import save as st_save
 
 from ..errors import InputError
+from ..fileio import atomic_write
 
 TEXT = "text"
 STYLE = "style"
@@ -63,19 +63,9 @@ class TensorCache:
 
     def put(self, kind: str, key: str, tensors: Mapping[str, torch.Tensor],
             metadata: Mapping[str, str] | None = None) -> str:
-        path = self._fs_path(kind, key)
-        parent = path.rsplit("/", 1)[0]
         data = st_save({k: v.detach().cpu().contiguous() for k, v in tensors.items()},
                        metadata={k: str(v) for k, v in (metadata or {}).items()})
-        tmp = f"{parent}/.{key}.tmp-{uuid.uuid4().hex}"
-        try:
-            self.fs.makedirs(parent, exist_ok=True)
-            with self.fs.open(tmp, "wb") as f:
-                f.write(data)
-            self.fs.mv(tmp, path)
-        except OSError as exc:
-            raise InputError(self.url(kind, key), "cannot write cache entry", expected="a writable location",
-                             found=str(exc)) from None
+        atomic_write(self.url(kind, key), data, problem="cannot write cache entry")
         return self.url(kind, key)
 
     def get(self, kind: str, key: str) -> dict[str, torch.Tensor]:

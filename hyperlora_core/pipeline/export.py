@@ -34,6 +34,7 @@ import numpy as np
 from ..data import safe_name
 from ..data.corpus.writer import grouped_std
 from ..errors import InputError
+from ..fileio import atomic_write, npy_bytes, npz_bytes, write_text
 from ..motion import joints_to_features
 from .plan import stable_int
 from .shard_read import ShardArrays, read_output
@@ -138,9 +139,9 @@ def export_run(out: str, directory: str | Path, fmt: str = "humanml3d",
         for i, n in enumerate(names):
             feats, redone = _features(arrays, i)
             report.recomputed_features += redone
-            np.savez(d / f"{n}.npz", joints=arrays.joints[i].astype(np.float32), features=feats,
-                     meta=np.array(_meta(arrays, i)))
-        (d / "mapping.csv").write_text(_mapping(arrays, names, None))
+            atomic_write(d / f"{n}.npz", npz_bytes(joints=arrays.joints[i].astype(np.float32), features=feats,
+                                                   meta=np.array(_meta(arrays, i))))
+        write_text(d / "mapping.csv", _mapping(arrays, names, None))
         log(report.summary())
         return report
 
@@ -152,21 +153,21 @@ def export_run(out: str, directory: str | Path, fmt: str = "humanml3d",
         feats, redone = _features(arrays, i)
         report.recomputed_features += redone
         report.outside_humanml3d_lengths += not 40 <= len(feats) < 200
-        np.save(d / "new_joint_vecs" / f"{n}.npy", feats)
-        np.save(d / "new_joints" / f"{n}.npy", arrays.joints[i].astype(np.float32))
+        atomic_write(d / "new_joint_vecs" / f"{n}.npy", npy_bytes(feats))
+        atomic_write(d / "new_joints" / f"{n}.npy", npy_bytes(arrays.joints[i].astype(np.float32)))
         caption = " ".join(arrays.prompts[i].split())  # one line: a newline would start a second caption
-        (d / "texts" / f"{n}.txt").write_text(f"{caption}#{_tokens(caption)}#0.0#0.0\n")
+        write_text(d / "texts" / f"{n}.txt", f"{caption}#{_tokens(caption)}#0.0#0.0\n")
         if splits[i] == "train":
             train_feats.append(feats)
     stats = np.concatenate(train_feats or [_features(arrays, i)[0] for i in range(len(arrays))])
-    np.save(d / "Mean.npy", stats.mean(axis=0).astype(np.float32))
-    np.save(d / "Std.npy", grouped_std(stats.std(axis=0)).astype(np.float32))
+    atomic_write(d / "Mean.npy", npy_bytes(stats.mean(axis=0).astype(np.float32)))
+    atomic_write(d / "Std.npy", npy_bytes(grouped_std(stats.std(axis=0)).astype(np.float32)))
     for name, _ in SPLITS:
         members = [n for n, s in zip(names, splits) if s == name]
         report.splits[name] = len(members)
-        (d / f"{name}.txt").write_text("".join(f"{n}\n" for n in members))
-    (d / "all.txt").write_text("".join(f"{n}\n" for n in names))
-    (d / "styles.txt").write_text("".join(f"{n} {arrays.style_labels[i] or '-'}\n" for i, n in enumerate(names)))
-    (d / "mapping.csv").write_text(_mapping(arrays, names, splits))
+        write_text(d / f"{name}.txt", "".join(f"{n}\n" for n in members))
+    write_text(d / "all.txt", "".join(f"{n}\n" for n in names))
+    write_text(d / "styles.txt", "".join(f"{n} {arrays.style_labels[i] or '-'}\n" for i, n in enumerate(names)))
+    write_text(d / "mapping.csv", _mapping(arrays, names, splits))
     log(report.summary())
     return report

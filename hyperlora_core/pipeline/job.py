@@ -7,7 +7,6 @@ returns the plan and the shards still to do. :func:`write_manifest` records what
 """
 from __future__ import annotations
 
-import json
 import platform
 import subprocess
 import time
@@ -15,12 +14,11 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable
 
-import fsspec
-
 from schemas.clip_shard import CLIP_SHARD_VERSION
 from schemas.manifest import MANIFEST_VERSION
 
 from ..errors import InputError
+from ..fileio import filesystem, read_json, write_json
 from ..diffusion.schedule import DDIMSchedule
 from .cache import style_key
 from .config import AugmentConfig, JobConfig, TransferConfig, identity_diff
@@ -77,28 +75,6 @@ def code_version() -> str:
         return f"{v}+g{sha}" + (".dirty" if dirty else "")
     except (OSError, subprocess.SubprocessError):
         return v
-
-
-def read_json_url(url: str) -> Any | None:
-    fs, path = fsspec.core.url_to_fs(url)
-    if not fs.exists(path):
-        return None
-    try:
-        with fs.open(path, "rb") as f:
-            return json.loads(f.read().decode("utf-8"))
-    except (ValueError, UnicodeDecodeError) as exc:
-        raise InputError(url, "unreadable JSON", expected="a JSON object written by a hyperlora job",
-                         found=str(exc)) from None
-
-
-def write_json_url(url: str, doc: Any) -> None:
-    fs, path = fsspec.core.url_to_fs(url)
-    parent = path.rsplit("/", 1)[0]
-    fs.makedirs(parent, exist_ok=True)
-    tmp = f"{parent}/.{path.rsplit('/', 1)[-1]}.tmp"
-    with fs.open(tmp, "wb") as f:
-        f.write((json.dumps(doc, indent=1, sort_keys=True) + "\n").encode("utf-8"))
-    fs.mv(tmp, path)
 
 
 @dataclass
@@ -195,7 +171,7 @@ def prepare(cfg: JobConfig, log: Callable[[str], None] = print) -> PreparedJob:
               "model_hash": model_hash, "scorer_hash": scorer_hash, "planned": len(plan), "shards": plan.n_shards,
               "shard_size": plan.shard_size, **counts, "skipped_inputs": [str(e) for e in bad]}
     plan_url = join(cfg.out, PLAN_FILE)
-    existing = read_json_url(plan_url)
+    existing = read_json(plan_url, what="a JSON object written by a hyperlora job")
     if existing is not None:
         diff = identity_diff(existing.get("identity", {}), record["identity"])
         if existing.get("job") != kind:
@@ -208,7 +184,7 @@ def prepare(cfg: JobConfig, log: Callable[[str], None] = print) -> PreparedJob:
                              expected="the same config and models to resume, or a new --out",
                              found="; ".join(diff))
     else:
-        write_json_url(plan_url, record)
+        write_json(plan_url, record)
     finished = finished_shards(cfg.out)
     stray = sorted(k for k in finished if k >= plan.n_shards)
     if stray:
@@ -239,7 +215,7 @@ def count_rows(url: str) -> int:
     """Rows of every Parquet file under ``url`` (footers only)."""
     import pyarrow.parquet as pq
 
-    fs, path = fsspec.core.url_to_fs(url)
+    fs, path = filesystem(url)
     if not fs.exists(path):
         return 0
     total = 0
@@ -274,5 +250,5 @@ def write_manifest(job: PreparedJob, summaries: list[dict[str, Any]], timings: d
         "shards_this_run": summaries,
         "skipped_inputs": [str(e) for e in job.skipped_inputs],
     }
-    write_json_url(join(out, MANIFEST_FILE), doc)
+    write_json(join(out, MANIFEST_FILE), doc)
     return doc

@@ -6,7 +6,6 @@ trusting anything in them and returns a :class:`ValidationReport` (``hyperlora v
 """
 from __future__ import annotations
 
-import json
 from collections import Counter
 from dataclasses import dataclass, field
 from typing import Any, Iterable
@@ -21,6 +20,7 @@ from schemas.manifest import check_manifest
 
 from ..data.arrays import PROBLEM_UNREADABLE
 from ..errors import InputError
+from ..fileio import read_json
 from ._shard_common import (_filesystem, _join, _null_problems, _read_table, _scan, _schema_problems, _shard_problems,
                             _type_text)
 from .shards import ERRORS_DIR, MANIFEST_FILE, PLAN_FILE, SHARD_DIR, errors_url, list_shards, shard_name, shard_url
@@ -66,14 +66,7 @@ class ValidationReport:
 def _read_json(out: str, name: str) -> tuple[str, Any]:
     """(url, parsed JSON) of ``out/name``; (url, None) when absent; InputError when unreadable."""
     url = _join(out, name)
-    fs, path = _filesystem(url)
-    if not fs.isfile(path):
-        return url, None
-    try:
-        with fs.open(path, "rb") as f:
-            return url, json.loads(f.read().decode("utf-8"))
-    except (OSError, ValueError) as exc:
-        raise InputError(url, PROBLEM_UNREADABLE, expected="a JSON file", found=str(exc)) from None
+    return url, read_json(url)
 
 
 def _plan(out: str) -> tuple[str, int, int] | None:

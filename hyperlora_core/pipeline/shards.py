@@ -28,8 +28,9 @@ from schemas.errors_table import ERROR_STAGES, ERRORS_SCHEMA
 
 from ..data.arrays import PROBLEM_DTYPE, PROBLEM_NON_FINITE, PROBLEM_SHAPE, is_safe_id
 from ..errors import InputError
+from ..fileio import atomic_write
 from ..motion.skeleton import FEATURE_DIM, NUM_JOINTS
-from ._shard_common import _EMBEDDINGS, _TMP_MARK, PROBLEM_LENGTH, PROBLEM_NULL, _filesystem, _join, _scan, _split
+from ._shard_common import _EMBEDDINGS, PROBLEM_LENGTH, PROBLEM_NULL, _filesystem, _join, _scan
 
 __all__ = [
     "SHARD_DIR", "ERRORS_DIR", "PLAN_FILE", "MANIFEST_FILE",
@@ -303,32 +304,9 @@ def build_errors_table(rows: Sequence[Mapping[str, Any]]) -> pa.Table:
 
 # ---- writing ------------------------------------------------------------------------------------------
 def write_table_atomic(table: pa.Table, url: str) -> str:
-    """Write ``table`` as Parquet to ``url`` so the final name only ever holds a complete file; return ``url``.
-
-    The data goes to a hidden sibling ``.<name>.tmp-<uuid4hex>`` first and is then moved onto the
-    final name (a rename on local disks, copy-and-delete on object stores, where the final object
-    still appears only once complete). Parent folders are created. A writer killed midway leaves at
-    most a temporary file, which :func:`finished_shards` ignores. Failures raise :class:`InputError`
-    naming ``url``.
-    """
-    fs, path = _filesystem(url)
-    parent, name = _split(path)
-    tmp = f"{parent}/.{name}{_TMP_MARK}{uuid.uuid4().hex}"
-    try:
-        if parent:
-            fs.makedirs(parent, exist_ok=True)
-        with fs.open(tmp, "wb") as f:
-            pq.write_table(table, f)
-        fs.mv(tmp, path)
-    except (OSError, pa.ArrowException) as exc:
-        try:
-            if fs.exists(tmp):
-                fs.rm(tmp)
-        except OSError:
-            pass  # the original error is the one worth reporting; a stray tmp file is ignored by readers
-        raise InputError(str(url), "cannot write", expected="a writable location",
-                         found=f"{type(exc).__name__}: {exc}") from None
-    return str(url)
+    """Write ``table`` as Parquet to ``url`` through :func:`~hyperlora_core.fileio.atomic_write` (the final
+    name only ever holds a complete file; :func:`finished_shards` skips the temporary ones); return ``url``."""
+    return atomic_write(url, lambda f: pq.write_table(table, f))
 
 
 def check_writable(out: str) -> None:

@@ -18,6 +18,7 @@ import torch
 
 from ..data import Style100
 from ..diffusion.schedule import DDIMSchedule
+from ..fileio import write_text
 from ..models.bundle import ModelBundle
 from ..models.config import DiffusionConfig, ModelConfig
 from .data import ContentSet, StyleSet
@@ -110,7 +111,7 @@ def run_recipe(recipe: Recipe, corpus_dir: str | Path, run_dir: str | Path,
     torch.set_num_threads(recipe.threads)
     corpus_dir, run_dir = Path(corpus_dir), Path(run_dir)
     run_dir.mkdir(parents=True, exist_ok=True)
-    (run_dir / "recipe.json").write_text(json.dumps(recipe.to_dict(), indent=1))
+    write_text(run_dir / "recipe.json", json.dumps(recipe.to_dict(), indent=1))
     content = ContentSet(corpus_dir / "humanml3d", split="train")
     unseen = Style100(corpus_dir / "100style").unseen_styles() if recipe.exclude_unseen else []
     styles = StyleSet(corpus_dir / "100style", content.mean, content.std, exclude=unseen)
@@ -132,5 +133,5 @@ def run_recipe(recipe: Recipe, corpus_dir: str | Path, run_dir: str | Path,
         times[name] = time.perf_counter() - started
         history[name] = state.losses
     history["seconds"] = times
-    (run_dir / "history.json").write_text(json.dumps(history, indent=1))
+    write_text(run_dir / "history.json", json.dumps(history, indent=1))
     return bundle.eval(), history

@@ -10,6 +10,7 @@ from ..data import HumanML3D, Style100
 from ..motion import features_to_joints
 from ..motion.metrics import foot_skating_ratio
 from ..errors import InputError
+from ..fileio import save_image
 from ..motion.skeleton import MAX_FRAMES
 from .data import unit_length
 
@@ -82,8 +83,7 @@ def style_strip(bundle, style_dir: str | Path, out_png: str | Path, prompt: str 
         sheet.paste(row, (label_w + ref_w, y))
         draw.line([(0, y), (sheet.width, y)], fill=(200, 200, 200))
     out_png = Path(out_png)
-    out_png.parent.mkdir(parents=True, exist_ok=True)
-    sheet.save(out_png)
+    save_image(sheet, out_png)
     sims = [float(np.dot(a, b)) for a, b in zip(result.style_embeddings[1:], result.generated_style_embeddings[1:])]
     return {"png": str(out_png), "rows": ["no style"] + names, "prompt": prompt, "columns": "reference | generated",
             "style_cosine": dict(zip(names, sims))}

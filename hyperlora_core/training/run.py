@@ -7,6 +7,7 @@ from pathlib import Path
 from typing import Callable
 
 from ..data.corpus import write_corpus
+from ..fileio import write_text
 from .recipe import Recipe, run_recipe
 from .report import generation_quality, style_strip, vae_reconstruction_error
 
@@ -32,6 +33,6 @@ def train_and_report(recipe: Recipe, corpus: Path, runs: Path, out: Path,
         "style_strip": style_strip(bundle, corpus / "100style", out / "style_strip.png"),
         "generation": generation_quality(bundle, corpus),
     }
-    (out / "training_report.json").write_text(json.dumps(report, indent=1))
-    (out / "loss_history.json").write_text(json.dumps(history, indent=1))
+    write_text(out / "training_report.json", json.dumps(report, indent=1))
+    write_text(out / "loss_history.json", json.dumps(history, indent=1))
     return report

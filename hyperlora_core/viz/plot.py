@@ -6,6 +6,8 @@ from typing import Sequence
 
 from PIL import Image, ImageDraw
 
+from ..fileio import save_image
+
 
 def _ticks(lo: float, hi: float, n: int = 5) -> list[float]:
     if hi <= lo:
@@ -52,6 +54,5 @@ def scatter_plot(points: Sequence[tuple[float, float]], labels: Sequence[str], p
         d.ellipse([px - 4, py - 4, px + 4, py + 4], fill=(200, 40, 40))
         d.text((px + 6, py - 12), label, fill=(0, 0, 0))
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    img.save(path)
+    save_image(img, path)
     return path

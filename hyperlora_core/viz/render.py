@@ -10,6 +10,7 @@ from pathlib import Path
 import numpy as np
 from PIL import Image, ImageDraw
 
+from ..fileio import save_image
 from ..motion.skeleton import FPS, NUM_JOINTS, PARENTS
 
 _LEFT = {1, 4, 7, 10, 13, 16, 18, 20}
@@ -80,8 +81,7 @@ def render_strip(joints: np.ndarray, path: str | Path, n_frames: int = 8, size: 
     """Write a PNG of ``n_frames`` evenly spaced poses side by side; returns the path."""
     strip = strip_image(joints, n_frames, size)
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    strip.save(path)
+    save_image(strip, path)
     return path
 
 
@@ -90,6 +90,5 @@ def render_gif(joints: np.ndarray, path: str | Path, size: int = 240, fps: int =
     joints = _check(joints)
     frames = _frames(joints, size, follow_root=False)
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    frames[0].save(path, save_all=True, append_images=frames[1:], duration=int(1000 / fps), loop=0)
+    save_image(frames[0], path, save_all=True, append_images=frames[1:], duration=int(1000 / fps), loop=0)
     return path

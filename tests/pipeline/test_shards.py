@@ -101,17 +101,18 @@ def test_finished_shards_ignore_temporary_and_foreign_files(out):
     assert finished_shards(f"{out}/elsewhere") == set()
 
 
-def test_a_writer_killed_mid_file_leaves_no_final_file(out, monkeypatch):
+def test_a_writer_interrupted_mid_file_leaves_no_final_file_and_removes_its_temporary(out, monkeypatch):
+    # (A SIGKILLed writer cannot clean up: the temporary file it leaves is skipped, see the test above.)
     def dies_midway(table, where, **kwargs):
         where.write(b"PAR1 partial")
-        raise KeyboardInterrupt  # not caught: like a killed process, nothing gets cleaned up
+        raise KeyboardInterrupt
 
     monkeypatch.setattr(S.pq, "write_table", dies_midway)
     with pytest.raises(KeyboardInterrupt):
         write_table_atomic(build_shard_table([make_row(0)]), shard_url(out, 0))
     fs, path = fsspec.core.url_to_fs(f"{out}/shards")
     assert not fs.exists(f"{path}/shard-000000.parquet")
-    assert [p.rsplit("/", 1)[-1].startswith(".shard-000000.parquet.tmp-") for p in fs.ls(path, detail=False)] == [True]
+    assert fs.ls(path, detail=False) == []
     assert finished_shards(out) == set()
 
 

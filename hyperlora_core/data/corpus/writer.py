@@ -42,6 +42,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ...fileio import atomic_write, npy_bytes, write_text
 from ...motion.features import joints_to_features
 from ...motion.mirror import mirror_joints
 from ...motion.recover import features_to_joints
@@ -110,12 +111,11 @@ def style_plan(seed: int, index: int) -> dict:
 
 
 def _save(path: Path, array: np.ndarray) -> None:
-    with open(path, "wb") as fh:
-        np.save(fh, array, allow_pickle=False)
+    atomic_write(path, npy_bytes(array))
 
 
 def _write_text(path: Path, lines: list[str]) -> None:
-    path.write_text("".join(line + "\n" for line in lines), encoding="utf-8")
+    write_text(path, "".join(line + "\n" for line in lines))
 
 
 def _content_job(args: tuple) -> dict:
@@ -209,8 +209,8 @@ def _write_100style(root: Path, seed: int, n_style_clips: int, workers: int) -> 
                 [f"{p['id']} {p['style']}_{p['code']}_{p['take']:02d}.bvh {p['label']}" for p in plans])
     by_style = {s: [p["id"] for p in plans if p["style"] == s] for s in STYLE_NAMES}
     by_code = {c: [p["id"] for p in plans if p["code"] == c] for c in CONTENT_CODES}
-    (root / "100style_smoodi.json").write_text(json.dumps({k: v for k, v in by_style.items() if v}, indent=1) + "\n")
-    (root / "10content_smoodi.json").write_text(json.dumps(by_code, indent=1) + "\n")
+    write_text(root / "100style_smoodi.json", json.dumps({k: v for k, v in by_style.items() if v}, indent=1) + "\n")
+    write_text(root / "10content_smoodi.json", json.dumps(by_code, indent=1) + "\n")
     _write_text(root / "unseen_styles.txt", list(UNSEEN_STYLES))
     return plans
 
@@ -247,7 +247,7 @@ def write_corpus(out_dir: str | os.PathLike[str], n_clips: int = DEFAULT_CLIPS,
         "content_codes": {c: list(a) for c, a in CODE_ACTIONS.items()},
         "style_frames": list(STYLE_FRAMES),
     }
-    (out / "corpus.json").write_text(json.dumps(meta, indent=1) + "\n")
+    write_text(out / "corpus.json", json.dumps(meta, indent=1) + "\n")
     frames = sum(r["frames"] for r in records) + sum(p["frames"] for p in plans)
     return CorpusSummary(str(out), int(seed), n_clips, n_mirrored, n_style_clips, splits, actions, styles,
                          frames, time.perf_counter() - start)
