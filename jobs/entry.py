@@ -30,6 +30,6 @@ def main_for(cls, default_config: Path, doc: str | None, argv: list[str] | None 
     out = (manifest.get("config") or {}).get("out", cfg.out)
     if not manifest.get("nothing_to_do"):
         print(f"output: {out}\n  look at it:  hyperlora inspect {out}\n  check it:    hyperlora validate {out}\n"
-              f"  in Python:   from hyperlora_core.pipeline.shard_read import read_output; read_output({out!r})",
+              f"  in Python:   from hyperlora_core.shards.read import read_output; read_output({out!r})",
               flush=True)
     return 0

@@ -26,7 +26,7 @@ from hyperlora_core.eval.assets import AssetSettings, load_assets  # noqa: E402
 from hyperlora_core.eval.protocol import (GROUND_TRUTH, TABLE_ROWS, EvalSettings, row_config,  # noqa: E402
                                           row_weights, score_clips, sweep_rows)
 from hyperlora_core.eval.report import write_report  # noqa: E402
-from hyperlora_core.pipeline.shard_read import read_output  # noqa: E402
+from hyperlora_core.shards.read import read_output  # noqa: E402
 from hyperlora_core.pipeline.sources import ensure_corpus, load_prompts  # noqa: E402
 
 

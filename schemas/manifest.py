@@ -20,8 +20,6 @@ from __future__ import annotations
 
 from typing import Any
 
-from hyperlora_core.errors import InputError
-
 MANIFEST_VERSION = 1
 MANIFEST_COUNTS = ("planned", "written", "errors", "shards", "shards_skipped")
 
@@ -43,21 +41,31 @@ def _type_name(value: Any) -> str:
         type(value), type(value).__name__)
 
 
-def _check(value: Any, types: tuple[type, ...], want: str, source: str, key: str) -> None:
+def _check(value: Any, types: tuple[type, ...], want: str, key: str) -> dict[str, str] | None:
     if isinstance(value, bool) or not isinstance(value, types):
-        raise InputError(source, "wrong manifest value", field=key, expected=want, found=_type_name(value))
+        return {"problem": "wrong manifest value", "field": key, "expected": want, "found": _type_name(value)}
+    return None
 
 
-def check_manifest(d: dict, source: str) -> None:
-    """Raise :class:`InputError` naming ``source`` and the key when a required key is absent or mistyped."""
+def manifest_problem(d: Any) -> dict[str, str | None] | None:
+    """The first thing wrong with manifest ``d`` — ``{"problem", "field", "expected", "found"}`` — or None.
+
+    (Plain data, so this package imports nothing of the project; ``hyperlora_core.shards.check_manifest``
+    turns it into an error naming the file.)
+    """
     if not isinstance(d, dict):
-        raise InputError(source, "not a manifest", expected="a JSON object", found=_type_name(d))
+        return {"problem": "not a manifest", "field": None, "expected": "a JSON object", "found": _type_name(d)}
     for key, (types, want) in _REQUIRED.items():
         if key not in d:
-            raise InputError(source, "missing manifest key", field=key, expected=want, found="nothing")
-        _check(d[key], types, want, source, key)
+            return {"problem": "missing manifest key", "field": key, "expected": want, "found": "nothing"}
+        bad = _check(d[key], types, want, key)
+        if bad:
+            return bad
     for key in MANIFEST_COUNTS:
         if key not in d["counts"]:
-            raise InputError(source, "missing manifest key", field=f"counts.{key}", expected="an integer",
-                             found="nothing")
-        _check(d["counts"][key], (int,), "an integer", source, f"counts.{key}")
+            return {"problem": "missing manifest key", "field": f"counts.{key}", "expected": "an integer",
+                    "found": "nothing"}
+        bad = _check(d["counts"][key], (int,), "an integer", f"counts.{key}")
+        if bad:
+            return bad
+    return None

@@ -5,7 +5,7 @@ print counts plus the :class:`~hyperlora_core.data.ReadReport` summary; ``inspec
 first items. With ``--strict`` the first problem stops the read and the exit code is 1.
 
 A pipeline output (kind ``run``: a folder with ``shards/``, ``plan.json`` or ``manifest.json``) is
-read with :mod:`hyperlora_core.pipeline.shard_check` instead: ``inspect`` prints its summary (counts,
+read with :mod:`hyperlora_core.shards.check` instead: ``inspect`` prints its summary (counts,
 schema, metric statistics, errors, manifest), ``validate`` checks every shard against the plan and
 exits 1 on any problem. URLs are not probed for that layout; pass ``--kind run`` for them.
 """
@@ -18,8 +18,8 @@ import typer
 
 from ..data import HumanML3D, ReadReport, Style100, read_clip_library
 from ..errors import InputError
-from ..pipeline.shard_check import summarize_output, validate_output
-from ..pipeline.shards import MANIFEST_FILE, PLAN_FILE, SHARD_DIR
+from ..shards.check import summarize_output, validate_output
+from ..shards.write import MANIFEST_FILE, PLAN_FILE, SHARD_DIR
 from . import app
 
 KINDS = ("humanml3d", "100style", "clips", "run")

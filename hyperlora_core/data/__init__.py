@@ -6,7 +6,7 @@ files, and follows one convention for bad input: ``strict=True`` raises the firs
 and goes on with the good files. The procedural corpus (``hyperlora_core.data.corpus``) reads its
 datasets back through these readers, so the names exported here are the stable API.
 """
-from .arrays import check_features, check_joints, classify_clip_array, load_npy, safe_name
+from ..arrays import check_features, check_joints, classify_clip_array, load_npy, safe_name
 from .clips import ClipLibrary, ClipRecord, read_clip_library, write_clip_shard
 from .humanml3d import Caption, HumanML3D, MotionEntry, base_id, is_mirrored
 from .report import ReadReport, Skipped

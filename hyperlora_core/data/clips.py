@@ -22,9 +22,10 @@ from schemas.clip_shard import (CLIP_SHARD_VERSION, METRIC_COLUMNS, MOTION_COLUM
                                 SCHEMA_VERSION_KEY)
 
 from ..errors import InputError
+from ..shards.write import SHARD_DIR, build_shard_table, write_table_atomic
 from ..motion import features_to_joints, joints_to_features
 from ..motion.skeleton import FEATURE_DIM, FPS, MIN_FRAMES, NUM_JOINTS
-from .arrays import (PROBLEM_MISSING, PROBLEM_SHAPE, PROBLEM_UNREADABLE, check_features, check_joints,
+from ..arrays import (PROBLEM_MISSING, PROBLEM_SHAPE, PROBLEM_UNREADABLE, check_features, check_joints,
                      classify_clip_array, load_npy, safe_name)
 from .report import ReadReport
 
@@ -38,9 +39,6 @@ PROBLEM_NULL = "null value"
 _META_COLUMNS = ("clip_id", "job", "prompt_id", "prompt", "style_id", "style_label", "source_id", "variant",
                  "seed") + METRIC_COLUMNS
 _V1_NAMES = {"style": "style_label", "style_ref": "style_id"}
-# A pipeline output keeps its shards in this sub-folder (hyperlora_core.pipeline.shards.SHARD_DIR; not
-# imported, since the pipeline package builds on this one).
-_RUN_SHARDS = "shards"
 
 
 @dataclass
@@ -111,7 +109,7 @@ class ClipLibrary:
             raise InputError(self.url, "not a HumanML3D directory", expected="a new_joint_vecs/ folder")
         shards, arrays = self._glob("*.parquet"), self._glob("*.npy")
         if not shards and kind in (None, "parquet"):
-            shards = self._glob(f"{_RUN_SHARDS}/*.parquet")
+            shards = self._glob(f"{SHARD_DIR}/*.parquet")
         if kind in (None, "parquet") and shards:
             if arrays:
                 self.report.note(f"{len(arrays)} .npy files beside the Parquet shards were not read")
@@ -316,7 +314,7 @@ def _shard_row(rec: ClipRecord, i: int, features: np.ndarray, joints: np.ndarray
 
 
 def write_clip_shard(records: Iterable[ClipRecord], path_or_url: str | os.PathLike[str]) -> str:
-    """Write ``records`` as one Parquet file in :data:`schemas.CLIP_SHARD_SCHEMA` (v2); return where.
+    """Write ``records`` as one Parquet file in :data:`schemas.CLIP_SHARD_SCHEMA` (v3); return where.
 
     Features must be finite ``(T, 263)``, joints ``(T, 22, 3)`` with the same ``T`` or None (then
     they are recovered from the features), else ``InputError`` naming the record. The other columns
@@ -326,9 +324,6 @@ def write_clip_shard(records: Iterable[ClipRecord], path_or_url: str | os.PathLi
     NaN (``style_similarity`` null). Names are made file-safe with :func:`safe_name`. The file is
     written atomically; parent folders are created as needed.
     """
-    # Imported here: the pipeline package imports this package's validators at its own import.
-    from ..pipeline.shards import build_shard_table, write_table_atomic
-
     url = str(path_or_url)
     rows = []
     for i, rec in enumerate(records):

@@ -26,7 +26,7 @@ import numpy as np
 
 from ..errors import InputError
 from ..motion.skeleton import FEATURE_DIM, FPS, MIN_FRAMES
-from .arrays import (PROBLEM_BAD_NAME, PROBLEM_SHAPE, PROBLEM_UNREADABLE, check_features, check_joints, is_safe_id,
+from ..arrays import (PROBLEM_BAD_NAME, PROBLEM_SHAPE, PROBLEM_UNREADABLE, check_features, check_joints, is_safe_id,
                      load_npy)
 from .report import ReadReport
 

@@ -12,7 +12,7 @@ from collections import Counter
 from dataclasses import dataclass, field
 
 from ..errors import InputError
-from .arrays import PROBLEM_MISSING
+from ..arrays import PROBLEM_MISSING
 
 
 @dataclass(frozen=True)

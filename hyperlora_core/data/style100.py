@@ -27,7 +27,7 @@ import numpy as np
 
 from ..errors import InputError
 from ..motion.skeleton import MAX_FRAMES, MIN_FRAMES
-from .arrays import PROBLEM_UNREADABLE, check_features, is_safe_id, load_npy
+from ..arrays import PROBLEM_UNREADABLE, check_features, is_safe_id, load_npy
 from .humanml3d import is_mirrored, read_id_list
 from .report import ReadReport
 

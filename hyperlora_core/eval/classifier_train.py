@@ -36,7 +36,7 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-from ..data.arrays import load_npy
+from ..arrays import load_npy
 from ..data.humanml3d import base_id
 from ..data.style100 import Style100, StyleClip, windows
 from ..errors import InputError

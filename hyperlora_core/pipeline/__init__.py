@@ -1,5 +1,4 @@
-"""The batch pipeline's Ray-free parts: planning, shard I/O and the run manifest.
+"""The batch pipeline's Ray-free parts: configuration, planning, precompute, the shard worker, the manifest.
 
-Shard I/O is :mod:`.shards` (names, building, writing), :mod:`.shard_read` (reading back) and
-:mod:`.shard_check` (validating and summarising an output).
+Shard I/O is its own package, :mod:`hyperlora_core.shards`; the Ray wiring is :mod:`.ray_runner`.
 """

@@ -37,7 +37,7 @@ from ..errors import InputError
 from ..fileio import atomic_write, npy_bytes, npz_bytes, write_text
 from ..motion import joints_to_features
 from .plan import stable_int
-from .shard_read import ShardArrays, read_output
+from ..shards.read import ShardArrays, read_output
 
 __all__ = ["FORMATS", "ExportReport", "export_run"]
 

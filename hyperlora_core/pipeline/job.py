@@ -24,7 +24,7 @@ from .cache import style_key
 from .config import AugmentConfig, JobConfig, TransferConfig, identity_diff
 from .plan import AugmentPlan, Plan, TransferPlan
 from .precompute import load_bundle
-from .shards import ERRORS_DIR, MANIFEST_FILE, PLAN_FILE, SHARD_DIR, check_writable, errored_shards, finished_shards
+from ..shards.write import ERRORS_DIR, MANIFEST_FILE, PLAN_FILE, SHARD_DIR, check_writable, errored_shards, finished_shards
 from .sources import StyleRef, load_prompts, load_sources, load_styles
 
 NO_STYLES = "none"  # style_source that means: text only, the unstylized backbone

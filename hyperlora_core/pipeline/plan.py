@@ -18,7 +18,7 @@ import hashlib
 from dataclasses import dataclass
 from typing import Iterator, Sequence
 
-from ..data.arrays import safe_name
+from ..arrays import safe_name
 from ..motion.skeleton import MAX_FRAMES
 from .sources import Prompt, SourceClip, StyleRef
 

@@ -25,7 +25,7 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from ..data.arrays import (PROBLEM_MISSING, PROBLEM_UNREADABLE, check_features, check_joints, classify_clip_array,
+from ..arrays import (PROBLEM_MISSING, PROBLEM_UNREADABLE, check_features, check_joints, classify_clip_array,
                            load_npy)
 from ..data.clips import read_clip_library
 from ..data.humanml3d import HumanML3D, parse_caption_line

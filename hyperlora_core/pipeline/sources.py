@@ -36,7 +36,7 @@ from typing import Iterable, Iterator, Sequence, TypeVar
 import fsspec
 import numpy as np
 
-from ..data.arrays import safe_name
+from ..arrays import safe_name
 from ..data.corpus import write_corpus
 from ..errors import InputError
 from ..motion.skeleton import MAX_FRAMES, MIN_FRAMES

@@ -31,7 +31,7 @@ from ..motion.skeleton import FPS
 from .cache import STYLE, TEXT, TensorCache, text_key
 from .plan import AugmentPlan, ClipTask, Plan, TransferPlan
 from .precompute import UNCOND_KEY_TEXTS, load_bundle
-from .shards import (build_errors_table, build_shard_table, errors_url, file_exists, remove_file, shard_url,
+from ..shards.write import (build_errors_table, build_shard_table, errors_url, file_exists, remove_file, shard_url,
                      write_table_atomic)
 from .sources import read_source_features
 

@@ -11,7 +11,7 @@ from typer.testing import CliRunner
 
 from hyperlora_core.cli import _register, app
 from hyperlora_core.cli.inspect import detect_kind
-from hyperlora_core.pipeline.shards import (build_errors_table, build_shard_table, errors_url, shard_url,
+from hyperlora_core.shards.write import (build_errors_table, build_shard_table, errors_url, shard_url,
                                             write_table_atomic)
 from schemas import METRIC_COLUMNS
 

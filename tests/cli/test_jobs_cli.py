@@ -6,8 +6,8 @@ import subprocess
 import sys
 from pathlib import Path
 
-from hyperlora_core.pipeline.shard_check import validate_output
-from hyperlora_core.pipeline.shard_read import read_output
+from hyperlora_core.shards.check import validate_output
+from hyperlora_core.shards.read import read_output
 
 HYPERLORA = str(Path(sys.executable).parent / "hyperlora")
 

@@ -138,7 +138,7 @@ def test_version_1_shards_still_read_with_their_style_columns_renamed(tmp_path, 
 
 
 def test_v2_rows_without_features_read_through_their_joints(tmp_path, synthetic_joints):
-    from hyperlora_core.pipeline.shards import build_shard_table, shard_url, write_table_atomic
+    from hyperlora_core.shards.write import build_shard_table, shard_url, write_table_atomic
 
     joints = synthetic_joints(3, frames=61).astype(np.float32)
     row = {"clip_id": 0, "name": "gen_0", "job": "augment", "prompt_id": "p0", "prompt": "walks", "variant": 0,

@@ -12,9 +12,9 @@ import numpy as np
 import pyarrow.parquet as pq
 import pytest
 
-from hyperlora_core.pipeline.shard_check import validate_output
-from hyperlora_core.pipeline.shard_read import read_output
-from hyperlora_core.pipeline.shards import finished_shards, shard_url
+from hyperlora_core.shards.check import validate_output
+from hyperlora_core.shards.read import read_output
+from hyperlora_core.shards.write import finished_shards, shard_url
 from schemas.clip_shard import CLIP_SHARD_SCHEMA
 
 REPO = Path(__file__).resolve().parents[2]

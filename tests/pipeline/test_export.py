@@ -3,7 +3,6 @@ reads back, and as per-clip .npz files; ids and file names map one to one."""
 from __future__ import annotations
 
 import csv
-import dataclasses
 import json
 import os
 import subprocess
@@ -19,7 +18,7 @@ from hyperlora_core.pipeline.config import AugmentConfig
 from hyperlora_core.pipeline.export import export_run, split_of
 from hyperlora_core.pipeline.job import prepare
 from hyperlora_core.pipeline.precompute import UNCOND_KEY_TEXTS, style_task, text_chunks, text_task
-from hyperlora_core.pipeline.shard_read import read_output
+from hyperlora_core.shards.read import read_output
 from hyperlora_core.pipeline.worker import ShardWorker, WorkerSettings
 
 pytestmark = pytest.mark.filterwarnings("ignore::DeprecationWarning")

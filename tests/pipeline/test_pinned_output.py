@@ -18,8 +18,8 @@ from hyperlora_core.models.config import ModelConfig
 from hyperlora_core.pipeline.config import AugmentConfig
 from hyperlora_core.pipeline.job import prepare
 from hyperlora_core.pipeline.precompute import UNCOND_KEY_TEXTS, style_task, text_chunks, text_task
-from hyperlora_core.pipeline.shard_read import read_shard
-from hyperlora_core.pipeline.shards import shard_url
+from hyperlora_core.shards.read import read_shard
+from hyperlora_core.shards.write import shard_url
 from hyperlora_core.pipeline.worker import ShardWorker, WorkerSettings
 
 pytestmark = pytest.mark.filterwarnings("ignore::DeprecationWarning")

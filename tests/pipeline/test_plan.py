@@ -6,7 +6,7 @@ import time
 import numpy as np
 import pytest
 
-from hyperlora_core.data.arrays import is_safe_id
+from hyperlora_core.arrays import is_safe_id
 from hyperlora_core.pipeline.plan import AugmentPlan, TransferPlan, clip_frames, stable_int
 from hyperlora_core.pipeline.sources import Prompt, SourceClip, StyleRef
 

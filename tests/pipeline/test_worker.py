@@ -14,8 +14,8 @@ from hyperlora_core.pipeline.cache import STYLE
 from hyperlora_core.pipeline.config import AugmentConfig, TransferConfig
 from hyperlora_core.pipeline.job import prepare
 from hyperlora_core.pipeline.precompute import UNCOND_KEY_TEXTS, style_task, text_chunks, text_task
-from hyperlora_core.pipeline.shard_read import read_shard
-from hyperlora_core.pipeline.shards import errors_url, shard_url
+from hyperlora_core.shards.read import read_shard
+from hyperlora_core.shards.write import errors_url, shard_url
 from hyperlora_core.pipeline.worker import ShardWorker, WorkerSettings
 
 pytestmark = pytest.mark.filterwarnings("ignore::DeprecationWarning")
@@ -213,7 +213,7 @@ def test_style_selection_unseen_styles_and_text_only(tmp_path, tiny_corpus):
 def test_retry_errors_reruns_only_the_shards_with_failed_clips_and_replaces_their_errors(augment_run, tmp_path):
     import shutil
 
-    from hyperlora_core.pipeline.shards import errored_shards
+    from hyperlora_core.shards.write import errored_shards
 
     job, settings, _, _ = augment_run
     out = tmp_path / "retry_errors"

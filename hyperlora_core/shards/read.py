@@ -17,8 +17,8 @@ from schemas.clip_shard import METRIC_COLUMNS, SCORE_COLUMNS
 
 from ..errors import InputError
 from ..motion.skeleton import FEATURE_DIM, NUM_JOINTS
-from ._shard_common import _EMBEDDINGS, _Lists, _read_table, _shard_problems
-from .shards import list_shards
+from .table import _EMBEDDINGS, _Lists, _read_table, _shard_problems
+from .write import list_shards
 
 __all__ = ["ShardArrays", "read_shard", "read_output"]
 

@@ -6,7 +6,7 @@ import pickle
 import numpy as np
 import pytest
 
-from hyperlora_core.data.arrays import (check_features, check_joints, classify_clip_array, is_safe_id, load_npy,
+from hyperlora_core.arrays import (check_features, check_joints, classify_clip_array, is_safe_id, load_npy,
                                         safe_name)
 from hyperlora_core.errors import InputError
 

@@ -15,7 +15,7 @@ import pyarrow.parquet as pq
 
 from schemas.clip_shard import CLIP_SHARD_VERSION, JOBS, SCHEMA_VERSION_KEY, schema_for_version
 
-from ..data.arrays import PROBLEM_NON_FINITE, PROBLEM_UNREADABLE, is_safe_id
+from ..arrays import PROBLEM_NON_FINITE, PROBLEM_UNREADABLE, is_safe_id
 from ..errors import InputError
 from ..fileio import filesystem, is_temporary
 from ..motion.skeleton import FEATURE_DIM, NUM_JOINTS

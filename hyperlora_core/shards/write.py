@@ -9,7 +9,7 @@ An output ``out`` (a local path or any fsspec URL: ``memory://``, ``s3://``, ...
 
 A shard file appears under its final name only once it is complete (:func:`write_table_atomic`), so
 "the file exists" is what marks a shard as finished and lets a rerun skip it. Reading shards back is
-:mod:`.shard_read`; validating and summarising a whole output is :mod:`.shard_check`. Nothing here
+:mod:`.read`; validating and summarising a whole output is :mod:`.check`. Nothing here
 imports Ray: the job's actors call these functions, and so do the CLI and tests.
 """
 from __future__ import annotations
@@ -26,11 +26,11 @@ import pyarrow.parquet as pq
 from schemas.clip_shard import CLIP_SHARD_SCHEMA, JOBS
 from schemas.errors_table import ERROR_STAGES, ERRORS_SCHEMA
 
-from ..data.arrays import PROBLEM_DTYPE, PROBLEM_NON_FINITE, PROBLEM_SHAPE, is_safe_id
+from ..arrays import PROBLEM_DTYPE, PROBLEM_NON_FINITE, PROBLEM_SHAPE, is_safe_id
 from ..errors import InputError
 from ..fileio import atomic_write
 from ..motion.skeleton import FEATURE_DIM, NUM_JOINTS
-from ._shard_common import _EMBEDDINGS, PROBLEM_LENGTH, PROBLEM_NULL, _filesystem, _join, _scan
+from .table import _EMBEDDINGS, PROBLEM_LENGTH, PROBLEM_NULL, _filesystem, _join, _scan
 
 __all__ = [
     "SHARD_DIR", "ERRORS_DIR", "PLAN_FILE", "MANIFEST_FILE",

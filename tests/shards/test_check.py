@@ -13,10 +13,11 @@ import pyarrow.parquet as pq
 import pytest
 
 from hyperlora_core.errors import InputError
-from hyperlora_core.pipeline.shard_check import summarize_output, validate_output
-from hyperlora_core.pipeline.shard_read import read_output
-from hyperlora_core.pipeline.shards import shard_url
-from schemas import CLIP_SHARD_SCHEMA, METRIC_COLUMNS, SCHEMA_VERSION_KEY, check_manifest
+from hyperlora_core.shards.check import summarize_output, validate_output
+from hyperlora_core.shards.read import read_output
+from hyperlora_core.shards.write import shard_url
+from hyperlora_core.shards import check_manifest
+from schemas import CLIP_SHARD_SCHEMA, METRIC_COLUMNS, SCHEMA_VERSION_KEY
 
 from .conftest import FRAMES, write_output
 

@@ -1,4 +1,4 @@
-"""Shared helpers of the shard tests (``test_shards``, ``test_shard_read``, ``test_shard_check``).
+"""Shared helpers of the shard tests (``test_write``, ``test_read``, ``test_check``).
 
 Rows are synthetic (8 frames of random finite joints, 64-d embeddings): no model is needed.
 """
@@ -11,7 +11,7 @@ import fsspec
 import numpy as np
 import pytest
 
-from hyperlora_core.pipeline.shards import (build_errors_table, build_shard_table, errors_url, shard_url,
+from hyperlora_core.shards.write import (build_errors_table, build_shard_table, errors_url, shard_url,
                                             write_table_atomic)
 from schemas import METRIC_COLUMNS
 

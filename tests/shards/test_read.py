@@ -11,9 +11,9 @@ import numpy as np
 import pytest
 
 from hyperlora_core.errors import InputError
-from hyperlora_core.pipeline.shard_check import validate_output
-from hyperlora_core.pipeline.shard_read import read_output, read_shard
-from hyperlora_core.pipeline.shards import (build_errors_table, build_shard_table, errors_url, finished_shards,
+from hyperlora_core.shards.check import validate_output
+from hyperlora_core.shards.read import read_output, read_shard
+from hyperlora_core.shards.write import (build_errors_table, build_shard_table, errors_url, finished_shards,
                                             list_shards, shard_url, write_table_atomic)
 from schemas import CLIP_SHARD_SCHEMA, METRIC_COLUMNS, SCHEMA_VERSION_KEY, SCORE_COLUMNS, SCORER_COLUMNS
 

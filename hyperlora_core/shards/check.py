@@ -16,16 +16,25 @@ import pyarrow.parquet as pq
 
 from schemas.clip_shard import METRIC_COLUMNS, SCHEMA_VERSION_KEY, SCORE_COLUMNS
 from schemas.errors_table import ERROR_STAGES, ERRORS_SCHEMA, ERRORS_VERSION, ERRORS_VERSION_KEY
-from schemas.manifest import check_manifest
+from schemas.manifest import manifest_problem
 
-from ..data.arrays import PROBLEM_UNREADABLE
+from ..arrays import PROBLEM_UNREADABLE
 from ..errors import InputError
 from ..fileio import read_json
-from ._shard_common import (_filesystem, _join, _null_problems, _read_table, _scan, _schema_problems, _shard_problems,
+from .table import (_filesystem, _join, _null_problems, _read_table, _scan, _schema_problems, _shard_problems,
                             _type_text)
-from .shards import ERRORS_DIR, MANIFEST_FILE, PLAN_FILE, SHARD_DIR, errors_url, list_shards, shard_name, shard_url
+from .write import ERRORS_DIR, MANIFEST_FILE, PLAN_FILE, SHARD_DIR, errors_url, list_shards, shard_name, shard_url
 
-__all__ = ["ValidationReport", "validate_output", "summarize_output"]
+__all__ = ["ValidationReport", "validate_output", "summarize_output", "check_manifest"]
+
+
+def check_manifest(d: Any, source: str) -> None:
+    """Raise :class:`InputError` naming ``source`` and the key when a required key is absent or mistyped
+    (the layout is ``schemas.manifest``)."""
+    problem = manifest_problem(d)
+    if problem is not None:
+        raise InputError(source, problem["problem"], field=problem["field"], expected=problem["expected"],
+                         found=problem["found"])
 
 _EXAMPLES = 5  # how many ids / names a problem message lists before "..."
 
@@ -148,7 +157,7 @@ def validate_output(out: str) -> ValidationReport:
     ``length`` times 66/263, finite arrays; ``clip_id`` unique within and across shards and error
     tables; error tables checked against their schema. With ``plan.json``: written plus error rows
     equal ``planned``, no shard index at or beyond ``shards``, and each missing shard reported. A
-    ``manifest.json`` must pass :func:`schemas.manifest.check_manifest`.
+    ``manifest.json`` must pass :func:`check_manifest`.
     """
     report = ValidationReport(out=str(out))
     fs, root = _filesystem(out)

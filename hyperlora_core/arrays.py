@@ -13,8 +13,8 @@ from typing import IO, Union
 
 import numpy as np
 
-from ..errors import InputError
-from ..motion.skeleton import FEATURE_DIM, MIN_FRAMES, NUM_JOINTS
+from .errors import InputError
+from .motion.skeleton import FEATURE_DIM, MIN_FRAMES, NUM_JOINTS
 
 PathLike = Union[str, os.PathLike]
 

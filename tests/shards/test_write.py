@@ -16,10 +16,10 @@ import numpy as np
 import pytest
 
 from hyperlora_core.errors import InputError
-from hyperlora_core.pipeline import shards as S
-from hyperlora_core.pipeline.shard_check import validate_output
-from hyperlora_core.pipeline.shard_read import read_shard
-from hyperlora_core.pipeline.shards import (build_errors_table, build_shard_table, check_writable, errors_url,
+from hyperlora_core.shards import write as S
+from hyperlora_core.shards.check import validate_output
+from hyperlora_core.shards.read import read_shard
+from hyperlora_core.shards.write import (build_errors_table, build_shard_table, check_writable, errors_url,
                                             finished_shards, list_shards, shard_name, shard_url, write_table_atomic)
 from schemas import CLIP_SHARD_SCHEMA, ERRORS_SCHEMA, ERRORS_VERSION_KEY
 
