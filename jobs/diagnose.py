@@ -13,24 +13,21 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
 import time
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
-if str(REPO) not in sys.path:
-    sys.path.insert(0, str(REPO))
 
-import torch  # noqa: E402
+import torch
 
-from hyperlora_core.diffusion import SamplerConfig  # noqa: E402
-from hyperlora_core.eval.classifier import load_classifier  # noqa: E402
-from hyperlora_core.eval.classifier_train import CLASSIFIER_NAME  # noqa: E402
-from hyperlora_core.eval.clip_scores import resolve_scorers  # noqa: E402
-from hyperlora_core.eval.ladder import LadderConfig, corpus_style_clips, ladder_markdown, run_ladder  # noqa: E402
-from hyperlora_core.models.bundle import ModelBundle  # noqa: E402
-from hyperlora_core.pipeline.sources import ensure_corpus  # noqa: E402
-from hyperlora_core.weights import EMBEDDED_DIR  # noqa: E402
+from hyperlora_core.diffusion import SamplerConfig
+from hyperlora_core.judges.classifier import load_classifier
+from hyperlora_core.judges.classifier import CLASSIFIER_NAME
+from hyperlora_core.judges.scorer import resolve_scorers
+from hyperlora_core.eval.ladder import LadderConfig, corpus_style_clips, ladder_markdown, run_ladder
+from hyperlora_core.models.bundle import ModelBundle
+from hyperlora_core.pipeline.sources import ensure_corpus
+from hyperlora_core.weights import EMBEDDED_DIR
 
 
 def main(argv: list[str] | None = None) -> int:

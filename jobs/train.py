@@ -12,14 +12,12 @@ from __future__ import annotations
 import argparse
 import json
 import shutil
-import sys
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(REPO))
 
-from hyperlora_core.training.recipe import RECIPES  # noqa: E402
-from hyperlora_core.training.run import train_and_report  # noqa: E402
+from hyperlora_core.training.recipe import RECIPES
+from hyperlora_core.training.run import train_and_report
 
 
 def main(argv: list[str] | None = None) -> int:

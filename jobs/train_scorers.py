@@ -11,14 +11,12 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(REPO))
 
-from hyperlora_core.eval.clip_scores import SHIPPED_SCORERS  # noqa: E402
-from hyperlora_core.eval.scorer_recipe import SCORERS, train_scorers  # noqa: E402
+from hyperlora_core.judges.scorer import SHIPPED_SCORERS
+from hyperlora_core.eval.scorer_recipe import SCORERS, train_scorers
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -1,31 +1,16 @@
-"""Restyle an existing clip library by DDIM inversion: every source clip × every target style → Parquet shards.
+"""Restyle an existing clip library by DDIM inversion (``--help`` lists the flags and examples).
 
-    python jobs/transfer.py                                 # the embedded default on a local Ray
-    python jobs/transfer.py --source /data/HumanML3D --styles 5 --sources 100 --out s3://bucket/restyled
+    python jobs/transfer.py         # the embedded default on a local Ray
     ray job submit --working-dir . -- python jobs/transfer.py --config my.yaml
-
-Sources: a HumanML3D directory, a folder of .npy clips, or Parquet shards (this pipeline's own output
-included). The target text is ``--text`` or each clip's own caption where known. Same output schema
-as augment, with the source clip id.
 """
 from __future__ import annotations
 
-import sys
-from pathlib import Path
-
-REPO = Path(__file__).resolve().parents[1]
-if str(REPO) not in sys.path:
-    sys.path.insert(0, str(REPO))
-
-from jobs.entry import main_for  # noqa: E402
-
-from hyperlora_core.pipeline.config import TransferConfig  # noqa: E402
-
-DEFAULT_CONFIG = Path(__file__).resolve().parent / "configs" / "embedded_transfer.yaml"
+from hyperlora_core.pipeline.config import TransferConfig
+from hyperlora_core.pipeline.entry import main_for
 
 
 def main(argv: list[str] | None = None) -> int:
-    return main_for(TransferConfig, DEFAULT_CONFIG, __doc__, argv)
+    return main_for(TransferConfig, argv=argv)
 
 
 if __name__ == "__main__":

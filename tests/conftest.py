@@ -65,9 +65,9 @@ def tiny_scorers(tmp_path_factory) -> Path:
     import torch
 
     from hyperlora_core.data.corpus import STYLE_NAMES
-    from hyperlora_core.eval.classifier import StyleClassifier, StyleClassifierConfig, TrainedStyleClassifier, \
+    from hyperlora_core.judges.classifier import StyleClassifier, StyleClassifierConfig, TrainedStyleClassifier, \
         save_classifier
-    from hyperlora_core.eval.evaluator import EvaluatorConfig, MotionTextScorer, TextMotionEvaluator
+    from hyperlora_core.judges.evaluator import EvaluatorConfig, MotionTextScorer, TextMotionEvaluator
     from hyperlora_core.models.text import TextEncoderConfig, load_text_encoder
 
     out = tmp_path_factory.mktemp("scorers")

@@ -17,9 +17,9 @@ import numpy as np
 from ..data import HumanML3D
 from ..fileio import read_json
 from ..motion.skeleton import MAX_FRAMES
-from .classifier import StyleClassifierConfig, TrainedStyleClassifier, load_classifier
+from ..judges.classifier import StyleClassifierConfig, TrainedStyleClassifier, load_classifier
 from .classifier_train import CLASSIFIER_NAME, train_style_classifier
-from .evaluator import EvaluatorConfig, MotionTextScorer
+from ..judges.evaluator import EvaluatorConfig, MotionTextScorer
 from .evaluator_train import train_evaluator
 
 

@@ -1,6 +1,6 @@
 """Train the SRA style classifier on a 100STYLE-layout directory (SMooDi ``train_style_classification.py``).
 
-SMooDi trains :class:`~hyperlora_core.eval.classifier.StyleClassifier` with cross-entropy on its
+SMooDi trains :class:`~hyperlora_core.judges.classifier.StyleClassifier` with cross-entropy on its
 100STYLE train split (AdamW, lr 1e-4, batch 128, 200 epochs). Here it is trained on **every** style of
 the directory, seen and unseen alike -- the judge must recognise the unseen styles a stylized generator
 is tested on -- and keeps part of the clips of each style aside to report its own accuracy:
@@ -43,12 +43,11 @@ from ..errors import InputError
 from ..fileio import write_text
 from ..motion.skeleton import FEATURE_DIM, MIN_FRAMES
 from ..training.loop import LoopConfig, train_loop
-from .classifier import StyleClassifier, StyleClassifierConfig, TrainedStyleClassifier, pad_batch, save_classifier
+from ..judges.classifier import CLASSIFIER_NAME, StyleClassifier, StyleClassifierConfig, TrainedStyleClassifier, pad_batch, save_classifier
 from .metrics import topk_accuracy
 
 __all__ = ["split_clip_ids", "train_style_classifier", "CLASSIFIER_NAME"]
 
-CLASSIFIER_NAME = "style_classifier"
 _MIN_STD = 1e-6
 
 

@@ -31,7 +31,7 @@ from hyperlora_core.data.humanml3d import HumanML3D
 from hyperlora_core.errors import InputError
 from hyperlora_core.training.loop import LoopConfig, train_loop
 
-from .evaluator import (
+from ..judges.evaluator import (
     EvaluatorConfig,
     MotionTextScorer,
     TextMotionEvaluator,

@@ -16,10 +16,10 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable
 
-from .classifier import StyleClassifierConfig
+from ..judges.classifier import StyleClassifierConfig
 from .classifier_train import CLASSIFIER_NAME, train_style_classifier
-from .clip_scores import EVALUATOR_NAME, ClipScorer
-from .evaluator import EvaluatorConfig
+from ..judges.scorer import EVALUATOR_NAME, ClipScorer
+from ..judges.evaluator import EvaluatorConfig
 from .evaluator_train import train_evaluator
 
 

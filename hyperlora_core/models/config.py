@@ -17,9 +17,9 @@ from dataclasses import dataclass, field
 from typing import Any, Mapping
 
 from hyperlora_core.errors import InputError
-# The text encoder's config lives with the encoder (models/text.py, written against the same contract);
+# The text encoder's config lives with its protocol (models/text_config.py, no encoder imported);
 # re-exported here so ``config.py`` stays the one place to import every model config from.
-from hyperlora_core.models.text import TextEncoderConfig
+from hyperlora_core.models.text_config import TextEncoderConfig
 
 __all__ = [
     "VAEConfig", "DenoiserConfig", "StyleEncoderConfig", "HyperLoRAConfig", "TextEncoderConfig",

@@ -7,17 +7,13 @@ import os
 import threading
 from collections import OrderedDict
 from pathlib import Path
-from typing import TYPE_CHECKING
 
 import torch
 
 from hyperlora_core.errors import InputError
 from hyperlora_core.fileio import atomic_write
 
-from .text_hf import _check_texts
-
-if TYPE_CHECKING:
-    from .text import TextEncoder
+from .text_config import TextEncoder, check_texts
 
 
 class CachedTextEncoder:
@@ -126,7 +122,7 @@ class CachedTextEncoder:
                 self._lru.popitem(last=False)
 
     def encode(self, texts: list[str]) -> tuple[torch.Tensor, torch.Tensor]:
-        texts = _check_texts(texts)
+        texts = check_texts(texts)
         found: dict[str, tuple[torch.Tensor, torch.Tensor]] = {}
         with self._lock:
             for t in dict.fromkeys(texts):

@@ -205,7 +205,7 @@ def prepare(cfg: JobConfig, log: Callable[[str], None] = print) -> PreparedJob:
 
 def scorer_content_hash(scorers: str, text_encoder: Any = None) -> str | None:
     """Load the job's scorers once before any work (a bad directory fails here) and return their hash."""
-    from ..eval.clip_scores import ClipScorer, resolve_scorers
+    from ..judges.scorer import ClipScorer, resolve_scorers
 
     path = resolve_scorers(scorers)
     return None if path is None else ClipScorer.load(path, text_encoder=text_encoder).content_hash

@@ -76,7 +76,7 @@ class ShardWorker:
         self.log = log or (lambda line: None)
 
     def _load_scorer(self, scorers: str | None):
-        from ..eval.clip_scores import ClipScorer, resolve_scorers
+        from ..judges.scorer import ClipScorer, resolve_scorers
 
         path = resolve_scorers(scorers)
         if path is None:

@@ -1,6 +1,6 @@
 """Output shards of a pipeline run, the read side: a shard or a whole output back as numpy arrays.
 
-:func:`read_shard` checks one clip shard (the per-file checks of :func:`.shard_check.validate_output`)
+:func:`read_shard` checks one clip shard (the per-file checks of :func:`.check.validate_output`)
 and returns its rows as :class:`ShardArrays`; :func:`read_output` concatenates every finished shard
 of an output in index order. The layout of an output is described in :mod:`.shards`.
 """
@@ -164,7 +164,7 @@ def _arrays(table: pa.Table, url: str) -> ShardArrays:
 def read_shard(url: str) -> ShardArrays:
     """Read one v2 or v3 clip shard into :class:`ShardArrays`; the first problem found raises :class:`InputError`.
 
-    The checks are those of :func:`.shard_check.validate_output` for one file (readable, version,
+    The checks are those of :func:`.check.validate_output` for one file (readable, version,
     columns and types, no nulls in required columns, array sizes matching ``length``, finite arrays).
     """
     table = _read_table(url)

@@ -1,4 +1,4 @@
-"""Private helpers shared by :mod:`.shards`, :mod:`.shard_read` and :mod:`.shard_check`.
+"""Private helpers shared by :mod:`.write`, :mod:`.read` and :mod:`.check`.
 
 URL joining and filesystem lookup, the listing of an output's ``shards/`` and ``errors/`` folders,
 and the per-file checks of a clip shard (schema version and columns, nulls, array sizes, finite

@@ -11,7 +11,7 @@ from ..errors import InputError
 EMBEDDED_DIR = Path(__file__).resolve().parent / "embedded"
 # The shipped bundle's CFG weights, chosen on seen styles (docs/fidelity.md): at the paper's 7.5 / 1.5 its text
 # term drowns the style; 3 / 2 keeps the style (SRA top-5 84 %) with more of the text than 1.5 / 2 (stylized
-# R-Precision 0.469 vs 0.297). jobs/configs/embedded_*.yaml repeat them.
+# R-Precision 0.469 vs 0.297). hyperlora_core/pipeline/configs/embedded_*.yaml repeat them.
 EMBEDDED_W_TEXT, EMBEDDED_W_STYLE = 3.0, 2.0
 
 

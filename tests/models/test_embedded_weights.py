@@ -60,14 +60,14 @@ def test_shipped_bundle_raises_the_arms_for_an_arms_above_head_reference(bundle,
 
 
 def test_the_embedded_job_configs_sample_with_the_bundles_measured_weights():
-    from pathlib import Path
-
     import yaml
 
-    configs = Path(__file__).resolve().parents[2] / "jobs" / "configs"
-    for name in ("embedded_augment.yaml", "embedded_transfer.yaml"):
-        sampler = yaml.safe_load((configs / name).read_text())["sampler"]
-        assert (sampler["w_text"], sampler["w_style"]) == (EMBEDDED_W_TEXT, EMBEDDED_W_STYLE), name
+    from hyperlora_core.pipeline.entry import DEFAULT_CONFIGS
+
+    assert len(DEFAULT_CONFIGS) == 2
+    for path in DEFAULT_CONFIGS.values():
+        sampler = yaml.safe_load(path.read_text())["sampler"]
+        assert (sampler["w_text"], sampler["w_style"]) == (EMBEDDED_W_TEXT, EMBEDDED_W_STYLE), path.name
 
 
 def test_shipped_bundle_crouches_for_a_crouched_reference(bundle, tiny_corpus):

@@ -67,7 +67,7 @@ def test_a_shard_holds_every_planned_clip_with_joints_embeddings_and_metrics(aug
 
 
 def test_every_clip_is_scored_by_the_shipped_style_classifier_and_text_evaluator(augment_run):
-    from hyperlora_core.eval.clip_scores import SHIPPED_SCORERS, ClipScorer
+    from hyperlora_core.judges.scorer import SHIPPED_SCORERS, ClipScorer
 
     job, settings, _, _ = augment_run
     assert job.cfg.scorers == "embedded"

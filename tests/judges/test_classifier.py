@@ -10,9 +10,9 @@ import torch
 import torch.nn.functional as F
 
 from hyperlora_core.errors import InputError
-from hyperlora_core.eval.classifier import (SMOODI_UNUSED_KEYS, StyleClassifier, StyleClassifierConfig,
-                                            TrainedStyleClassifier, load_classifier, load_smoodi_classifier,
-                                            save_classifier, smoodi_state_dict)
+from hyperlora_core.judges.classifier import (StyleClassifier, StyleClassifierConfig, TrainedStyleClassifier,
+                                              load_classifier, save_classifier)
+from hyperlora_core.judges.smoodi import SMOODI_UNUSED_KEYS, load_smoodi_classifier, smoodi_state_dict
 from hyperlora_core.eval.classifier_train import split_clip_ids, train_style_classifier
 
 

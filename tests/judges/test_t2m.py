@@ -10,8 +10,8 @@ import pytest
 import torch
 
 from hyperlora_core.errors import InputError
-from hyperlora_core.eval import t2m
-from hyperlora_core.eval.t2m import (
+from hyperlora_core.judges import t2m
+from hyperlora_core.judges.t2m import (
     MAX_TEXT_LEN,
     POS_ENUMERATOR,
     T2MEvaluator,

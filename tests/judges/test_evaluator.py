@@ -14,7 +14,7 @@ import pytest
 import torch
 
 from hyperlora_core.errors import InputError
-from hyperlora_core.eval.evaluator import (
+from hyperlora_core.judges.evaluator import (
     EvaluatorConfig,
     MotionTextScorer,
     TextMotionEvaluator,

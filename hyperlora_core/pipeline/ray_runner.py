@@ -1,7 +1,7 @@
-"""Ray wiring shared by ``augment.py`` and ``transfer.py``: precompute tasks, the sampling actor pool, the manifest.
+"""Ray wiring of the augment and transfer jobs: precompute tasks, the sampling actor pool, the manifest.
 
-Everything that is not Ray lives in ``hyperlora_core.pipeline``: this module only decides where
-work runs. Stages (docs/design.md §5):
+The only module of the package that imports Ray. Everything else the jobs need is Ray-free
+(plan, precompute, worker, shards): this module only decides where work runs. Stages (docs/design.md §5):
 
 1. plan on the driver (``prepare``: validation, ids, seeds, the shards still to do);
 2. precompute with Ray tasks: text features per chunk of prompts, style embedding + FiLM tables per
@@ -13,21 +13,20 @@ work runs. Stages (docs/design.md §5):
 from __future__ import annotations
 
 import os
-import sys
 import time
 from pathlib import Path
 from typing import Any, Callable
 
-REPO = Path(__file__).resolve().parents[1]
-if str(REPO) not in sys.path:
-    sys.path.insert(0, str(REPO))
+import ray
 
-import ray  # noqa: E402
+from ..errors import InputError
+from .job import PreparedJob, for_cluster, prepare, write_manifest
+from .precompute import UNCOND_KEY_TEXTS, style_task, text_chunks, text_task
+from .worker import ShardActor, WorkerSettings
 
-from hyperlora_core.errors import InputError  # noqa: E402
-from hyperlora_core.pipeline.job import PreparedJob, for_cluster, prepare, write_manifest  # noqa: E402
-from hyperlora_core.pipeline.precompute import UNCOND_KEY_TEXTS, style_task, text_chunks, text_task  # noqa: E402
-from hyperlora_core.pipeline.worker import ShardActor, WorkerSettings  # noqa: E402
+# Where the package lives: a local Ray's workers get it on PYTHONPATH, so an uninstalled checkout runs too
+# (on a cluster, ``ray job submit --working-dir .`` puts the working directory there itself).
+_PACKAGE_ROOT = Path(__file__).resolve().parents[2]
 
 TEXT_CHUNK = 256  # prompts per cached text-feature file
 STYLES_PER_TASK = 32
@@ -38,7 +37,7 @@ def connect(address: str | None, log: Callable[[str], None]) -> None:
     if ray.is_initialized():
         return
     address = address or os.environ.get("RAY_ADDRESS") or None
-    env = {"env_vars": {"PYTHONPATH": os.pathsep.join(filter(None, [str(REPO), os.environ.get("PYTHONPATH")])),
+    env = {"env_vars": {"PYTHONPATH": os.pathsep.join(filter(None, [str(_PACKAGE_ROOT), os.environ.get("PYTHONPATH")])),
                         "RAY_USAGE_STATS_ENABLED": "0"}}
     if address:
         ray.init(address=address, log_to_driver=True)

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from hyperlora_core.errors import InputError
-from hyperlora_core.eval.clip_scores import SHIPPED_SCORERS, ClipScorer, resolve_scorers
+from hyperlora_core.judges.scorer import SHIPPED_SCORERS, ClipScorer, resolve_scorers
 
 
 def _clips(n: int, seed: int = 0) -> list[np.ndarray]:

@@ -24,7 +24,7 @@ import numpy as np
 from ..errors import InputError
 from ..models.tensor_file import read_json
 from .classifier import TrainedStyleClassifier, load_classifier
-from .classifier_train import CLASSIFIER_NAME
+from .classifier import CLASSIFIER_NAME
 from .evaluator import MotionTextScorer
 
 __all__ = ["ClipScorer", "EVALUATOR_NAME", "SHIPPED_SCORERS", "resolve_scorers"]

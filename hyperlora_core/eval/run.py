@@ -1,0 +1,126 @@
+"""The paper's evaluation protocol as a command (``jobs/eval.py``, ``hyperlora eval``): flags → every row an
+augment job of the Ray pipeline → scores → report (docs/design.md §8)."""
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+from ..diffusion import SamplerConfig
+from ..errors import InputError
+from ..fileio import read_json
+from ..motion import features_to_joints
+from ..motion.metrics import foot_skating_ratio
+from ..pipeline.sources import ensure_corpus, load_prompts
+from ..shards.read import read_output
+from .assets import AssetSettings, load_assets
+from .protocol import GROUND_TRUTH, TABLE_ROWS, EvalSettings, row_config, row_weights, score_clips, sweep_rows
+from .report import write_report
+
+USAGE = """\
+The paper's evaluation protocol on the embedded corpus: every row an augment job of the Ray pipeline, then scored.
+
+    python jobs/eval.py                                   # all rows + the λ sweep (see the README for its time)
+    python jobs/eval.py --prompts 16 --steps 10 --rows 1,2,6 --sweep ""       # a quick look
+    python jobs/eval.py --weights-nosupcon out/train/embedded-nosupcon/bundle  # with the SupCon ablation rows
+
+Writes OUT/report.md (tables, the paper's directions checked), OUT/report.json, OUT/sra_vs_fid.png;
+each row's shards stay under OUT/rows/<row> (a rerun reuses them, and the trained metric models
+under OUT/models).
+"""
+
+
+def _parser() -> argparse.ArgumentParser:
+    d = EvalSettings()
+    p = argparse.ArgumentParser(description=USAGE, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--out", default=d.out, help=f"report and row outputs (default {d.out})")
+    p.add_argument("--corpus", default=d.corpus, help=f"embedded corpus, written if missing (default {d.corpus})")
+    p.add_argument("--weights", default=d.weights, help="model bundle of the full method (default: shipped)")
+    p.add_argument("--weights-nosupcon", default=None, help="bundle trained with --recipe embedded-nosupcon "
+                   "(rows 3, 4, 5c, 5d; skipped, saying so, without it)")
+    p.add_argument("--prompts", type=int, default=d.prompts, help=f"test prompts per row (default {d.prompts})")
+    p.add_argument("--steps", type=int, default=d.steps, help=f"DDIM steps (default {d.steps})")
+    p.add_argument("--batch-size", type=int, default=d.batch_size)
+    p.add_argument("--w-text", type=float, default=d.sampler.w_text, help="text CFG weight (default: the embedded bundle's)")
+    p.add_argument("--w-style", type=float, default=d.sampler.w_style, help="style CFG weight (default: the embedded bundle's)")
+    p.add_argument("--rows", default="all", help="comma-separated row keys (1,2,3,4,5a..5d,6,7) or 'all'")
+    p.add_argument("--sweep", default="0,0.5,1,1.5,2", help="style-guidance step sizes λ to sweep ('' for none)")
+    p.add_argument("--classifier-steps", type=int, default=AssetSettings.classifier_steps)
+    p.add_argument("--evaluator-steps", type=int, default=AssetSettings.evaluator_steps)
+    p.add_argument("--small-models", action="store_true", help="tiny classifier/evaluator (tests)")
+    p.add_argument("--ray-address", default=None)
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = _parser().parse_args(argv)
+    log = lambda line: print(line, flush=True)  # noqa: E731
+    try:
+        sweep = [float(x) for x in args.sweep.split(",") if x.strip()]
+    except ValueError:
+        print(f"error: --sweep: expected comma-separated numbers, found {args.sweep!r}", file=sys.stderr)
+        return 2
+    wanted = None if args.rows == "all" else {k.strip() for k in args.rows.split(",") if k.strip()}
+    known = {r.key for r in TABLE_ROWS} | {GROUND_TRUTH}
+    if wanted is not None and wanted - known:
+        print(f"error: --rows: unknown {sorted(wanted - known)}; expected some of {sorted(known)}", file=sys.stderr)
+        return 2
+    out = Path(args.out).resolve()
+    corpus = Path(args.corpus).resolve()
+    settings = EvalSettings(out=str(out), corpus=str(corpus), weights=args.weights,
+                            weights_nosupcon=args.weights_nosupcon and str(Path(args.weights_nosupcon).resolve()),
+                            prompts=args.prompts, steps=args.steps, batch_size=args.batch_size,
+                            sampler=SamplerConfig(w_text=args.w_text, w_style=args.w_style),
+                            ray_address=args.ray_address)
+    from ..pipeline.ray_runner import run  # Ray is imported only once rows really run
+
+    started = time.perf_counter()
+    try:
+        ensure_corpus(corpus, "humanml3d", log)
+        assets = load_assets(corpus, out / "models", AssetSettings(args.classifier_steps, args.evaluator_steps,
+                                                                   args.small_models), log)
+        real_emb = assets.scorer.motion_embeddings(assets.real_features)
+        rows = [r for r in TABLE_ROWS if wanted is None or r.key in wanted]
+        sweep_set = list(sweep_rows(sweep))
+        results: dict[str, dict] = {}
+        device = None
+        for row in rows + sweep_set:
+            if row_weights(settings, row) is None:
+                results[row.key] = {"skipped": "no --weights-nosupcon bundle"}
+                log(f"row {row.key} ({row.title}): skipped, no --weights-nosupcon bundle")
+                continue
+            cfg = row_config(settings, row)
+            log(f"row {row.key} ({row.title}) -> {cfg.out}")
+            run(cfg, log=log)
+            arrays = read_output(cfg.out)
+            manifest = read_json(Path(cfg.out) / "manifest.json", missing_ok=False)
+            scores = score_clips(arrays.features, arrays.prompts, arrays.style_labels,
+                                 arrays.metrics["foot_skating_ratio"], assets.classifier, assets.scorer, real_emb)
+            cps = manifest.get("clips_per_actor_s")
+            scores["ms_per_clip"] = 1000.0 / cps if cps else None
+            device = manifest.get("cluster", {}).get("device", device)
+            results[row.key] = scores
+            log(f"row {row.key}: " + ", ".join(f"{k} {v:.3f}" for k, v in scores.items() if isinstance(v, float)))
+        if wanted is None or GROUND_TRUTH in wanted:
+            prompts = load_prompts("embedded", "test", args.prompts, corpus=str(corpus), log=log)
+            by_id = dict(zip(assets.real_ids, assets.real_features))
+            pairs = [(by_id[p.id.split("#")[0]], p.text) for p in prompts if p.id.split("#")[0] in by_id]
+            gt = score_clips([f for f, _ in pairs], [t for _, t in pairs], [None] * len(pairs),
+                             [foot_skating_ratio(features_to_joints(f)) for f, _ in pairs], assets.classifier,
+                             assets.scorer, real_emb)
+            for k in ("top1", "top3", "top5"):  # SRA of real clips = the classifier's own held-out accuracy
+                if f"heldout_{k}" in assets.classifier_report:
+                    gt[f"sra_{k}"] = assets.classifier_report[f"heldout_{k}"]
+            results[GROUND_TRUTH] = gt
+        context = {"corpus": str(corpus), "prompts": args.prompts, "steps": args.steps, "device": device,
+                   "classifier": assets.classifier_report, "evaluator": assets.evaluator_report,
+                   "classifier_heldout_top1": assets.classifier_report.get("heldout_top1"),
+                   "weights": args.weights, "weights_nosupcon": args.weights_nosupcon,
+                   "seconds": round(time.perf_counter() - started, 1)}
+        paths = write_report(out, results, rows, sweep_set, context)
+    except InputError as err:
+        print(f"error: {err}", file=sys.stderr, flush=True)
+        return 2
+    log(f"report: {paths['markdown']} ({time.perf_counter() - started:.0f} s)")
+    return 0
