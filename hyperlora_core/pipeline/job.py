@@ -246,7 +246,10 @@ def write_manifest(job: PreparedJob, summaries: list[dict[str, Any]], timings: d
         "clips_per_s": round(sampled / sample_s, 3) if sample_s > 0 else None,
         # Busy time only (sum over shards of each shard's own wall time): throughput without actor start-up.
         "clips_per_actor_s": round(sampled / busy, 3) if (busy := sum(s["seconds"] for s in summaries)) > 0 else None,
-        "cluster": cluster,
+        # "device" is what ran (from the shards' own summaries), not what was asked for.
+        "cluster": {**cluster, "device_requested": cluster.get("device"),
+                    "device": "+".join(sorted({s["device"] for s in summaries if s.get("device")}))
+                    or cluster.get("device")},
         "shards_this_run": summaries,
         "skipped_inputs": [str(e) for e in job.skipped_inputs],
     }

@@ -259,7 +259,7 @@ class ShardWorker:
             write_table_atomic(table, shard_url(out, k))
         seconds = time.perf_counter() - started
         return {"shard": k, "rows": len(rows), "errors": len(errors), "seconds": round(seconds, 3),
-                "frames": int(sum(r["length"] for r in rows)),
+                "frames": int(sum(r["length"] for r in rows)), "device": self.device.type,
                 "clips_per_s": round(len(rows) / seconds, 3) if seconds > 0 else None}
 
 
@@ -269,6 +269,10 @@ class ShardActor:
 
     def __init__(self, plan: Plan, settings: WorkerSettings):
         if settings.device != "cpu" and not torch.cuda.is_available():
+            # Ray granted a GPU this process cannot use (a driver problem): run, but say so; every shard
+            # summary and the manifest record the device that really ran.
+            print(f"warning: device {settings.device!r} requested but torch sees no CUDA device here; "
+                  "this actor runs on cpu", flush=True)
             settings = dataclasses.replace(settings, device="cpu")
         self.worker = ShardWorker(plan, settings, log=print)
 

@@ -268,3 +268,21 @@ def test_a_rerun_with_other_model_weights_is_refused_naming_the_model_hash(augme
     with pytest.raises(InputError) as err:
         prepare(dataclasses.replace(job.cfg, weights=str(tmp_path / "other_weights")), log=lambda _: None)
     assert "model_hash" in str(err.value) and "plan.json" in str(err.value)
+
+
+def test_an_actor_asked_for_cuda_without_one_says_so_and_records_the_device_that_ran(augment_run, tmp_path, capsys):
+    job, settings, _, _ = augment_run
+    if torch.cuda.is_available():
+        pytest.skip("this machine has CUDA: the fallback cannot happen here")
+    from hyperlora_core.pipeline.job import write_manifest
+    from hyperlora_core.pipeline.worker import ShardActor
+
+    moved = dataclasses.replace(settings, out=str(tmp_path / "gpu_run"), device="cuda")
+    actor = ShardActor(job.plan, moved)
+    assert "requested but torch sees no CUDA device" in capsys.readouterr().out
+    summary = actor({"shard": np.array([1])})
+    assert summary["device"] == ["cpu"]
+    run = dataclasses.replace(job, cfg=dataclasses.replace(job.cfg, out=moved.out))
+    manifest = write_manifest(run, [{k: v[0] for k, v in summary.items()}], {"sample_s": 1.0},
+                              {"device": "cuda", "actors": 1})
+    assert manifest["cluster"]["device"] == "cpu" and manifest["cluster"]["device_requested"] == "cuda"
