@@ -16,6 +16,7 @@ from ..diffusion.generate import encode_style_refs, make_sampler
 from ..errors import InputError
 from .cache import STYLE, TEXT, TensorCache, style_key, text_key
 
+TEXT_CHUNK = 256  # prompts per cached text-feature file
 UNCOND_KEY_TEXTS = ("",)  # the classifier-free-guidance "empty prompt" is cached like a chunk of one
 
 
@@ -29,9 +30,19 @@ def load_bundle(weights: str):
     return ModelBundle.load(weights).eval()
 
 
-def text_chunks(texts: Sequence[str], chunk_size: int) -> list[tuple[int, list[str]]]:
+def chunk_of(index: int, chunk_size: int) -> tuple[int, int]:
+    """(chunk, row in it) of the plan's text ``index``: the one rule the driver's precompute and the worker share."""
+    return divmod(int(index), int(chunk_size))
+
+
+def chunk_texts(texts: Sequence[str], chunk: int, chunk_size: int) -> list[str]:
+    """The texts of chunk ``chunk`` (whose cache key is ``text_key(model_hash, these texts)``)."""
+    return list(texts[chunk * chunk_size:(chunk + 1) * chunk_size])
+
+
+def text_chunks(texts: Sequence[str], chunk_size: int = TEXT_CHUNK) -> list[tuple[int, list[str]]]:
     """(chunk index, texts) pairs in order; chunk c holds texts [c·size, (c+1)·size)."""
-    return [(c, list(texts[c * chunk_size:(c + 1) * chunk_size])) for c in range(-(-len(texts) // chunk_size))]
+    return [(c, chunk_texts(texts, c, chunk_size)) for c in range(-(-len(texts) // chunk_size))]
 
 
 @torch.no_grad()

@@ -21,14 +21,13 @@ import ray
 
 from ..errors import InputError
 from .job import PreparedJob, for_cluster, prepare, write_manifest
-from .precompute import UNCOND_KEY_TEXTS, style_task, text_chunks, text_task
+from .precompute import TEXT_CHUNK, UNCOND_KEY_TEXTS, style_task, text_chunks, text_task
 from .worker import ShardActor, WorkerSettings
 
 # Where the package lives: a local Ray's workers get it on PYTHONPATH, so an uninstalled checkout runs too
 # (on a cluster, ``ray job submit --working-dir .`` puts the working directory there itself).
 _PACKAGE_ROOT = Path(__file__).resolve().parents[2]
 
-TEXT_CHUNK = 256  # prompts per cached text-feature file
 STYLES_PER_TASK = 32
 
 

@@ -30,7 +30,7 @@ from ..motion.metrics import clip_metrics
 from ..motion.skeleton import FPS
 from .cache import STYLE, TEXT, TensorCache, text_key
 from .plan import AugmentPlan, ClipTask, Plan, TransferPlan
-from .precompute import UNCOND_KEY_TEXTS, load_bundle
+from .precompute import TEXT_CHUNK, UNCOND_KEY_TEXTS, chunk_of, chunk_texts, load_bundle
 from ..shards.write import (build_errors_table, build_shard_table, errors_url, file_exists, remove_file, shard_url,
                      write_table_atomic)
 from .sources import read_source_features
@@ -44,7 +44,7 @@ class WorkerSettings:
     sampler: SamplerConfig
     batch_size: int = 16
     write_features: bool = True
-    text_chunk: int = 256
+    text_chunk: int = TEXT_CHUNK
     threads: int = 1
     device: str = "cpu"
     scorers: str | None = None  # JobConfig.scorers: "embedded", a directory, or "none"/None
@@ -93,15 +93,15 @@ class ShardWorker:
     # ------------------------------------------------------------------ cached inputs
     def _text(self, index: int) -> tuple[torch.Tensor, torch.Tensor]:
         size = self.settings.text_chunk
-        c = index // size
+        c, row = chunk_of(index, size)
         if c not in self._text_lru:
-            entry = self.cache.get(TEXT, text_key(self.model_hash, self._texts[c * size:(c + 1) * size]))
+            entry = self.cache.get(TEXT, text_key(self.model_hash, chunk_texts(self._texts, c, size)))
             self._text_lru[c] = (entry["tokens"], entry["mask"])
             while len(self._text_lru) > 8:
                 self._text_lru.popitem(last=False)
         self._text_lru.move_to_end(c)
         tok, mask = self._text_lru[c]
-        return tok[index - c * size], mask[index - c * size]
+        return tok[row], mask[row]
 
     def _style(self, slot: int) -> dict[str, torch.Tensor] | None:
         key = self.plan.styles[slot].cache_key
