@@ -6,6 +6,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 from hyperlora_core.shards.check import validate_output
 from hyperlora_core.shards.read import read_output
 
@@ -18,6 +20,8 @@ def _run(*args: str, cwd: Path) -> subprocess.CompletedProcess:
     return subprocess.run([HYPERLORA, *args], cwd=cwd, env=env, capture_output=True, text=True, timeout=600)
 
 
+@pytest.mark.ray
+@pytest.mark.slow
 def test_hyperlora_transfer_restyles_clips_on_a_local_ray(tmp_path, tiny_corpus):
     done = _run("transfer", "--out", "restyled", "--corpus", str(tiny_corpus), "--sources", "2", "--styles", "2",
                 "--steps", "3", "--shard-size", "3", cwd=tmp_path)

@@ -21,6 +21,9 @@ REPO = Path(__file__).resolve().parents[2]
 RAY = str(Path(sys.executable).parent / "ray")
 
 
+pytestmark = [pytest.mark.ray, pytest.mark.slow]
+
+
 @pytest.fixture(scope="module")
 def head(ray_head):
     return ray_head

@@ -8,7 +8,11 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 REPO = Path(__file__).resolve().parents[2]
+
+pytestmark = [pytest.mark.ray, pytest.mark.slow]
 
 
 def test_eval_job_writes_a_report_with_the_rows_it_ran(tmp_path, tiny_corpus):

@@ -7,9 +7,13 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 from hyperlora_core.models.bundle import ModelBundle
 
 REPO = Path(__file__).resolve().parents[2]
+
+pytestmark = [pytest.mark.slow]
 
 
 def _train(tmp_path: Path, corpus: Path) -> subprocess.CompletedProcess:
