@@ -17,7 +17,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Sequence
+from typing import NamedTuple, Sequence
 
 import numpy as np
 import torch
@@ -31,6 +31,15 @@ from .sampler import StylizedSampler, initial_noise, lengths_to_mask
 from .schedule import DDIMSchedule
 
 StyleRef = "np.ndarray | None"
+
+
+class TextFeatures(NamedTuple):
+    """Precomputed text encodings (the batch pipeline's cache): the prompts' and the empty prompt's."""
+
+    tokens: torch.Tensor  # [B, L, E]
+    mask: torch.Tensor  # [B, L] bool
+    uncond_tokens: torch.Tensor  # [1, L', E]
+    uncond_mask: torch.Tensor  # [1, L'] bool
 
 
 @dataclass
@@ -137,6 +146,14 @@ def encode_style_refs(bundle, refs: Sequence[np.ndarray]) -> torch.Tensor:
     return bundle.style_encoder(z, lengths_to_mask(lat_len, z.shape[1]).to(z.device)).float()
 
 
+def _checked_sampler(sampler: StylizedSampler | None, bundle, cfg: SamplerConfig) -> StylizedSampler:
+    if sampler is None:
+        return make_sampler(bundle, cfg)
+    if sampler.cfg != cfg or sampler.denoiser is not bundle.denoiser:
+        raise ValueError("sampler: made from another bundle or SamplerConfig than this call's")
+    return sampler
+
+
 def make_sampler(bundle, cfg: SamplerConfig = SamplerConfig()) -> StylizedSampler:
     mean, std = _stats(bundle)
     guide = ConstraintGuide(bundle.vae, mean, std, cfg.root_weight, cfg.keyframe_weight)
@@ -153,17 +170,28 @@ def _encode_texts(bundle, texts: Sequence[str]) -> tuple[torch.Tensor, torch.Ten
             torch.as_tensor(u_tok, dtype=torch.float32), torch.as_tensor(u_mask, dtype=torch.bool))
 
 
-def _style_inputs(bundle, sampler: StylizedSampler, B: int, style_refs, style_embeddings, film_tables):
+def _style_inputs(bundle, sampler: StylizedSampler, B: int, style_refs, style_embeddings, film_tables,
+                  style_mask=None):
     """→ (has_style [B] bool, style [B, S] or None, film [B, K, F, 2W] or None).
 
     References are deduplicated by object identity, so a batch reusing one reference array encodes
-    it and runs the hypernetwork for it once.
+    it and runs the hypernetwork for it once. With precomputed ``style_embeddings``, ``style_mask``
+    [B] bool says which rows are stylized (their embeddings must be finite); without it a NaN row
+    means "no style".
     """
     if style_embeddings is not None:
         style = torch.as_tensor(style_embeddings, dtype=torch.float32)
         if style.shape[0] != B:
             raise ValueError(f"style_embeddings: {style.shape[0]} rows for {B} prompts")
-        has = torch.isfinite(style).all(1)
+        if style_mask is not None:
+            has = torch.as_tensor(style_mask)
+            if has.dtype != torch.bool or tuple(has.shape) != (B,):
+                raise ValueError(f"style_mask: expected a bool tensor of shape ({B},), found "
+                                 f"{has.dtype} {tuple(has.shape)}")
+            if not bool(torch.isfinite(style[has]).all()):
+                raise ValueError("style_embeddings: a stylized row (style_mask True) is not finite")
+        else:
+            has = torch.isfinite(style).all(1)
         if style_refs is not None:
             has &= torch.tensor([r is not None for r in style_refs], dtype=torch.bool)
         style = torch.where(has[:, None], style, torch.zeros_like(style))
@@ -234,11 +262,12 @@ def finish(bundle, z0: torch.Tensor, latent_lengths: torch.Tensor, has_style: to
 
 def run_from_noise(bundle, sampler: StylizedSampler, z_T: torch.Tensor, latent_lengths: torch.Tensor,
                    texts: Sequence[str], style_refs, seeds, *, style_embeddings=None, film_tables=None,
-                   constraints: MotionConstraints | None = None, text_features=None) -> GenerationResult:
+                   style_mask=None, constraints: MotionConstraints | None = None,
+                   text_features: TextFeatures | None = None) -> GenerationResult:
     """The shared tail of ``generate`` and ``transfer``: reverse process from ``z_T``, then ``finish``.
 
-    ``text_features`` = (tokens [B, L, E], mask [B, L], uncond tokens [1, L', E], uncond mask [1, L'])
-    replaces the text encoder (the batch pipeline's precomputed cache).
+    ``text_features`` (:class:`TextFeatures`, or the same four tensors as a tuple) replaces the text
+    encoder (the batch pipeline's precomputed cache).
     """
     B = z_T.shape[0]
     if len(texts) != B:
@@ -250,7 +279,7 @@ def run_from_noise(bundle, sampler: StylizedSampler, z_T: torch.Tensor, latent_l
         if tok.shape[0] != B:
             raise ValueError(f"text_features: {tok.shape[0]} rows for {B} clips")
         tok, u_tok, mask, u_mask = tok.float(), u_tok.float(), mask.bool(), u_mask.bool()
-    has, style, film = _style_inputs(bundle, sampler, B, style_refs, style_embeddings, film_tables)
+    has, style, film = _style_inputs(bundle, sampler, B, style_refs, style_embeddings, film_tables, style_mask)
     lm = lengths_to_mask(latent_lengths, z_T.shape[1])
     out = sampler.sample(z_T, lm, tok, mask, u_tok, u_mask, style=style, has_style=has, film=film,
                          constraints=constraints)
@@ -273,8 +302,8 @@ def latent_shape(bundle) -> tuple[int, int]:
 
 def generate(bundle, texts: Sequence[str], style_refs: Sequence[StyleRef] | None, lengths: Sequence[int],
              seeds: Sequence[int], cfg: SamplerConfig = SamplerConfig(), *, style_embeddings=None,
-             film_tables=None, constraints: MotionConstraints | None = None,
-             text_features=None) -> GenerationResult:
+             film_tables=None, style_mask=None, constraints: MotionConstraints | None = None,
+             text_features: TextFeatures | None = None, sampler: StylizedSampler | None = None) -> GenerationResult:
     """Generate one clip per prompt.
 
     texts        B prompts
@@ -284,9 +313,12 @@ def generate(bundle, texts: Sequence[str], style_refs: Sequence[StyleRef] | None
     seeds        B ints; row b's initial noise depends only on seeds[b] and its length
     cfg          sampler settings
     style_embeddings / film_tables  optional precomputed [B, S] / [B, K, F, 2W] per row (the batch
-                 pipeline's cache); given, the references are not encoded (NaN rows = no style)
+                 pipeline's cache); given, the references are not encoded
+    style_mask   with precomputed embeddings: [B] bool, which rows are stylized (None: NaN rows = no style)
     constraints  optional per-row root-trajectory / keyframe targets
-    text_features  optional precomputed (tokens, mask, uncond tokens, uncond mask), see ``run_from_noise``
+    text_features  optional precomputed :class:`TextFeatures`, see ``run_from_noise``
+    sampler      a :func:`make_sampler` result to reuse across batches (it must have been made from
+                 this ``bundle`` and ``cfg``); None builds one
     """
     B = len(texts)
     if len(lengths) != B or len(seeds) != B:
@@ -295,7 +327,7 @@ def generate(bundle, texts: Sequence[str], style_refs: Sequence[StyleRef] | None
     lat_len = torch.as_tensor(frames // VAE_UNIT, dtype=torch.long)
     J, D = latent_shape(bundle)
     z_T = initial_noise(seeds, lat_len.tolist(), J, D)
-    sampler = make_sampler(bundle, cfg)
+    sampler = _checked_sampler(sampler, bundle, cfg)
     return run_from_noise(bundle, sampler, z_T, lat_len, texts, style_refs, seeds,
-                          style_embeddings=style_embeddings, film_tables=film_tables, constraints=constraints,
-                          text_features=text_features)
+                          style_embeddings=style_embeddings, film_tables=film_tables, style_mask=style_mask,
+                          constraints=constraints, text_features=text_features)

@@ -19,7 +19,7 @@ import torch
 
 from .config import SamplerConfig
 from .constraints import MotionConstraints
-from .generate import GenerationResult, _encode_texts, encode_motion, make_sampler, run_from_noise
+from .generate import GenerationResult, _checked_sampler, _encode_texts, encode_motion, run_from_noise
 from .guidance import latent_frame_mask
 from .sampler import lengths_to_mask
 from .schedule import DDIMSchedule
@@ -62,18 +62,20 @@ def ddim_invert(denoiser, schedule: DDIMSchedule, z0: torch.Tensor, latent_mask:
 
 def transfer(bundle, sources: Sequence[np.ndarray], texts: Sequence[str], style_refs, cfg: SamplerConfig = SamplerConfig(),
              *, source_texts: Sequence[str] | None = None, style_embeddings=None, film_tables=None,
-             constraints: MotionConstraints | None = None, text_features=None) -> GenerationResult:
+             style_mask=None, constraints: MotionConstraints | None = None, text_features=None,
+             sampler=None) -> GenerationResult:
     """Restyle clips: invert each source (T, 263) (denormalised features; cut to a multiple of 4 frames)
     to noise, then sample under ``texts`` and ``style_refs`` (as in ``generate``). ``source_texts`` are
     needed only with ``cfg.inversion_condition == "text"``. The result keeps each source's length;
     its ``seeds`` are −1 (the start is the inverted source, not seeded noise). ``text_features``
     (precomputed target-text and "" encodings, see ``run_from_noise``) replaces the text encoder for
     the reverse process and, with ``inversion_condition == "uncond"``, for the inversion too.
+    ``style_mask`` and ``sampler`` as in ``generate``.
     """
     B = len(sources)
     if len(texts) != B:
         raise ValueError(f"transfer: {B} sources, {len(texts)} texts")
-    sampler = make_sampler(bundle, cfg)
+    sampler = _checked_sampler(sampler, bundle, cfg)
     z0, lat_len = encode_motion(bundle, sources, what="source clip")
     lm = lengths_to_mask(lat_len, z0.shape[1])
     if cfg.inversion_condition == "text":
@@ -86,5 +88,5 @@ def transfer(bundle, sources: Sequence[np.ndarray], texts: Sequence[str], style_
         _, _, tok, mask = _encode_texts(bundle, [""])
     z_T = ddim_invert(bundle.denoiser, sampler.schedule, z0, lm, tok, mask, cfg.steps, start=cfg.inversion_start)
     return run_from_noise(bundle, sampler, z_T, lat_len, list(texts), style_refs, [-1] * B,
-                          style_embeddings=style_embeddings, film_tables=film_tables, constraints=constraints,
-                          text_features=text_features)
+                          style_embeddings=style_embeddings, film_tables=film_tables, style_mask=style_mask,
+                          constraints=constraints, text_features=text_features)

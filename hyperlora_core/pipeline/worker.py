@@ -23,7 +23,7 @@ import numpy as np
 import torch
 
 from ..diffusion.config import SamplerConfig
-from ..diffusion.generate import GenerationResult, generate
+from ..diffusion.generate import GenerationResult, TextFeatures, generate, make_sampler
 from ..diffusion.inversion import transfer
 from ..errors import InputError
 from ..motion.metrics import clip_metrics
@@ -68,6 +68,7 @@ class ShardWorker:
         self.scorer = self._load_scorer(settings.scorers)
         self.cache = TensorCache(settings.cache)
         self.sampler_json = json.dumps(dataclasses.asdict(settings.sampler), sort_keys=True)
+        self.sampler = make_sampler(self.bundle, settings.sampler)  # built once, reused by every batch
         self._texts = plan.texts()
         self._text_lru: OrderedDict[int, tuple[torch.Tensor, torch.Tensor]] = OrderedDict()
         self._style_lru: OrderedDict[int, dict[str, torch.Tensor]] = OrderedDict()
@@ -133,20 +134,21 @@ class ShardWorker:
         u_tok, u_mask = self._uncond
         ref = [x["style"] for x in inputs]
         film_shape = next((r["film"].shape for r in ref if r is not None), None)
-        emb = torch.full((B, int(self.bundle.config.style_encoder.style_dim)), float("nan"))
+        styled = torch.tensor([r is not None for r in ref], dtype=torch.bool)
+        emb = torch.zeros((B, int(self.bundle.config.style_encoder.style_dim)))
         film = None if film_shape is None else torch.zeros((B,) + tuple(film_shape))
         for b, r in enumerate(ref):
             if r is not None:
                 emb[b] = r["embedding"]
                 film[b] = r["film"]
         texts = [t.prompt for t in tasks]
-        feats = (tok, mask, u_tok, u_mask)
+        common = dict(style_embeddings=emb, film_tables=film, style_mask=styled,
+                      text_features=TextFeatures(tok, mask, u_tok, u_mask), sampler=self.sampler)
         if isinstance(self.plan, AugmentPlan):
             return generate(self.bundle, texts, None, [t.frames for t in tasks], [t.seed for t in tasks],
-                            self.settings.sampler, style_embeddings=emb, film_tables=film, text_features=feats)
+                            self.settings.sampler, **common)
         sources = [x["source"][: t.frames] for t, x in zip(tasks, inputs)]
-        return transfer(self.bundle, sources, texts, None, self.settings.sampler, style_embeddings=emb,
-                        film_tables=film, text_features=feats)
+        return transfer(self.bundle, sources, texts, None, self.settings.sampler, **common)
 
     def _row(self, task: ClipTask, result: GenerationResult, b: int) -> dict[str, Any]:
         joints, features = result.joints[b], result.features[b]

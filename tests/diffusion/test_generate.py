@@ -73,6 +73,34 @@ def test_precomputed_embeddings_and_tables_match_references(tiny_bundle):
     assert mixed.has_style.tolist() == [True, False]
 
 
+def test_an_explicit_style_mask_says_which_rows_are_stylized_and_a_sampler_is_reused(tiny_bundle):
+    bundle, clips = tiny_bundle.bundle, tiny_bundle.clips
+    texts = ["a person walks forward", "a person jumps"]
+    s = encode_style_refs(bundle, [clips[3], clips[2]])
+    sampler = make_sampler(bundle, CFG)
+    tables = sampler.film_tables(s)
+    nan_rows = s.clone()
+    nan_rows[1] = float("nan")
+    by_nan = generate(bundle, texts, None, [32, 32], [5, 6], CFG, style_embeddings=nan_rows, film_tables=tables)
+    zero_rows = s.clone()
+    zero_rows[1] = 0.0
+    mask = torch.tensor([True, False])
+    by_mask = generate(bundle, texts, None, [32, 32], [5, 6], CFG, style_embeddings=zero_rows, film_tables=tables,
+                       style_mask=mask, sampler=sampler)
+    assert by_mask.has_style.tolist() == [True, False]
+    for x, y in zip(by_nan.features, by_mask.features, strict=True):
+        np.testing.assert_array_equal(x, y)
+    with pytest.raises(ValueError, match="style_mask True"):
+        generate(bundle, texts, None, [32, 32], [5, 6], CFG, style_embeddings=nan_rows,
+                 style_mask=torch.ones(2, dtype=torch.bool))
+    with pytest.raises(ValueError, match="style_mask: expected a bool tensor of shape"):
+        generate(bundle, texts, None, [32, 32], [5, 6], CFG, style_embeddings=s,
+                 style_mask=torch.ones(3, dtype=torch.bool))
+    other = SamplerConfig(steps=CFG.steps + 1, w_text=CFG.w_text, w_style=CFG.w_style)
+    with pytest.raises(ValueError, match="another bundle or SamplerConfig"):
+        generate(bundle, texts, None, [32, 32], [5, 6], other, style_embeddings=s, sampler=sampler)
+
+
 def test_generate_with_constraints(tiny_bundle):
     bundle = tiny_bundle.bundle
     T = 32
