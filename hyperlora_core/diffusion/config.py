@@ -5,9 +5,9 @@ CFG weight 1.5, style-encoder guidance on with step size λ = 0.75 over the whol
 """
 from __future__ import annotations
 
-import dataclasses
 from dataclasses import dataclass
-from typing import Any, Mapping
+
+from ..typed_config import TypedConfig
 
 _INVERSION_CONDITIONS = ("uncond", "text")
 _GUIDANCE_RULES = ("paper", "reference")
@@ -15,7 +15,7 @@ _INVERSION_STARTS = ("reference", "clean")
 
 
 @dataclass(frozen=True)
-class SamplerConfig:
+class SamplerConfig(TypedConfig):
     """How one reverse (or inversion) process runs.
 
     steps            number of DDIM steps (the FiLM tables are precomputed for exactly these steps)
@@ -88,16 +88,3 @@ class SamplerConfig:
         frac = k / self.steps
         return self.guidance_start <= frac < self.guidance_end
 
-    def replace(self, **changes: Any) -> "SamplerConfig":
-        return dataclasses.replace(self, **changes)
-
-    def to_dict(self) -> dict[str, Any]:
-        return dataclasses.asdict(self)
-
-    @classmethod
-    def from_dict(cls, data: Mapping[str, Any]) -> "SamplerConfig":
-        known = {f.name for f in dataclasses.fields(cls)}
-        unknown = sorted(set(data) - known)
-        if unknown:
-            raise ValueError(f"SamplerConfig.from_dict: unknown keys {unknown}; expected a subset of {sorted(known)}")
-        return cls(**dict(data))

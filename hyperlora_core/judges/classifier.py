@@ -20,10 +20,9 @@ this module; our own weights are written by :func:`save_classifier` as safetenso
 """
 from __future__ import annotations
 
-import dataclasses
 import os
 from dataclasses import dataclass
-from typing import Any, Mapping, Sequence
+from typing import Sequence
 
 import numpy as np
 import torch
@@ -31,6 +30,7 @@ import torch.nn as nn
 
 from ..data.style100 import windows
 from ..errors import InputError
+from ..typed_config import TypedConfig, positive_ints
 from ..models.checkpoint import load_state_dict_strict
 from ..models.layers import sinusoid
 from ..models.tensor_file import load_tensor_file, save_tensor_file, tensor_file_paths
@@ -45,7 +45,7 @@ CLASSIFIER_NAME = "style_classifier"  # the file stem the shipped and trained cl
 
 
 @dataclass(frozen=True)
-class StyleClassifierConfig:
+class StyleClassifierConfig(TypedConfig):
     """Sizes of the style classifier; the defaults are SMooDi's (``StyleClassification(nclasses=100)``).
 
     ``pos_len`` is the length of the learned position table: 500 rows in SMooDi
@@ -67,12 +67,8 @@ class StyleClassifierConfig:
     max_frames: int = 196
 
     def __post_init__(self) -> None:
-        for name in ("num_classes", "input_dim", "width", "num_tokens", "n_layers", "n_heads", "ff_dim",
-                     "pos_len", "max_frames"):
-            v = getattr(self, name)
-            if not isinstance(v, int) or isinstance(v, bool) or v < 1:
-                raise InputError("StyleClassifierConfig", "invalid classifier config value", field=name,
-                                 expected="a positive int", found=repr(v))
+        positive_ints(self, "num_classes", "input_dim", "width", "num_tokens", "n_layers", "n_heads", "ff_dim",
+                      "pos_len", "max_frames")
         checks = (
             (self.width % self.n_heads == 0, "width", f"a multiple of n_heads={self.n_heads}", self.width),
             (isinstance(self.dropout, (int, float)) and 0.0 <= self.dropout < 1.0, "dropout", "in [0, 1)",
@@ -91,20 +87,6 @@ class StyleClassifierConfig:
         """Same structure at sizes a 2-core CPU trains in seconds (tests, the embedded corpus)."""
         return cls(num_classes=num_classes, width=64, n_layers=2, n_heads=4, ff_dim=128, pos_len=200)
 
-    def to_dict(self) -> dict[str, Any]:
-        return dataclasses.asdict(self)
-
-    @classmethod
-    def from_dict(cls, d: Mapping[str, Any]) -> "StyleClassifierConfig":
-        if not isinstance(d, Mapping):
-            raise InputError("StyleClassifierConfig", "config is not a mapping", expected="a JSON object",
-                             found=type(d).__name__)
-        known = {f.name for f in dataclasses.fields(cls)}
-        extra = sorted(set(d) - known)
-        if extra:  # a typo in a hand-edited file must not be silently ignored
-            raise InputError("StyleClassifierConfig", "unknown config keys", field=extra[0],
-                             expected=f"a subset of {sorted(known)}", found=str(extra))
-        return cls(**dict(d))
 
 
 class StyleClassifier(nn.Module):

@@ -36,8 +36,8 @@ more unit; here the scorer starts at frame 0 and never drops, so an embedding is
 from __future__ import annotations
 
 import os
-from dataclasses import asdict, dataclass, fields
-from typing import Any, Mapping, Sequence
+from dataclasses import dataclass
+from typing import Any, Sequence
 
 import numpy as np
 import torch
@@ -46,6 +46,7 @@ import torch.nn.functional as F
 from torch.nn.utils.rnn import pack_padded_sequence
 
 from hyperlora_core.errors import InputError
+from hyperlora_core.typed_config import TypedConfig, positive_ints
 from hyperlora_core.motion.skeleton import FEATURE_DIM, FRAME_UNIT, MAX_FRAMES
 
 # Frames per step of the motion GRU: the two stride-2 convs halve time twice. Lengths are multiples of it,
@@ -57,7 +58,7 @@ __all__ = ["UNIT", "EvaluatorConfig", "TextMotionEvaluator", "clip_length", "pad
 
 
 @dataclass(frozen=True)
-class EvaluatorConfig:
+class EvaluatorConfig(TypedConfig):
     """Sizes of :class:`TextMotionEvaluator` and its training; the only place their defaults live.
 
     The defaults are the embedded (laptop) size, ``width`` 128 and ``embed_dim`` 256: enough for the
@@ -81,10 +82,7 @@ class EvaluatorConfig:
             return InputError("EvaluatorConfig", "invalid evaluator config value", field=name, expected=expected,
                               found=repr(getattr(self, name)))
 
-        for name in ("feature_dim", "text_dim", "width", "embed_dim", "max_frames", "batch_size"):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, int) or v < 1:
-                raise bad(name, "a positive int")
+        positive_ints(self, "feature_dim", "text_dim", "width", "embed_dim", "max_frames", "batch_size")
         if self.batch_size < 2:
             raise bad("batch_size", "an int >= 2 (contrastive training needs negatives)")
         if self.max_frames < UNIT:
@@ -100,20 +98,6 @@ class EvaluatorConfig:
         """The size for real HumanML3D: width and embedding 512 (T2M's ``dim_coemb_hidden``)."""
         return cls(text_dim=text_dim, width=512, embed_dim=512)
 
-    def to_dict(self) -> dict[str, Any]:
-        return asdict(self)
-
-    @classmethod
-    def from_dict(cls, d: Mapping[str, Any]) -> "EvaluatorConfig":
-        if not isinstance(d, Mapping):
-            raise InputError("EvaluatorConfig", "config section is not a mapping", expected="a JSON object",
-                             found=type(d).__name__)
-        known = {f.name for f in fields(cls)}
-        extra = sorted(set(d) - known)
-        if extra:
-            raise InputError("EvaluatorConfig", "unknown config keys", field=extra[0],
-                             expected=f"a subset of {sorted(known)}", found=str(extra))
-        return cls(**d)
 
 
 def clip_length(frames: int, max_frames: int = MAX_FRAMES, unit: int = UNIT) -> int:

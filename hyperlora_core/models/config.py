@@ -11,12 +11,13 @@ field, because these dicts come from files users edit.
 """
 from __future__ import annotations
 
-import dataclasses
 import json
 from dataclasses import dataclass, field
-from typing import Any, Mapping
+from typing import Any
 
 from hyperlora_core.errors import InputError
+from hyperlora_core.typed_config import TypedConfig
+from hyperlora_core.typed_config import positive_ints as _positive_int
 # The text encoder's config lives with its protocol (models/text_config.py, no encoder imported);
 # re-exported here so ``config.py`` stays the one place to import every model config from.
 from hyperlora_core.models.text_config import TextEncoderConfig
@@ -36,32 +37,8 @@ def _check(cond: bool, source: str, field_name: str, expected: str, found: Any) 
                          found=repr(found))
 
 
-def _positive_int(obj: Any, *names: str) -> None:
-    for n in names:
-        v = getattr(obj, n)
-        _check(isinstance(v, int) and not isinstance(v, bool) and v > 0, type(obj).__name__, n,
-               "a positive int", v)
-
-
-def _from_dict(cls, d: Mapping[str, Any], source: str):
-    """Build a flat config dataclass from a dict, rejecting unknown keys (a typo must not be ignored)."""
-    if not isinstance(d, Mapping):
-        raise InputError(source, "config section is not a mapping", expected="a JSON object",
-                         found=type(d).__name__)
-    known = {f.name for f in dataclasses.fields(cls)}
-    extra = sorted(set(d) - known)
-    if extra:
-        raise InputError(source, "unknown config keys", field=extra[0], expected=f"a subset of {sorted(known)}",
-                         found=str(extra))
-    kwargs = dict(d)
-    for f in dataclasses.fields(cls):
-        if f.name in kwargs and isinstance(kwargs[f.name], list):
-            kwargs[f.name] = tuple(kwargs[f.name])  # JSON has no tuples
-    return cls(**kwargs)
-
-
 @dataclass(frozen=True)
-class VAEConfig:
+class VAEConfig(TypedConfig):
     """ST-VAE (docs/design.md §4): per-joint MLPs to ``latent_dim``, two skeleto-temporal levels 22->12->7.
 
     Reference values (SALAD ``t2m_vae_gelu``): latent 32, one extra ResSTConv per level, kernel 3, GELU,
@@ -93,18 +70,9 @@ class VAEConfig:
         _check(tuple(self.contact_joints) == (7, 10, 8, 11), "VAEConfig", "contact_joints",
                "(7, 10, 8, 11), the order of the 263-d layout's contact bits", self.contact_joints)
 
-    def to_dict(self) -> dict[str, Any]:
-        d = dataclasses.asdict(self)
-        d["contact_joints"] = list(self.contact_joints)
-        return d
-
-    @classmethod
-    def from_dict(cls, d: Mapping[str, Any]) -> "VAEConfig":
-        return _from_dict(cls, d, "VAEConfig")
-
 
 @dataclass(frozen=True)
-class DenoiserConfig:
+class DenoiserConfig(TypedConfig):
     """Skip-transformer denoiser (docs/design.md §4): ``n_layers`` (odd) STTransformer layers of ``width``,
     ``4 * n_layers`` FiLM generators. ``latent_dim`` is the VAE latent width D, ``num_joints`` the 7
     pooled latent joints, ``text_dim`` the text-feature width E (512 CLIP ViT-B/32, 384 MiniLM)."""
@@ -134,16 +102,9 @@ class DenoiserConfig:
     def num_films(self) -> int:
         return FILMS_PER_LAYER * self.n_layers
 
-    def to_dict(self) -> dict[str, Any]:
-        return dataclasses.asdict(self)
-
-    @classmethod
-    def from_dict(cls, d: Mapping[str, Any]) -> "DenoiserConfig":
-        return _from_dict(cls, d, "DenoiserConfig")
-
 
 @dataclass(frozen=True)
-class StyleEncoderConfig:
+class StyleEncoderConfig(TypedConfig):
     """Style encoder f_θ: a per-token MLP of ``num_layers`` Linears latent_dim -> hidden ... -> style_dim
     (ReLU between), masked mean, L2 norm. SALAD/HyperLoRA: 32 -> 256 -> 256 -> 256 -> 256."""
 
@@ -155,16 +116,9 @@ class StyleEncoderConfig:
     def __post_init__(self) -> None:
         _positive_int(self, "latent_dim", "hidden_dim", "style_dim", "num_layers")
 
-    def to_dict(self) -> dict[str, Any]:
-        return dataclasses.asdict(self)
-
-    @classmethod
-    def from_dict(cls, d: Mapping[str, Any]) -> "StyleEncoderConfig":
-        return _from_dict(cls, d, "StyleEncoderConfig")
-
 
 @dataclass(frozen=True)
-class HyperLoRAConfig:
+class HyperLoRAConfig(TypedConfig):
     """HyperLoRA f_ψ: per FiLM generator, s -> project (style_dim -> hidden_dim -> style_dim) -> heads
     giving A(s) ∈ R^{rank×W}, B(s) ∈ R^{2W×rank}; ΔW = scale · B A. SALAD: 256, 512, rank 2, scale 1."""
 
@@ -178,16 +132,9 @@ class HyperLoRAConfig:
         _check(isinstance(self.scale, (int, float)) and not isinstance(self.scale, bool), "HyperLoRAConfig",
                "scale", "a number", self.scale)
 
-    def to_dict(self) -> dict[str, Any]:
-        return dataclasses.asdict(self)
-
-    @classmethod
-    def from_dict(cls, d: Mapping[str, Any]) -> "HyperLoRAConfig":
-        return _from_dict(cls, d, "HyperLoRAConfig")
-
 
 @dataclass(frozen=True)
-class DiffusionConfig:
+class DiffusionConfig(TypedConfig):
     """The noise schedule the denoiser was trained on (docs/design.md §4 "Diffusion").
 
     SALAD's (the defaults): 1000 steps, scaled-linear betas 0.00085 -> 0.012. ``zero_terminal_snr``
@@ -210,16 +157,9 @@ class DiffusionConfig:
         _check(isinstance(self.zero_terminal_snr, bool), "DiffusionConfig", "zero_terminal_snr", "a bool",
                self.zero_terminal_snr)
 
-    def to_dict(self) -> dict[str, Any]:
-        return dataclasses.asdict(self)
-
-    @classmethod
-    def from_dict(cls, d: Mapping[str, Any]) -> "DiffusionConfig":
-        return _from_dict(cls, d, "DiffusionConfig")
-
 
 @dataclass(frozen=True)
-class ModelConfig:
+class ModelConfig(TypedConfig):
     """All five model configs, checked against each other (the widths that must agree do)."""
 
     vae: VAEConfig = field(default_factory=VAEConfig)
@@ -276,34 +216,6 @@ class ModelConfig:
             text_encoder=TextEncoderConfig(kind="minilm", max_tokens=32, dim=384),
             diffusion=DiffusionConfig(zero_terminal_snr=True),
         )
-
-    def replace(self, **changes: Any) -> "ModelConfig":
-        return dataclasses.replace(self, **changes)
-
-    def to_dict(self) -> dict[str, Any]:
-        return {
-            "vae": self.vae.to_dict(),
-            "denoiser": self.denoiser.to_dict(),
-            "style_encoder": self.style_encoder.to_dict(),
-            "hyperlora": self.hyperlora.to_dict(),
-            "text_encoder": self.text_encoder.to_dict(),
-            "diffusion": self.diffusion.to_dict(),
-        }
-
-    @classmethod
-    def from_dict(cls, d: Mapping[str, Any]) -> "ModelConfig":
-        if not isinstance(d, Mapping):
-            raise InputError("ModelConfig", "config is not a mapping", expected="a JSON object",
-                             found=type(d).__name__)
-        parts = {"vae": VAEConfig, "denoiser": DenoiserConfig, "style_encoder": StyleEncoderConfig,
-                 "hyperlora": HyperLoRAConfig, "text_encoder": TextEncoderConfig,
-                 "diffusion": DiffusionConfig}
-        extra = sorted(set(d) - set(parts))
-        if extra:
-            raise InputError("ModelConfig", "unknown config sections", field=extra[0],
-                             expected=f"a subset of {sorted(parts)}", found=str(extra))
-        kwargs = {name: c.from_dict(d[name]) for name, c in parts.items() if name in d}
-        return cls(**kwargs)
 
     def to_json(self) -> str:
         return json.dumps(self.to_dict(), indent=2, sort_keys=True)

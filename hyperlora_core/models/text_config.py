@@ -5,12 +5,13 @@ import them without importing transformers.
 """
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, fields
-from typing import Any, Mapping, Protocol, runtime_checkable
+from dataclasses import dataclass
+from typing import Protocol, runtime_checkable
 
 import torch
 
 from hyperlora_core.errors import InputError
+from hyperlora_core.typed_config import TypedConfig
 
 __all__ = ["TextEncoder", "TextEncoderConfig", "check_texts"]
 
@@ -42,7 +43,7 @@ class TextEncoder(Protocol):
 
 
 @dataclass(frozen=True)
-class TextEncoderConfig:
+class TextEncoderConfig(TypedConfig):
     """Which text encoder a model uses.
 
     ``kind`` "minilm" (offline default; ``path`` optional, a local BERT-type directory overriding the
@@ -73,17 +74,4 @@ class TextEncoderConfig:
         if self.dim is not None and (isinstance(self.dim, bool) or not isinstance(self.dim, int) or self.dim < 1):
             raise bad("dim", "None or a positive int")
 
-    def to_dict(self) -> dict[str, Any]:
-        return asdict(self)
 
-    @classmethod
-    def from_dict(cls, d: Mapping[str, Any]) -> "TextEncoderConfig":
-        if not isinstance(d, Mapping):
-            raise InputError("TextEncoderConfig", "config section is not a mapping", expected="a JSON object",
-                             found=type(d).__name__)
-        known = {f.name for f in fields(cls)}
-        extra = sorted(set(d) - known)
-        if extra:
-            raise InputError("TextEncoderConfig", "unknown config keys", field=extra[0],
-                             expected=f"a subset of {sorted(known)}", found=str(extra))
-        return cls(**d)

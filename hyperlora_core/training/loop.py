@@ -10,11 +10,12 @@ from typing import Callable
 import numpy as np
 import torch
 
+from ..typed_config import TypedConfig
 from .state import TrainState, load_state, save_state
 
 
 @dataclass(frozen=True)
-class LoopConfig:
+class LoopConfig(TypedConfig):
     steps: int = 1000
     lr: float = 1e-4
     log_every: int = 50

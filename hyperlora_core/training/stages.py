@@ -18,13 +18,14 @@ from ..diffusion.schedule import DDIMSchedule
 from ..models.vae import latent_mask_from_frames
 from ..motion.recover import features_to_joints_torch
 from ..motion.skeleton import FEATURE_SLICES, FOOT_LEFT, FOOT_RIGHT, MAX_FRAMES, MIN_FRAMES
+from ..typed_config import TypedConfig
 from .data import Batch, ContentSet, StyleSet, pad_batch
 from .loop import LoopConfig, train_loop
 from .losses import gaussian_kl, masked_mse, masked_smooth_l1, supcon_loss
 
 
 @dataclass(frozen=True)
-class VAETrainConfig:
+class VAETrainConfig(TypedConfig):
     loop: LoopConfig = field(default_factory=lambda: LoopConfig(steps=1500, lr=2e-4))
     batch_size: int = 32
     style_share: float = 0.25  # fraction of each batch drawn from the (seen) style clips
@@ -54,7 +55,7 @@ class VAETrainConfig:
 
 
 @dataclass(frozen=True)
-class DenoiserTrainConfig:
+class DenoiserTrainConfig(TypedConfig):
     loop: LoopConfig = field(default_factory=lambda: LoopConfig(steps=3000, lr=2e-4))
     batch_size: int = 32
     style_share: float = 0.25
@@ -62,7 +63,7 @@ class DenoiserTrainConfig:
 
 
 @dataclass(frozen=True)
-class AdapterTrainConfig:
+class AdapterTrainConfig(TypedConfig):
     """Paper defaults: Adam 1e-4, 16 styles × 4 clips, τ 0.07, λ_supcon 1, text dropout 0.1."""
 
     loop: LoopConfig = field(default_factory=lambda: LoopConfig(steps=2000, lr=1e-4))
