@@ -201,10 +201,7 @@ class ModelConfig(TypedConfig):
     def embedded(cls) -> "ModelConfig":
         """Small sizes for the CPU-trained default weights: the structure of :meth:`salad` (5 layers so
         F = 20, 22->12->7 pooling, rank-2 HyperLoRA) at D 16, W 48, 4 heads, ff 144 (ReLU), style dim 64,
-        MiniLM text (384-d, 32 tokens).
-
-        Sized by measurement on the 2-core dev box (torch 2.13 CPU, shared): a denoiser forward of 48 clips
-        x 196 frames (T' 49, 32 text tokens) takes 0.12-0.16 s; W 64 / ff 192 took 0.16-0.21 s.
+        MiniLM text (384-d, 32 tokens). Why these widths: docs/design.md §7 "Embedded corpus and sizes".
         """
         d = 16
         return cls(
