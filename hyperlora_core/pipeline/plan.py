@@ -106,6 +106,10 @@ class Plan:
     def texts(self) -> list[str]:  # pragma: no cover - abstract
         raise NotImplementedError
 
+    def source_locator(self, task: ClipTask) -> str | None:
+        """Where the clip to restyle lives (a transfer's source); None for a clip sampled from noise."""
+        return None
+
 
 def _slots(styles: Sequence[StyleRef], keys: Sequence[str] | None, unstylized: bool) -> list[StyleSlot]:
     keys = list(keys) if keys is not None else [None] * len(styles)
@@ -211,6 +215,9 @@ class TransferPlan(Plan):
             for src in self.sources:
                 self._positions.setdefault(self.target_text(src), len(self._positions))
         return self._positions
+
+    def source_locator(self, task: ClipTask) -> str | None:
+        return self.sources[task.source].locator
 
     def texts(self) -> list[str]:
         """The distinct target texts, in first-use order (what the text precompute encodes)."""

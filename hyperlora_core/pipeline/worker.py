@@ -29,7 +29,7 @@ from ..errors import InputError
 from ..motion.metrics import clip_metrics
 from ..motion.skeleton import FPS
 from .cache import STYLE, TEXT, TensorCache, text_key
-from .plan import AugmentPlan, ClipTask, Plan, TransferPlan
+from .plan import ClipTask, Plan
 from .precompute import TEXT_CHUNK, UNCOND_KEY_TEXTS, chunk_of, chunk_texts, load_bundle
 from ..shards.write import (build_errors_table, build_shard_table, errors_url, file_exists, remove_file, shard_url,
                      write_table_atomic)
@@ -119,9 +119,8 @@ class ShardWorker:
         try:
             tok, mask = self._text(task.text_index)
             style = self._style(task.style)
-            source = None
-            if isinstance(self.plan, TransferPlan):
-                source = read_source_features(self.plan.sources[task.source].locator)
+            locator = self.plan.source_locator(task)
+            source = None if locator is None else read_source_features(locator)
         except (InputError, OSError, ValueError) as exc:
             raise _ClipFailure("input", str(exc)) from None
         return {"tok": tok, "mask": mask, "style": style, "source": source}
@@ -144,7 +143,7 @@ class ShardWorker:
         texts = [t.prompt for t in tasks]
         common = dict(style_embeddings=emb, film_tables=film, style_mask=styled,
                       text_features=TextFeatures(tok, mask, u_tok, u_mask), sampler=self.sampler)
-        if isinstance(self.plan, AugmentPlan):
+        if inputs[0]["source"] is None:  # sampled from noise (augment); a plan's clips are all of one kind
             return generate(self.bundle, texts, None, [t.frames for t in tasks], [t.seed for t in tasks],
                             self.settings.sampler, **common)
         sources = [x["source"][: t.frames] for t, x in zip(tasks, inputs)]
