@@ -10,8 +10,9 @@ A config is a frozen dataclass that inherits :class:`TypedConfig`. It gets, from
 - the checks its ``__post_init__`` calls (:func:`check`, :func:`positive_ints`, :func:`non_negative`,
   :func:`one_of`), which raise :class:`~hyperlora_core.errors.InputError` naming the class and the field.
 
-Not yet on it: the job configs (``pipeline/config.py``), whose own ``from_dict`` also reads YAML files and
-whose command-line flags come from field metadata (``pipeline/config_io.py``).
+The job configs (``pipeline/config.py``) are TypedConfigs too; they override ``from_dict`` to coerce
+values the way a YAML file or a flag gives them, and their command-line flags come from field metadata
+(``pipeline/config_io.py``).
 """
 from __future__ import annotations
 

@@ -29,6 +29,7 @@ from typing import Any, Callable, Mapping, TypeVar, Union
 
 from ..diffusion.config import SamplerConfig
 from ..errors import InputError
+from ..typed_config import TypedConfig
 from ..motion.skeleton import MAX_FRAMES, MIN_FRAMES
 
 __all__ = ["JobConfig", "AugmentConfig", "TransferConfig", "identity_diff", "RUNTIME_KEYS", "EMBEDDED"]
@@ -49,7 +50,7 @@ def _opt(default: Any, help: str, **checks: Any) -> Any:
 
 
 @dataclass(frozen=True)
-class JobConfig:
+class JobConfig(TypedConfig):
     """Settings common to every batch job (augment and transfer)."""
 
     out: str = _opt("out/augment", "where the shards go: a local path or an fsspec URL")
@@ -107,10 +108,6 @@ class JobConfig:
         """Where the precompute cache lives: ``cache``, or ``<out>/cache`` by default."""
         return self.cache if self.cache is not None else self.out.rstrip("/") + "/cache"
 
-    def to_dict(self) -> dict[str, Any]:
-        """Every setting as plain JSON-able values, ``sampler`` as a nested mapping."""
-        return dataclasses.asdict(self)
-
     def identity(self) -> dict[str, Any]:
         """The settings that determine the output bytes (everything but :data:`RUNTIME_KEYS`).
 
@@ -121,12 +118,10 @@ class JobConfig:
         data[SAMPLER] = self.sampler_config().to_dict()
         return {"config": type(self).__name__, **data}
 
-    def replace(self: C, **changes: Any) -> C:
-        return dataclasses.replace(self, **changes)
-
     @classmethod
     def from_dict(cls: type[C], data: Mapping[str, Any], source: str = "<config>") -> C:
-        """A config from a mapping shaped like a config file (e.g. a manifest's ``config``)."""
+        """A config from a mapping shaped like a config file (e.g. a manifest's ``config``); unlike
+        :meth:`TypedConfig.from_dict` it also coerces values the way a YAML file or a flag gives them."""
         return build_config(cls, [(data, lambda key: source)])
 
 
