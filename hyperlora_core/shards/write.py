@@ -310,8 +310,20 @@ def write_table_atomic(table: pa.Table, url: str) -> str:
 
 
 def check_writable(out: str) -> None:
-    """Probe-write and delete a small file under ``out``, so a bad output fails before any work is done."""
+    """Probe-write and delete a small file under ``out``, so a bad output fails before any work is done.
+
+    Folders the probe had to create are removed again: a job refused later (bad weights, bad styles)
+    leaves no empty output behind; the first real write creates them for good.
+    """
     fs, root = _filesystem(out)
+    missing = []
+    folder = root
+    while folder and folder != "/" and not fs.exists(folder):
+        missing.append(folder)
+        parent = folder.rpartition("/")[0]
+        if parent == folder:
+            break
+        folder = parent
     probe = f"{root}/.hyperlora-write-probe-{uuid.uuid4().hex}"
     try:
         fs.makedirs(root, exist_ok=True)
@@ -321,6 +333,13 @@ def check_writable(out: str) -> None:
     except OSError as exc:
         raise InputError(str(out), "output not writable", expected="a folder or URL this process can write",
                          found=f"{type(exc).__name__}: {exc}") from None
+    finally:
+        for made in missing:  # deepest first
+            try:
+                if fs.exists(made) and not fs.ls(made, detail=False):
+                    fs.rmdir(made)
+            except OSError:
+                break  # someone else wrote there meanwhile: leave it
 
 
 # ---- listing ------------------------------------------------------------------------------------------

@@ -255,6 +255,7 @@ def test_sampler_values_the_schedule_cannot_take_are_refused_before_anything_is_
         prepare(cfg, log=lambda _: None)
     assert err.value.source == field and bound in str(err.value)
     assert not (Path(cfg.out) / "plan.json").exists()  # a corrected rerun is not pinned to the bad value
+    assert not Path(cfg.out).exists()  # nor is an empty output (or its cache folder) left behind
 
 
 def test_a_rerun_with_other_model_weights_is_refused_naming_the_model_hash(augment_run, tmp_path):

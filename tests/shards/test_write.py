@@ -128,8 +128,11 @@ def test_unwritable_outputs_are_refused_naming_the_url(tmp_path):
 
 
 def test_check_writable_leaves_nothing_behind(out):
-    check_writable(out)
     fs, path = fsspec.core.url_to_fs(out)
+    fs.makedirs(path, exist_ok=True)  # an existing output folder stays, empty
+    check_writable(out)
+    assert fs.ls(path, detail=False) == []
+    check_writable(f"{out}/new/run")  # folders the probe made are removed again
     assert fs.ls(path, detail=False) == []
 
 
