@@ -167,6 +167,12 @@ def prepare(cfg: JobConfig, log: Callable[[str], None] = print) -> PreparedJob:
         plan = TransferPlan(sources, styles, text=cfg.text, shard_size=cfg.shard_size, style_keys=keys,
                             include_unstylized=not styles)
         counts = {"sources": len(sources), "styles": len(plan.styles)}
+        silent = plan.sources_without_text()
+        if silent:
+            # Not an error (restyling motion alone is a use), but never silent: say it and record it.
+            counts["sources_without_text"] = len(silent)
+            log(f"note: {len(silent)} of {len(sources)} sources have no caption and no --text was given "
+                f"(e.g. {', '.join(silent[:3])}); they are restyled under the empty prompt")
     record = {"schema_version": CLIP_SHARD_VERSION, "job": kind, "identity": cfg.identity(),
               "model_hash": model_hash, "scorer_hash": scorer_hash, "planned": len(plan), "shards": plan.n_shards,
               "shard_size": plan.shard_size, **counts, "skipped_inputs": [str(e) for e in bad]}

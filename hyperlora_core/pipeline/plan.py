@@ -194,6 +194,10 @@ class TransferPlan(Plan):
             return self.text
         return source.caption or ""
 
+    def sources_without_text(self) -> list[str]:
+        """Ids of the sources restyled under the empty prompt: no ``text`` given and no caption of their own."""
+        return [] if self.text is not None else [s.id for s in self.sources if not s.caption]
+
     def task(self, i: int) -> ClipTask:
         if not 0 <= i < self.n_clips:
             raise IndexError(f"clip {i} outside 0..{self.n_clips - 1}")

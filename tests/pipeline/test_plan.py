@@ -79,8 +79,9 @@ def test_transfer_plan_uses_each_source_caption_unless_a_text_is_given():
     assert plan.texts() == ["a person walks.", ""]
     assert [plan.task(i).text_index for i in range(6)] == [0, 0, 1, 1, 0, 0]
     assert plan.task(2).frames == 196 and plan.task(0).seed == -1 and plan.task(5).source_id == "c"
+    assert plan.sources_without_text() == ["b"]  # prepare() says so and records the count in plan.json
     fixed = TransferPlan(sources, _styles(1), text="a person dances.")
-    assert {t.prompt for t in fixed.tasks()} == {"a person dances."}
+    assert {t.prompt for t in fixed.tasks()} == {"a person dances."} and fixed.sources_without_text() == []
 
 
 def test_stable_int_is_pinned_across_versions():

@@ -177,6 +177,22 @@ def test_prepare_refuses_an_output_holding_a_different_run(augment_run):
     assert again.pending == [] and again.finished == {0, 1}
 
 
+def test_a_transfer_from_clips_without_captions_says_they_get_the_empty_prompt(tmp_path, tiny_corpus):
+    import shutil
+
+    src = tmp_path / "hml"
+    shutil.copytree(tiny_corpus / "humanml3d", src, ignore=shutil.ignore_patterns("texts"))
+    lines: list[str] = []
+    job = prepare(TransferConfig(out=str(tmp_path / "tr"), corpus=str(tiny_corpus), source=str(src),
+                                 source_split="test", sources=2, styles=1, steps=3), log=lines.append)
+    assert job.record["sources_without_text"] == 2
+    assert any("2 of 2 sources have no caption and no --text" in line for line in lines)
+    captioned = prepare(TransferConfig(out=str(tmp_path / "tr2"), corpus=str(tiny_corpus), source=str(src),
+                                       source_split="test", sources=2, styles=1, steps=3, text="a person walks."),
+                        log=lambda _: None)
+    assert "sources_without_text" not in captioned.record
+
+
 def test_transfer_restyles_source_clips(tmp_path, tiny_corpus):
     cfg = TransferConfig(out=str(tmp_path / "tr"), corpus=str(tiny_corpus), sources=2, styles=2, steps=3,
                          batch_size=4, shard_size=4)
