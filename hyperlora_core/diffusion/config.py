@@ -31,6 +31,8 @@ class SamplerConfig(TypedConfig):
     constraint_lambda  step size of the normalised constraint-guidance step (same scheme, own weight)
     root_weight      weight of the root-trajectory loss inside the constraint loss
     keyframe_weight  weight of the keyframe loss inside the constraint loss
+    foot_lambda      step size of the normalised foot-contact guidance step on every row (planted toes
+                     held still, constraints.foot_contact_loss); 0 (the default) turns it off
     steps_offset     added to the "leading" timestep spacing (diffusers ``steps_offset``): 0, the
                      reference's, gives 980, 960, …, 0 for 50 steps over 1000 train steps
     inversion_condition  "uncond" (the paper's transfer: invert with the unconditional prediction) or
@@ -57,6 +59,7 @@ class SamplerConfig(TypedConfig):
     constraint_lambda: float = 0.75
     root_weight: float = 1.0
     keyframe_weight: float = 1.0
+    foot_lambda: float = 0.0
     steps_offset: int = 0
     inversion_condition: str = "uncond"
     guidance_rule: str = "paper"
@@ -71,7 +74,7 @@ class SamplerConfig(TypedConfig):
                 f"found start={self.guidance_start!r} end={self.guidance_end!r}")
         if self.eps <= 0:
             raise ValueError(f"SamplerConfig.eps: expected > 0, found {self.eps!r}")
-        for name in ("guidance_lambda", "constraint_lambda", "root_weight", "keyframe_weight"):
+        for name in ("guidance_lambda", "constraint_lambda", "root_weight", "keyframe_weight", "foot_lambda"):
             if getattr(self, name) < 0:
                 raise ValueError(f"SamplerConfig.{name}: expected >= 0, found {getattr(self, name)!r}")
         if not isinstance(self.steps_offset, int) or self.steps_offset < 0:

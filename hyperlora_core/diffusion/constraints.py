@@ -10,6 +10,13 @@ denormalises it with the dataset mean/std, recovers joint positions with the dif
 The weighted sum's gradient on z_t then moves z_t by the same normalised step as style guidance
 (``constraint_lambda`` · g/(‖g‖+ε)), alongside the style step.
 
+Foot-contact guidance (``SamplerConfig.foot_lambda``; every row, no targets) scores how fast a foot that is
+on the floor slides: for the toes (joints 10, 11, the joints foot skating is measured on) the squared planar
+speed of each frame step, weighted by a soft contact σ((0.05 m − height) / 0.01 m), averaged over the real
+steps (:func:`foot_contact_loss`). It has its own normalised step. Measured trade-off on the embedded
+bundle in docs/fidelity.md: skating falls, and so does the walking speed, because the backbone's legs do
+not step fast enough for its root velocity.
+
 Decoding is done per group of equal length (``decode_latents``): the VAE's temporal convolutions
 would otherwise let the padding of a longer neighbour leak into the last frames of a shorter clip,
 and a clip's output must not depend on what shares its batch.
@@ -21,9 +28,11 @@ from dataclasses import dataclass
 import torch
 
 from hyperlora_core.motion import features_to_joints_torch
-from hyperlora_core.motion.skeleton import FEATURE_DIM, NUM_JOINTS
+from hyperlora_core.motion.skeleton import FEATURE_DIM, FEET, FPS, NUM_JOINTS
 
 VAE_UNIT = 4  # feature frames per latent frame
+CONTACT_HEIGHT = 0.05  # m: the foot-skating metric's contact height (motion/metrics.py)
+CONTACT_SOFTNESS = 0.01  # m: width of the soft contact weight around it
 
 
 def decode_latents(vae, z: torch.Tensor, latent_lengths: torch.Tensor) -> torch.Tensor:
@@ -151,6 +160,17 @@ def constraint_losses(joints: torch.Tensor, frame_lengths: torch.Tensor, c: Moti
     return out
 
 
+def foot_contact_loss(joints: torch.Tensor, frame_lengths: torch.Tensor, fps: float = FPS) -> torch.Tensor:
+    """[B] mean over real frame steps of Σ_toes σ((0.05 − h) / 0.01) · ‖Δ(x, z)‖² · fps² (m²/s²), joints [B, T, 22, 3]."""
+    T = joints.shape[1]
+    real = (torch.arange(T, device=joints.device)[None, :] < frame_lengths.to(joints.device)[:, None]).to(joints.dtype)
+    feet = joints[:, :, list(FEET)]
+    speed2 = (feet[:, 1:, :, [0, 2]] - feet[:, :-1, :, [0, 2]]).pow(2).sum(-1) * fps**2
+    contact = torch.sigmoid((CONTACT_HEIGHT - feet[:, :-1, :, 1]) / CONTACT_SOFTNESS)
+    steps = (real[:, 1:] * real[:, :-1])[..., None]
+    return (contact * speed2 * steps).sum((1, 2)) / steps.sum((1, 2)).clamp(min=1.0)
+
+
 class ConstraintGuide:
     """Decodes ẑ0 → joints and scores ``MotionConstraints``; the sampler differentiates it w.r.t. z_t."""
 
@@ -180,6 +200,16 @@ class ConstraintGuide:
         if "keyframe" in parts:
             total = total + self.keyframe_weight * parts["keyframe"]
         return total
+
+    def foot_grad(self, schedule, z_t: torch.Tensor, v_hat: torch.Tensor, t: int,
+                  latent_lengths: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """(∇_{z_t} foot_contact_loss, loss [B]) with ẑ0 = α_t z_t − σ_t v̂, v̂ detached."""
+        with torch.enable_grad():
+            z = z_t.detach().requires_grad_(True)
+            joints = self.joints(schedule.predict_x0(z, v_hat.detach(), t), latent_lengths)
+            loss = foot_contact_loss(joints, latent_lengths * VAE_UNIT)
+            (g,) = torch.autograd.grad(loss.sum(), z)
+        return g, loss.detach()
 
     def grad(self, schedule, z_t: torch.Tensor, v_hat: torch.Tensor, t: int, latent_lengths: torch.Tensor,
              c: MotionConstraints) -> tuple[torch.Tensor, torch.Tensor]:

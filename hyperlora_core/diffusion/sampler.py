@@ -45,14 +45,15 @@ from .schedule import DDIMSchedule
 class SampleOutput:
     """z0: final latents [B, T', J, D] (padded frames zero).
 
-    style_losses / constraint_losses: one (step index, [B] loss at that step's ẑ0 before its guidance
-    move) per guided step; NaN in rows the objective does not apply to.
+    style_losses / constraint_losses / foot_losses: one (step index, [B] loss at that step's ẑ0 before its
+    guidance move) per guided step; NaN in rows the objective does not apply to.
     trajectory: the latent entering each step (only when asked for), then z0.
     """
 
     z0: torch.Tensor
     style_losses: list[tuple[int, torch.Tensor]] = field(default_factory=list)
     constraint_losses: list[tuple[int, torch.Tensor]] = field(default_factory=list)
+    foot_losses: list[tuple[int, torch.Tensor]] = field(default_factory=list)
     trajectory: list[torch.Tensor] | None = None
 
 
@@ -206,6 +207,10 @@ class StylizedSampler:
                 lm_c = lm.index_select(0, cidx_d)
                 len_c = lat_len.index_select(0, cidx)
 
+        guide_feet = cfg.foot_lambda > 0
+        if guide_feet and self.constraint_guide is None:
+            raise ValueError("StylizedSampler: foot-contact guidance needs a constraint_guide (VAE + mean/std)")
+
         # ---- the static part of the batched forward
         L = max(text.shape[1], uncond_text.shape[1])
         text, text_mask = _pad_tokens(text.to(dev, torch.float32), text_mask.to(dev, torch.bool), L)
@@ -237,7 +242,7 @@ class StylizedSampler:
                     v = v.index_add(0, sidx_d, cfg.w_style * (v_all[2 * B:] - v_t.index_select(0, sidx_d)))
                 v = v * m
 
-            if cfg.guided_at(k) and (guide_style or cidx is not None):
+            if cfg.guided_at(k) and (guide_style or cidx is not None or guide_feet):
                 move = torch.zeros_like(z)
                 if guide_style:
                     g, loss = style_guidance_grad(self.style_encoder, sch, z.index_select(0, sidx_d),
@@ -251,6 +256,10 @@ class StylizedSampler:
                                                          t, len_c, c_sel)
                     move = move.index_add(0, cidx_d, normalized_step(g, lm_c, cfg.constraint_lambda, cfg.eps))
                     out.constraint_losses.append((k, nan.clone().index_copy(0, cidx, loss.float().cpu())))
+                if guide_feet:
+                    g, loss = self.constraint_guide.foot_grad(sch, z, v, t, lat_len)
+                    move = move + normalized_step(g, lm, cfg.foot_lambda, cfg.eps)
+                    out.foot_losses.append((k, loss.float().cpu()))
                 z = (z - move.detach()) * m
 
             with torch.no_grad():

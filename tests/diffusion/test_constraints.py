@@ -7,9 +7,10 @@ import torch
 
 from hyperlora_core.diffusion.config import SamplerConfig
 from hyperlora_core.diffusion.constraints import (ConstraintGuide, MotionConstraints, constraint_losses,
-                                                  decode_latents)
+                                                  decode_latents, foot_contact_loss)
 from hyperlora_core.diffusion.sampler import StylizedSampler, initial_noise, lengths_to_mask
 from hyperlora_core.motion import features_to_joints_torch
+from hyperlora_core.motion.skeleton import FEET
 
 from .conftest import random_styles, random_text, uncond_text
 
@@ -96,3 +97,44 @@ def test_constraint_guidance_lowers_keyframe_loss(tiny):
     off, _ = _constrained_run(tiny, c, 0.0, style=False)
     on, _ = _constrained_run(tiny, c, 0.75, style=False)
     assert bool((on["keyframe"] < off["keyframe"]).all()), (on, off)
+
+
+def test_foot_contact_loss_is_the_sliding_of_planted_toes_only():
+    T = 21
+    still = torch.zeros(1, T, 22, 3)
+    still[..., 1] = 0.3  # every joint in the air
+    still[:, :, list(FEET), 1] = 0.0  # toes on the floor, not moving
+    sliding = still.clone()
+    sliding[:, :, 10, 0] = torch.arange(T) / 20.0  # left toe slides at 1 m/s on the floor (20 fps)
+    airborne = sliding.clone()
+    airborne[:, :, 10, 1] = 0.3  # the same motion 30 cm up: a swing, not a slide
+    lengths = torch.tensor([T])
+    assert foot_contact_loss(still, lengths).item() == 0.0
+    assert foot_contact_loss(sliding, lengths).item() == pytest.approx(torch.sigmoid(torch.tensor(5.0)).item(), rel=1e-5)
+    assert foot_contact_loss(airborne, lengths).item() < 1e-9
+    short = foot_contact_loss(torch.cat([sliding, still]), torch.tensor([T, 5]))
+    assert short[1].item() == 0.0 and short[0].item() == pytest.approx(foot_contact_loss(sliding, lengths).item())
+
+
+def test_foot_contact_guidance_lowers_the_sliding_of_every_row(tiny):
+    def run(lam):
+        guide = ConstraintGuide(tiny.vae, MEAN, STD)
+        cfg = SamplerConfig(steps=10, foot_lambda=lam)
+        sampler = StylizedSampler(tiny.denoiser, tiny.style_encoder, tiny.hyperlora, cfg=cfg, constraint_guide=guide)
+        lengths = [8, 8, 6]
+        tok, mask = random_text(3, 9)
+        ut, um = uncond_text()
+        out = sampler.sample(initial_noise([41, 42, 43], lengths, tiny.J, tiny.D), lengths_to_mask(torch.tensor(lengths)),
+                             tok, mask, ut, um, style=random_styles(3, tiny.S, 9))
+        with torch.no_grad():
+            joints = guide.joints(out.z0, torch.tensor(lengths))
+        return foot_contact_loss(joints, torch.tensor(lengths) * 4), out
+
+    off, out_off = run(0.0)
+    on, out_on = run(0.75)
+    assert bool((on < off).all()), (on, off)
+    assert out_off.foot_losses == [] and len(out_on.foot_losses) == 10
+    with pytest.raises(ValueError, match="foot-contact guidance needs a constraint_guide"):
+        StylizedSampler(tiny.denoiser, tiny.style_encoder, tiny.hyperlora, cfg=SamplerConfig(steps=2, foot_lambda=1.0)
+                        ).sample(initial_noise([1], [4], tiny.J, tiny.D), lengths_to_mask(torch.tensor([4])),
+                                 *random_text(1, 1), *uncond_text())
