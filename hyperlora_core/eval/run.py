@@ -44,6 +44,8 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--batch-size", type=int, default=d.batch_size)
     p.add_argument("--w-text", type=float, default=d.sampler.w_text, help="text CFG weight (default: the embedded bundle's)")
     p.add_argument("--w-style", type=float, default=d.sampler.w_style, help="style CFG weight (default: the embedded bundle's)")
+    p.add_argument("--foot-lambda", type=float, default=d.sampler.foot_lambda,
+                   help="foot-contact guidance step on every row (default 0: off; docs/fidelity.md)")
     p.add_argument("--rows", default="all", help="comma-separated row keys (1,2,3,4,5a..5d,6,7) or 'all'")
     p.add_argument("--sweep", default="0,0.5,1,1.5,2", help="style-guidance step sizes λ to sweep ('' for none)")
     p.add_argument("--classifier-steps", type=int, default=AssetSettings.classifier_steps)
@@ -71,7 +73,7 @@ def main(argv: list[str] | None = None) -> int:
     settings = EvalSettings(out=str(out), corpus=str(corpus), weights=args.weights,
                             weights_nosupcon=args.weights_nosupcon and str(Path(args.weights_nosupcon).resolve()),
                             prompts=args.prompts, steps=args.steps, batch_size=args.batch_size,
-                            sampler=SamplerConfig(w_text=args.w_text, w_style=args.w_style),
+                            sampler=SamplerConfig(w_text=args.w_text, w_style=args.w_style, foot_lambda=args.foot_lambda),
                             ray_address=args.ray_address)
     from ..pipeline.ray_runner import run  # Ray is imported only once rows really run
 
@@ -114,6 +116,7 @@ def main(argv: list[str] | None = None) -> int:
                     gt[f"sra_{k}"] = assets.classifier_report[f"heldout_{k}"]
             results[GROUND_TRUTH] = gt
         context = {"corpus": str(corpus), "prompts": args.prompts, "steps": args.steps, "device": device,
+                   "w_text": args.w_text, "w_style": args.w_style, "foot_lambda": args.foot_lambda,
                    "classifier": assets.classifier_report, "evaluator": assets.evaluator_report,
                    "classifier_heldout_top1": assets.classifier_report.get("heldout_top1"),
                    "weights": args.weights, "weights_nosupcon": args.weights_nosupcon,
