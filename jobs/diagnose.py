@@ -21,6 +21,7 @@ REPO = Path(__file__).resolve().parents[1]
 import torch
 
 from hyperlora_core.diffusion import SamplerConfig
+from hyperlora_core.fileio import write_text
 from hyperlora_core.judges.classifier import load_classifier
 from hyperlora_core.judges.classifier import CLASSIFIER_NAME
 from hyperlora_core.judges.scorer import resolve_scorers
@@ -58,9 +59,8 @@ def main(argv: list[str] | None = None) -> int:
     report["weights"] = str(args.weights)
     report["model_hash"] = bundle.content_hash()
     report["seconds"] = round(time.perf_counter() - started, 1)
-    args.out.mkdir(parents=True, exist_ok=True)
-    (args.out / "ladder.json").write_text(json.dumps(report, indent=1))
-    (args.out / "ladder.md").write_text(ladder_markdown(report))
+    write_text(args.out / "ladder.json", json.dumps(report, indent=1))
+    write_text(args.out / "ladder.md", ladder_markdown(report))
     print(ladder_markdown(report))
     print(f"wrote {args.out / 'ladder.md'} in {report['seconds']} s")
     return 0

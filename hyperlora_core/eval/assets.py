@@ -15,7 +15,7 @@ from typing import Callable
 import numpy as np
 
 from ..data import HumanML3D
-from ..fileio import read_json
+from ..fileio import read_json, write_text
 from ..motion.skeleton import MAX_FRAMES
 from ..judges.classifier import StyleClassifierConfig, TrainedStyleClassifier, load_classifier
 from .classifier_train import CLASSIFIER_NAME, train_style_classifier
@@ -65,7 +65,7 @@ def text_motion_scorer(humanml3d_dir: Path, models: Path, s: AssetSettings, log:
     cfg = EvaluatorConfig(width=64, embed_dim=64, dropout=0.0) if s.small else EvaluatorConfig()
     log(f"training the text-motion evaluator ({s.evaluator_steps} steps) into {run}")
     scorer, report = train_evaluator(humanml3d_dir, cfg, steps=s.evaluator_steps, seed=s.seed, run_dir=run, log=log)
-    (run / "evaluator_report.json").write_text(json.dumps(report, indent=1, default=float))
+    write_text(run / "evaluator_report.json", json.dumps(report, indent=1, default=float))
     return scorer, report
 
 

@@ -16,6 +16,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable
 
+from ..fileio import write_text
 from ..judges.classifier import StyleClassifierConfig
 from .classifier_train import CLASSIFIER_NAME, train_style_classifier
 from ..judges.scorer import EVALUATOR_NAME, ClipScorer
@@ -56,7 +57,7 @@ def train_scorers(recipe: ScorerRecipe, corpus: Path, runs: Path, out: Path,
                                            recipe.classifier_lr, recipe.seed, runs / "classifier", log=log)
     _, ev_report = train_evaluator(corpus / "humanml3d", recipe.evaluator, steps=recipe.evaluator_steps,
                                    seed=recipe.seed, run_dir=runs / "evaluator", log=log)
-    (runs / "evaluator" / f"{EVALUATOR_NAME}_report.json").write_text(json.dumps(ev_report, indent=1, default=float))
+    write_text(runs / "evaluator" / f"{EVALUATOR_NAME}_report.json", json.dumps(ev_report, indent=1, default=float))
     out.mkdir(parents=True, exist_ok=True)
     for name in _FILES:
         src = runs / ("classifier" if name.startswith(CLASSIFIER_NAME) else "evaluator") / name
@@ -70,5 +71,5 @@ def train_scorers(recipe: ScorerRecipe, corpus: Path, runs: Path, out: Path,
         "evaluator": {"steps": ev_report.get("steps"), "test": ev_report.get("test"),
                       "seconds": ev_report.get("seconds")},
     }
-    (out / "scorers_report.json").write_text(json.dumps(report, indent=1, default=float) + "\n")
+    write_text(out / "scorers_report.json", json.dumps(report, indent=1, default=float) + "\n")
     return report
