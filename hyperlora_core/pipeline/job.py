@@ -24,7 +24,8 @@ from .cache import style_key
 from .config import AugmentConfig, JobConfig, TransferConfig, identity_diff
 from .plan import AugmentPlan, Plan, TransferPlan
 from .precompute import load_bundle
-from ..shards.write import ERRORS_DIR, MANIFEST_FILE, PLAN_FILE, SHARD_DIR, check_writable, errored_shards, finished_shards
+from ..shards.write import (ERRORS_DIR, MANIFEST_FILE, PLAN_FILE, SHARD_DIR, check_writable, errored_shards,
+                            errors_url, file_exists, finished_shards, parquet_rows, remove_file, shard_url)
 from .sources import StyleRef, load_prompts, load_sources, load_styles
 
 NO_STYLES = "none"  # style_source that means: text only, the unstylized backbone
@@ -196,6 +197,14 @@ def prepare(cfg: JobConfig, log: Callable[[str], None] = print) -> PreparedJob:
     if stray:
         raise InputError(join(cfg.out, SHARD_DIR), "shards outside the plan", expected=f"indices < {plan.n_shards}",
                          found=", ".join(map(str, stray[:5])))
+    damaged = _damaged_shards(cfg.out, plan, finished)
+    if damaged:
+        log(f"redoing {len(damaged)} damaged shards (unreadable, or rows + error rows != planned clips): "
+            + "; ".join(f"{k}: {why}" for k, why in sorted(damaged.items())[:5]) + (" ..." if len(damaged) > 5 else ""))
+        for k in damaged:
+            remove_file(shard_url(cfg.out, k))
+            remove_file(errors_url(cfg.out, k))
+        finished = finished - set(damaged)
     errored = set(errored_shards(cfg.out)) & set(range(plan.n_shards))
     retried = sorted(errored & finished) if cfg.retry_errors else []
     pending = sorted({k for k in range(plan.n_shards) if k not in finished} | set(retried))
@@ -207,6 +216,23 @@ def prepare(cfg: JobConfig, log: Callable[[str], None] = print) -> PreparedJob:
         log(f"skipped input: {err}")
     return PreparedJob(kind, cfg, plan, styles, model_hash, record, pending, finished, list(bad),
                        time.perf_counter() - started, scorer_hash)
+
+
+def _damaged_shards(out: str, plan: Plan, finished: set[int]) -> dict[int, str]:
+    """Finished shards whose files do not add up: a resume trusts content (footers), not names."""
+    damaged = {}
+    for k in sorted(finished):
+        planned = len(plan.shard_range(k))
+        rows = parquet_rows(shard_url(out, k))
+        if rows is None:
+            damaged[k] = "unreadable shard file"
+            continue
+        errors = parquet_rows(errors_url(out, k)) if file_exists(errors_url(out, k)) else 0
+        if errors is None:
+            damaged[k] = "unreadable errors file"
+        elif rows + errors != planned:
+            damaged[k] = f"{rows} rows + {errors} error rows, {planned} planned"
+    return damaged
 
 
 def scorer_content_hash(scorers: str, text_encoder: Any = None) -> str | None:

@@ -36,7 +36,7 @@ __all__ = [
     "SHARD_DIR", "ERRORS_DIR", "PLAN_FILE", "MANIFEST_FILE",
     "shard_name", "shard_url", "errors_url",
     "build_shard_table", "build_errors_table", "write_table_atomic", "check_writable",
-    "finished_shards", "errored_shards", "list_shards", "remove_file", "file_exists",
+    "finished_shards", "errored_shards", "list_shards", "remove_file", "file_exists", "parquet_rows",
 ]
 
 SHARD_DIR = "shards"
@@ -351,6 +351,17 @@ def finished_shards(out: str) -> set[int]:
 def errored_shards(out: str) -> set[int]:
     """Indices of the shards with an errors file under ``out/errors/`` (some of their clips failed)."""
     return set(_scan(out, ERRORS_DIR).final)
+
+
+def parquet_rows(url: str) -> int | None:
+    """Rows of the Parquet file at ``url`` from its footer; None when it is missing or not a readable Parquet
+    file (truncated, overwritten): what a resume checks before it trusts a finished shard."""
+    fs, path = _filesystem(url)
+    try:
+        with fs.open(path, "rb") as f:
+            return int(pq.ParquetFile(f).metadata.num_rows)
+    except (OSError, pa.ArrowException, ValueError):
+        return None
 
 
 def file_exists(url: str) -> bool:

@@ -303,3 +303,31 @@ def test_an_actor_asked_for_cuda_without_one_says_so_and_records_the_device_that
     manifest = write_manifest(run, [{k: v[0] for k, v in summary.items()}], {"sample_s": 1.0},
                               {"device": "cuda", "actors": 1})
     assert manifest["cluster"]["device"] == "cpu" and manifest["cluster"]["device_requested"] == "cuda"
+
+
+def test_a_resume_redoes_a_damaged_shard_and_trusts_only_shards_that_add_up(tmp_path, tiny_corpus):
+    cfg = _config(tmp_path, tiny_corpus)
+    job = prepare(cfg, log=lambda _: None)
+    settings = _precomputed(job)
+    worker = ShardWorker(job.plan, settings)
+    for k in job.pending:
+        worker.run_shard(k)
+    shard0, shard1 = Path(shard_url(cfg.out, 0)), Path(shard_url(cfg.out, 1))
+    good = shard0.read_bytes()
+    shard0.write_bytes(good[: len(good) // 2])  # truncated: the name exists, the content does not
+    lines: list[str] = []
+    again = prepare(cfg, log=lines.append)
+    assert again.pending == [0] and again.finished == {1}
+    assert any("redoing 1 damaged shards" in line and "0: unreadable shard file" in line for line in lines)
+    assert not shard0.exists()  # removed before the rerun, so a killed rerun cannot leave it trusted
+    ShardWorker(again.plan, settings).run_shard(0)
+    assert shard0.read_bytes() == good
+    # a readable shard whose rows do not add up to the plan is redone too
+    from hyperlora_core.shards.write import build_shard_table, write_table_atomic
+
+    rows = read_shard(str(shard1))
+    assert len(rows) == 3
+    write_table_atomic(build_shard_table([]), str(shard1))
+    lines.clear()
+    assert prepare(cfg, log=lines.append).pending == [1]
+    assert any("1: 0 rows + 0 error rows, 3 planned" in line for line in lines)
