@@ -7,6 +7,8 @@ returns the plan and the shards still to do. :func:`write_manifest` records what
 """
 from __future__ import annotations
 
+import dataclasses
+import json
 import platform
 import subprocess
 import time
@@ -179,6 +181,14 @@ def prepare(cfg: JobConfig, log: Callable[[str], None] = print) -> PreparedJob:
               "shard_size": plan.shard_size, **counts, "skipped_inputs": [str(e) for e in bad]}
     plan_url = join(cfg.out, PLAN_FILE)
     existing = read_json(plan_url, what="a JSON object written by a hyperlora job")
+    if existing is None and finished_shards(cfg.out):
+        # Shards but no plan.json (deleted by hand): rebuild it only if the shards are this run's.
+        diff = _unplanned_shards_differ(cfg.out, plan, model_hash, sampler)
+        if diff:
+            raise InputError(plan_url, "the output holds shards of a different run and no plan.json",
+                             expected="the config and models that wrote them, or a new --out",
+                             found="; ".join(diff))
+        log(f"{plan_url} was missing: rebuilt after checking the written shards' clip ids, model hash and sampler")
     if existing is not None:
         diff = identity_diff(existing.get("identity", {}), record["identity"])
         if existing.get("job") != kind:
@@ -216,6 +226,31 @@ def prepare(cfg: JobConfig, log: Callable[[str], None] = print) -> PreparedJob:
         log(f"skipped input: {err}")
     return PreparedJob(kind, cfg, plan, styles, model_hash, record, pending, finished, list(bad),
                        time.perf_counter() - started, scorer_hash)
+
+
+def _unplanned_shards_differ(out: str, plan: Plan, model_hash: str, sampler) -> list[str]:
+    """What the first finished shard says that this plan does not (clip ids, seeds, model hash, sampler)."""
+    from ..shards.read import read_columns
+
+    k = min(finished_shards(out))
+    if k >= plan.n_shards:
+        return [f"shard {k} is outside this plan's {plan.n_shards} shards"]
+    cols = read_columns(shard_url(out, k), ["clip_id", "seed", "model_hash", "sampler"])
+    diff = []
+    planned = {t.clip_id: t.seed for t in plan.shard_tasks(k)}
+    unknown = [i for i in cols["clip_id"] if i not in planned]
+    if unknown:
+        diff.append(f"shard {k} holds {len(unknown)} clip ids this plan does not (e.g. {unknown[0]}): other "
+                    "prompts, styles or variants")
+    reseeded = [(i, s) for i, s in zip(cols["clip_id"], cols["seed"]) if i in planned and planned[i] != s]
+    if reseeded:
+        diff.append(f"seed of clip {reseeded[0][0]}: {reseeded[0][1]} -> {planned[reseeded[0][0]]}")
+    if set(cols["model_hash"]) - {model_hash}:
+        diff.append(f"model_hash: {sorted(set(cols['model_hash']))[0]} -> {model_hash}")
+    want = json.dumps(dataclasses.asdict(sampler), sort_keys=True)
+    if set(cols["sampler"]) - {want}:
+        diff.append(f"sampler: {sorted(set(cols['sampler']))[0]} -> {want}")
+    return diff
 
 
 def _damaged_shards(out: str, plan: Plan, finished: set[int]) -> dict[int, str]:

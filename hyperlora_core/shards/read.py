@@ -20,7 +20,13 @@ from ..motion.skeleton import FEATURE_DIM, NUM_JOINTS
 from .table import _EMBEDDINGS, _Lists, _read_table, _shard_problems
 from .write import list_shards
 
-__all__ = ["ShardArrays", "read_shard", "read_output"]
+__all__ = ["ShardArrays", "read_shard", "read_output", "read_columns"]
+
+
+def read_columns(url: str, columns: list[str]) -> dict[str, list]:
+    """Some columns of one shard as Python lists, without reading the motion (InputError when unreadable)."""
+    table = _read_table(url, columns)
+    return {c: table.column(c).to_pylist() for c in columns}
 
 
 @dataclass

@@ -331,3 +331,26 @@ def test_a_resume_redoes_a_damaged_shard_and_trusts_only_shards_that_add_up(tmp_
     lines.clear()
     assert prepare(cfg, log=lines.append).pending == [1]
     assert any("1: 0 rows + 0 error rows, 3 planned" in line for line in lines)
+
+
+def test_a_deleted_plan_is_rebuilt_only_when_the_shards_are_this_runs(tmp_path, tiny_corpus):
+    cfg = _config(tmp_path, tiny_corpus)
+    job = prepare(cfg, log=lambda _: None)
+    settings = _precomputed(job)
+    worker = ShardWorker(job.plan, settings)
+    for k in job.pending:
+        worker.run_shard(k)
+    plan_file = Path(cfg.out) / "plan.json"
+    plan_file.unlink()
+    with pytest.raises(InputError) as err:
+        prepare(dataclasses.replace(cfg, steps=4), log=lambda _: None)  # shards were sampled with 3 steps
+    assert "shards of a different run and no plan.json" in str(err.value) and '"steps": 3' in str(err.value)
+    with pytest.raises(InputError, match="seed of clip"):
+        prepare(dataclasses.replace(cfg, seed=cfg.seed + 1), log=lambda _: None)
+    with pytest.raises(InputError, match="clip ids this plan does not"):
+        prepare(dataclasses.replace(cfg, styles=1), log=lambda _: None)
+    assert not plan_file.exists()
+    lines: list[str] = []
+    again = prepare(cfg, log=lines.append)
+    assert again.pending == [] and plan_file.exists()
+    assert any("was missing: rebuilt after checking" in line for line in lines)
