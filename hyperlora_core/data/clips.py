@@ -176,7 +176,7 @@ class ClipLibrary:
         source = self._show(path)
         with self.fs.open(path, "rb") as f:
             try:
-                pf = pq.ParquetFile(f)
+                pf = pq.ParquetFile(f, page_checksum_verification=True)
                 schema = pf.schema_arrow
             except (pa.ArrowException, OSError) as exc:
                 self.report.problem(InputError(source, PROBLEM_UNREADABLE, expected="a Parquet file",

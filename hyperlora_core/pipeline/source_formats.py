@@ -311,7 +311,7 @@ def read_parquet_row(locator: str, rest: str) -> np.ndarray:
     fs, path = fsspec.core.url_to_fs(url)
     try:
         with fs.open(path, "rb") as f:
-            pf = pq.ParquetFile(f)
+            pf = pq.ParquetFile(f, page_checksum_verification=True)
             if row >= pf.metadata.num_rows:
                 raise InputError(where, "no such row", expected=f"a row below {pf.metadata.num_rows}",
                                  found=str(row))

@@ -73,7 +73,7 @@ def _read_table(url: str, columns: list[str] | None = None) -> pa.Table:
     fs, path = _filesystem(url)
     try:
         with fs.open(path, "rb") as f:
-            return pq.read_table(f, columns=columns)
+            return pq.read_table(f, columns=columns, page_checksum_verification=True)
     except FileNotFoundError:
         raise InputError(str(url), "missing file", expected="a Parquet file") from None
     except (pa.ArrowException, OSError) as exc:

@@ -306,7 +306,9 @@ def build_errors_table(rows: Sequence[Mapping[str, Any]]) -> pa.Table:
 def write_table_atomic(table: pa.Table, url: str) -> str:
     """Write ``table`` as Parquet to ``url`` through :func:`~hyperlora_core.fileio.atomic_write` (the final
     name only ever holds a complete file; :func:`finished_shards` skips the temporary ones); return ``url``."""
-    return atomic_write(url, lambda f: pq.write_table(table, f))
+    # Page CRCs (Parquet's own, readable by any reader): a flipped byte fails our reads instead of
+    # turning into finite garbage that validates.
+    return atomic_write(url, lambda f: pq.write_table(table, f, write_page_checksum=True))
 
 
 def check_writable(out: str) -> None:

@@ -5,6 +5,7 @@ Rows are synthetic (see ``conftest.py``): no model is needed.
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import fsspec
 import numpy as np
@@ -100,3 +101,17 @@ def test_read_output_concatenates_shards_in_index_order(out):
     assert both.style_embedding.shape == (3, 64) and np.isnan(both.style_embedding[0]).all()
     assert [j.shape for j in both.joints] == [(FRAMES, 22, 3)] * 3
     assert list_shards(out) == [shard_url(out, 0), shard_url(out, 1)]
+
+
+def test_a_flipped_byte_inside_a_shard_fails_the_read_instead_of_giving_garbage(tmp_path):
+    url = write_table_atomic(build_shard_table([make_row(i) for i in range(4)]), shard_url(str(tmp_path), 0))
+    data = bytearray(Path(url).read_bytes())
+    # Flip bytes in the middle of the file (the data pages; the footer at the end stays intact).
+    mid = len(data) // 2
+    for i in range(mid, mid + 100):
+        data[i] ^= 0xFF
+    Path(url).write_bytes(bytes(data))
+    with pytest.raises(InputError) as err:
+        read_shard(url)
+    assert err.value.source == url
+    assert not validate_output(str(tmp_path)).ok
