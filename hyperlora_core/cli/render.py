@@ -6,22 +6,26 @@ from pathlib import Path
 import numpy as np
 import typer
 
+from ..arrays import check_features, check_joints, classify_clip_array, load_npy
+from ..errors import InputError
 from ..motion import features_to_joints
-from ..motion.skeleton import FEATURE_DIM, NUM_JOINTS
 from ..viz import render_gif, render_strip
 from . import app
 
 
 def load_clip_array(path: Path) -> np.ndarray:
-    """Joints (T, 22, 3) from a ``.npy`` of joints or of 263-d features (told apart by shape)."""
-    arr = np.load(path, allow_pickle=False)
-    if arr.ndim == 3 and arr.shape[1:] == (NUM_JOINTS, 3):
-        return arr
-    if arr.ndim == 2 and arr.shape[1] == FEATURE_DIM:
-        return features_to_joints(arr)
-    raise typer.BadParameter(
-        f"{path}: expected joints (T, {NUM_JOINTS}, 3) or features (T, {FEATURE_DIM}), found shape {arr.shape}"
-    )
+    """Joints (T, 22, 3) from a ``.npy`` of joints or of 263-d features (told apart by shape).
+
+    Read with the package's safe loader (never unpickled) and checked like every input: an empty,
+    pickled, wrongly shaped or non-finite clip is refused naming the file, never drawn.
+    """
+    try:
+        arr = load_npy(path)
+        if classify_clip_array(arr, str(path)) == "features":
+            return features_to_joints(check_features(arr, str(path), min_frames=1))
+        return check_joints(arr, str(path), min_frames=1)
+    except InputError as err:
+        raise typer.BadParameter(str(err)) from None
 
 
 @app.command()

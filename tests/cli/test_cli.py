@@ -35,6 +35,19 @@ def test_render_names_the_file_and_shape_it_cannot_draw(tmp_path):
     assert "bad.npy" in result.output and "(5, 7)" in result.output
 
 
+def test_render_refuses_empty_pickled_and_non_finite_clips_and_draws_nothing(synthetic_joints, tmp_path):
+    (tmp_path / "empty.npy").write_bytes(b"")
+    np.save(tmp_path / "pickled.npy", np.array([{"a": 1}], dtype=object), allow_pickle=True)
+    nan = synthetic_joints(1).astype(np.float32)
+    nan[3, 4, 1] = np.nan
+    np.save(tmp_path / "nan.npy", nan)
+    for name, problem in (("empty", "unreadable file"), ("pickled", "unreadable file"), ("nan", "non-finite values")):
+        result = runner.invoke(app, ["render", str(tmp_path / f"{name}.npy")])
+        assert result.exit_code == 2, (name, result.output)
+        assert f"{name}.npy" in result.output and problem in result.output, result.output
+        assert not (tmp_path / f"{name}.png").exists() and "Traceback" not in result.output
+
+
 def test_generate_draws_a_prompt_under_styles_with_the_shipped_weights(tiny_corpus, tmp_path):
     result = runner.invoke(app, ["generate", "--corpus", str(tiny_corpus), "--out", str(tmp_path), "--steps", "2",
                                  "--frames", "40", "--style", "Zombie"])
