@@ -7,7 +7,9 @@ from pathlib import Path
 import numpy as np
 import typer
 
+from ..errors import InputError
 from ..fileio import read_json
+from ..shards.write import check_writable
 from ..data.corpus import DEFAULT_CLIPS, DEFAULT_STYLE_CLIPS, content_plan, write_corpus
 from ..data.corpus.writer import CorpusSummary
 from ..motion import features_to_joints
@@ -67,7 +69,15 @@ def corpus(
     as_json: bool = typer.Option(False, "--json", help="print the summary as JSON"),
 ) -> None:
     """Write the embedded procedural motion corpus (HumanML3D + 100STYLE layouts)."""
-    summary = write_corpus(out, clips, style_clips, seed, workers=workers)
+    try:
+        check_writable(str(out))  # a file or read-only folder fails here, in one line, before any work
+        summary = write_corpus(out, clips, style_clips, seed, workers=workers)
+    except InputError as err:
+        typer.echo(f"error: {err}", err=True)
+        raise typer.Exit(2) from None
+    except OSError as err:  # e.g. the disk filling up midway
+        typer.echo(f"error: {out}: cannot write the corpus ({type(err).__name__}: {err})", err=True)
+        raise typer.Exit(2) from None
     typer.echo(json.dumps(summary.to_dict(), indent=1) if as_json else _describe(summary))
     if render:
         for path in render_examples(out, render):

@@ -75,3 +75,10 @@ def test_validate_of_a_humanml3d_folder_reports_missing_statistics(tiny_corpus, 
     assert lax.exit_code == 0 and "statistics: problem" in lax.output and "Std.npy" in lax.output
     strict = runner.invoke(app, ["validate", str(hml), "--kind", "humanml3d", "--split", "test", "--strict"])
     assert strict.exit_code == 1 and "Std.npy" in strict.output
+
+
+def test_corpus_into_a_file_is_one_clear_line_not_a_traceback(tmp_path):
+    (tmp_path / "afile").write_text("x")
+    result = runner.invoke(app, ["corpus", "--out", str(tmp_path / "afile"), "--clips", "2", "--style-clips", "0"])
+    assert result.exit_code == 2
+    assert f"{tmp_path / 'afile'}: output not writable" in result.output and "Traceback" not in result.output
