@@ -39,6 +39,7 @@ import numpy as np
 from ..arrays import safe_name
 from ..data.corpus import write_corpus
 from ..errors import InputError
+from ..shards.write import check_writable
 from ..motion.skeleton import MAX_FRAMES, MIN_FRAMES
 from .source_formats import (NPY, PARQUET, ROW_SEP, LibraryClip, Log, PromptRecord, humanml3d_clips, humanml3d_prompts,
                              is_local, is_style100, library_clips, read_npy, read_parquet_row, source_label,
@@ -109,7 +110,12 @@ def ensure_corpus(corpus: str | os.PathLike[str], part: str, log: Log = print) -
     root = Path(corpus)
     if not (root / part).is_dir():
         log(f"writing the embedded corpus to {root} (it has no {part}/ yet)")
-        write_corpus(root)
+        check_writable(str(root))  # an unwritable --corpus is one clear error, not a traceback midway
+        try:
+            write_corpus(root)
+        except OSError as exc:
+            raise InputError(str(root), "cannot write the embedded corpus", field="corpus",
+                             expected="a writable folder", found=f"{type(exc).__name__}: {exc}") from None
     return root / part
 
 

@@ -382,3 +382,12 @@ def test_loaded_items_are_the_documented_types(tiny_corpus):
     clips, _ = load_sources("embedded", None, 2, corpus=str(tiny_corpus))
     assert all(isinstance(p, Prompt) for p in prompts) and all(isinstance(r, StyleRef) for r in refs)
     assert all(isinstance(c, SourceClip) for c in clips)
+
+
+def test_an_unwritable_corpus_folder_is_one_clear_error(tmp_path):
+    from hyperlora_core.pipeline.sources import ensure_corpus
+
+    (tmp_path / "afile").write_text("x")
+    with pytest.raises(InputError) as err:
+        ensure_corpus(tmp_path / "afile" / "corpus", "humanml3d", log=lambda _: None)
+    assert err.value.source == str(tmp_path / "afile" / "corpus") and err.value.problem == "output not writable"
