@@ -8,6 +8,7 @@ returns the plan and the shards still to do. :func:`write_manifest` records what
 from __future__ import annotations
 
 import dataclasses
+import hashlib
 import json
 import platform
 import subprocess
@@ -15,6 +16,8 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable
+
+import numpy as np
 
 from schemas.clip_shard import CLIP_SHARD_VERSION
 from schemas.manifest import MANIFEST_VERSION
@@ -176,7 +179,13 @@ def prepare(cfg: JobConfig, log: Callable[[str], None] = print) -> PreparedJob:
             counts["sources_without_text"] = len(silent)
             log(f"note: {len(silent)} of {len(sources)} sources have no caption and no --text was given "
                 f"(e.g. {', '.join(silent[:3])}); they are restyled under the empty prompt")
-    record = {"schema_version": CLIP_SHARD_VERSION, "job": kind, "identity": cfg.identity(),
+    inputs = {"styles": _digest_items((s.id, s.label, _array_digest(s.features)) for s in styles)}
+    if isinstance(plan, AugmentPlan):
+        inputs["prompts"] = _digest_items((p.id, p.text, p.frames) for p in prompts)
+    else:
+        inputs["sources"] = _digest_items((s.id, s.caption, s.frames) for s in sources)
+    inputs["planned"] = len(plan)
+    record = {"schema_version": CLIP_SHARD_VERSION, "job": kind, "identity": cfg.identity(), "inputs": inputs,
               "model_hash": model_hash, "scorer_hash": scorer_hash, "planned": len(plan), "shards": plan.n_shards,
               "shard_size": plan.shard_size, **counts, "skipped_inputs": [str(e) for e in bad]}
     plan_url = join(cfg.out, PLAN_FILE)
@@ -196,6 +205,13 @@ def prepare(cfg: JobConfig, log: Callable[[str], None] = print) -> PreparedJob:
         for key, value in (("model_hash", model_hash), ("scorer_hash", scorer_hash)):
             if existing.get(key) != value:
                 diff.append(f"{key}: {existing.get(key)} -> {value}")
+        # The inputs' content, not only their paths: the same file name with other lines or arrays
+        # would otherwise write new clips under old ids (plans of older versions carry no "inputs").
+        for key, value in inputs.items():
+            old = (existing.get("inputs") or {}).get(key, value)
+            if old != value:
+                what = "planned clips" if key == "planned" else f"{key} content (sha256)"
+                diff.append(f"{what}: {old} -> {value}")
         if diff:
             raise InputError(plan_url, "the output already holds a different run",
                              expected="the same config and models to resume, or a new --out",
@@ -226,6 +242,19 @@ def prepare(cfg: JobConfig, log: Callable[[str], None] = print) -> PreparedJob:
         log(f"skipped input: {err}")
     return PreparedJob(kind, cfg, plan, styles, model_hash, record, pending, finished, list(bad),
                        time.perf_counter() - started, scorer_hash)
+
+
+def _array_digest(arr) -> str:
+    a = np.ascontiguousarray(arr, dtype=np.float32)
+    return hashlib.sha256(str(a.shape).encode() + a.tobytes()).hexdigest()
+
+
+def _digest_items(items) -> str:
+    """sha256 of the items' JSON lines, in order: what a resume compares to know its inputs are unchanged."""
+    h = hashlib.sha256()
+    for item in items:
+        h.update((json.dumps(list(item)) + "\n").encode("utf-8"))
+    return h.hexdigest()
 
 
 def _unplanned_shards_differ(out: str, plan: Plan, model_hash: str, sampler) -> list[str]:

@@ -354,3 +354,19 @@ def test_a_deleted_plan_is_rebuilt_only_when_the_shards_are_this_runs(tmp_path, 
     again = prepare(cfg, log=lines.append)
     assert again.pending == [] and plan_file.exists()
     assert any("was missing: rebuilt after checking" in line for line in lines)
+
+
+def test_a_resume_is_refused_when_the_inputs_content_changed_under_the_same_names(tmp_path, tiny_corpus):
+    prompts = tmp_path / "prompts.txt"
+    prompts.write_text("a person walks forward\na person waves\n")
+    cfg = _config(tmp_path, tiny_corpus, prompt_source=str(prompts), prompts=None)
+    first = prepare(cfg, log=lambda _: None)
+    assert first.record["inputs"]["planned"] == len(first.plan) == 8
+    assert prepare(cfg, log=lambda _: None).record["inputs"] == first.record["inputs"]  # unchanged: resumes
+    prompts.write_text("a person walks forward\na person jumps\n")  # same file, same count, other text
+    with pytest.raises(InputError) as err:
+        prepare(cfg, log=lambda _: None)
+    assert "prompts content (sha256)" in str(err.value) and "planned clips" not in str(err.value)
+    prompts.write_text("a person walks forward\na person waves\na person sits\n")
+    with pytest.raises(InputError, match="planned clips: 8 -> 12"):
+        prepare(cfg, log=lambda _: None)
