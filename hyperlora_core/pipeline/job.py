@@ -190,9 +190,10 @@ def prepare(cfg: JobConfig, log: Callable[[str], None] = print) -> PreparedJob:
               "shard_size": plan.shard_size, **counts, "skipped_inputs": [str(e) for e in bad]}
     plan_url = join(cfg.out, PLAN_FILE)
     existing = read_json(plan_url, what="a JSON object written by a hyperlora job")
-    if existing is None and finished_shards(cfg.out):
+    finished = finished_shards(cfg.out)  # listed once: writing plan.json below adds no shard
+    if existing is None and finished:
         # Shards but no plan.json (deleted by hand): rebuild it only if the shards are this run's.
-        diff = _unplanned_shards_differ(cfg.out, plan, model_hash, sampler)
+        diff = _unplanned_shards_differ(cfg.out, plan, min(finished), model_hash, sampler)
         if diff:
             raise InputError(plan_url, "the output holds shards of a different run and no plan.json",
                              expected="the config and models that wrote them, or a new --out",
@@ -218,7 +219,6 @@ def prepare(cfg: JobConfig, log: Callable[[str], None] = print) -> PreparedJob:
                              found="; ".join(diff))
     else:
         write_json(plan_url, record)
-    finished = finished_shards(cfg.out)
     stray = sorted(k for k in finished if k >= plan.n_shards)
     if stray:
         raise InputError(join(cfg.out, SHARD_DIR), "shards outside the plan", expected=f"indices < {plan.n_shards}",
@@ -257,11 +257,10 @@ def _digest_items(items) -> str:
     return h.hexdigest()
 
 
-def _unplanned_shards_differ(out: str, plan: Plan, model_hash: str, sampler) -> list[str]:
-    """What the first finished shard says that this plan does not (clip ids, seeds, model hash, sampler)."""
+def _unplanned_shards_differ(out: str, plan: Plan, k: int, model_hash: str, sampler) -> list[str]:
+    """What finished shard ``k`` says that this plan does not (clip ids, seeds, model hash, sampler)."""
     from ..shards.read import read_columns
 
-    k = min(finished_shards(out))
     if k >= plan.n_shards:
         return [f"shard {k} is outside this plan's {plan.n_shards} shards"]
     cols = read_columns(shard_url(out, k), ["clip_id", "seed", "model_hash", "sampler"])

@@ -305,13 +305,19 @@ def test_an_actor_asked_for_cuda_without_one_says_so_and_records_the_device_that
     assert manifest["cluster"]["device"] == "cpu" and manifest["cluster"]["device_requested"] == "cuda"
 
 
-def test_a_resume_redoes_a_damaged_shard_and_trusts_only_shards_that_add_up(tmp_path, tiny_corpus):
+def _written_run(tmp_path, tiny_corpus):
+    """A small augment run prepared, precomputed and written in full: (config, worker settings)."""
     cfg = _config(tmp_path, tiny_corpus)
     job = prepare(cfg, log=lambda _: None)
     settings = _precomputed(job)
     worker = ShardWorker(job.plan, settings)
     for k in job.pending:
         worker.run_shard(k)
+    return cfg, settings
+
+
+def test_a_resume_redoes_a_damaged_shard_and_trusts_only_shards_that_add_up(tmp_path, tiny_corpus):
+    cfg, settings = _written_run(tmp_path, tiny_corpus)
     shard0, shard1 = Path(shard_url(cfg.out, 0)), Path(shard_url(cfg.out, 1))
     good = shard0.read_bytes()
     shard0.write_bytes(good[: len(good) // 2])  # truncated: the name exists, the content does not
@@ -334,12 +340,7 @@ def test_a_resume_redoes_a_damaged_shard_and_trusts_only_shards_that_add_up(tmp_
 
 
 def test_a_deleted_plan_is_rebuilt_only_when_the_shards_are_this_runs(tmp_path, tiny_corpus):
-    cfg = _config(tmp_path, tiny_corpus)
-    job = prepare(cfg, log=lambda _: None)
-    settings = _precomputed(job)
-    worker = ShardWorker(job.plan, settings)
-    for k in job.pending:
-        worker.run_shard(k)
+    cfg, settings = _written_run(tmp_path, tiny_corpus)
     plan_file = Path(cfg.out) / "plan.json"
     plan_file.unlink()
     with pytest.raises(InputError) as err:
