@@ -5,7 +5,7 @@ import typer
 
 app = typer.Typer(
     name="hyperlora",
-    help="Stylized text-to-motion datasets with HyperLoRA: augment, transfer, inspect, validate, export, corpus, train, generate, render, import-reference.",
+    help="Stylized text-to-motion datasets with HyperLoRA: augment, transfer, inspect, validate, export, report, corpus, train, generate, render, import-reference.",
     no_args_is_help=True,
     add_completion=False,
 )
@@ -27,6 +27,7 @@ def _register() -> None:
     from . import bundle  # noqa: F401
     from . import export  # noqa: F401
     from . import jobs  # noqa: F401
+    from . import report  # noqa: F401
 
 
 def main() -> None:

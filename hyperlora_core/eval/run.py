@@ -12,6 +12,7 @@ from ..errors import InputError
 from ..fileio import read_json
 from ..motion import features_to_joints
 from ..motion.metrics import foot_skating_ratio
+from ..progress import Progress
 from ..pipeline.sources import ensure_corpus, load_prompts
 from ..shards.read import read_output
 from .assets import AssetSettings, load_assets
@@ -87,10 +88,12 @@ def main(argv: list[str] | None = None) -> int:
         sweep_set = list(sweep_rows(sweep))
         results: dict[str, dict] = {}
         device = None
+        progress = Progress(len(rows) + len(sweep_set), "eval", "rows", log=log, every_s=0.0)
         for row in rows + sweep_set:
             if row_weights(settings, row) is None:
                 results[row.key] = {"skipped": "no --weights-nosupcon bundle"}
                 log(f"row {row.key} ({row.title}): skipped, no --weights-nosupcon bundle")
+                progress.update(1)
                 continue
             cfg = row_config(settings, row)
             log(f"row {row.key} ({row.title}) -> {cfg.out}")
@@ -104,6 +107,8 @@ def main(argv: list[str] | None = None) -> int:
             device = manifest.get("cluster", {}).get("device", device)
             results[row.key] = scores
             log(f"row {row.key}: " + ", ".join(f"{k} {v:.3f}" for k, v in scores.items() if isinstance(v, float)))
+            progress.update(1)
+        progress.close()
         if wanted is None or GROUND_TRUTH in wanted:
             prompts = load_prompts("embedded", "test", args.prompts, corpus=str(corpus), log=log)
             by_id = dict(zip(assets.real_ids, assets.real_features))

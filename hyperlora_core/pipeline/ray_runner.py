@@ -20,6 +20,7 @@ from typing import Any, Callable
 import ray
 
 from ..errors import InputError
+from ..progress import Progress
 from .job import PreparedJob, for_cluster, prepare, write_manifest
 from .precompute import TEXT_CHUNK, UNCOND_KEY_TEXTS, style_task, text_chunks, text_task
 from .worker import ShardActor, WorkerSettings
@@ -112,11 +113,14 @@ def sample(job: PreparedJob, where: dict[str, Any], log: Callable[[str], None]) 
                         compute=ray.data.ActorPoolStrategy(size=where["actors"]), num_cpus=where["cpus_per_actor"],
                         num_gpus=where["gpus_per_actor"] or None)
     summaries = []
-    for row in ds.iter_rows():
-        summary = {k: (v.item() if hasattr(v, "item") else v) for k, v in row.items()}
-        summaries.append(summary)
-        log(f"shard {summary['shard']}: {summary['rows']} clips, {summary['errors']} errors, "
-            f"{summary['seconds']:.1f} s ({len(summaries)}/{len(job.pending)} shards)")
+    planned = sum(len(job.plan.shard_range(k)) for k in job.pending)
+    # Ray Data's own bars are off (they count blocks, not clips); this one counts clips of this run.
+    with Progress(planned, f"{job.plan.job} sampling", "clips", log=log) as progress:
+        for row in ds.iter_rows():
+            summary = {k: (v.item() if hasattr(v, "item") else v) for k, v in row.items()}
+            summaries.append(summary)
+            progress.update(summary["rows"] + summary["errors"],
+                            note=f"shard {summary['shard']}: {summary['errors']} errors" if summary["errors"] else None)
     return sorted(summaries, key=lambda s: s["shard"])
 
 

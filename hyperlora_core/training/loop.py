@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import math
+import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -10,6 +11,7 @@ from typing import Callable
 import numpy as np
 import torch
 
+from ..progress import Progress, choose_mode
 from ..typed_config import TypedConfig
 from .state import TrainState, load_state, save_state
 
@@ -83,6 +85,10 @@ def train_loop(
     window: list[dict[str, float]] = []
     started = time.perf_counter()
     first_step = state.step
+    # On a terminal a bar shows every step; elsewhere the log lines below (rate and ETA) are the progress.
+    bar = Progress(cfg.steps, name, "steps", mode="bar") if choose_mode(sys.stderr) == "bar" else None
+    if bar is not None:
+        bar.update(state.step)
     while state.step < cfg.steps:
         for group in optimizer.param_groups:
             group["lr"] = cfg.lr_at(state.step)
@@ -97,8 +103,11 @@ def train_loop(
         optimizer.step()
         state.step += 1
         window.append({k: float(v.detach()) for k, v in losses.items()})
+        if bar is not None:
+            bar.update(1, note=f"loss {window[-1]['loss']:.4f}")
         if state.step % cfg.log_every == 0 or state.step == cfg.steps:
-            row = {k: float(np.mean([w[k] for w in window])) for k in window[0]}
+            keys = dict.fromkeys(k for w in window for k in w)  # a term that starts mid-window is averaged where it ran
+            row = {k: float(np.mean([w[k] for w in window if k in w])) for k in keys}
             row["step"] = state.step
             if cfg.decay_start < 1.0:
                 row["lr"] = cfg.lr_at(state.step - 1)
@@ -106,10 +115,13 @@ def train_loop(
             rate = (state.step - first_step) / max(time.perf_counter() - started, 1e-9)
             eta = (cfg.steps - state.step) / max(rate, 1e-9)
             shown = " ".join(f"{k} {v:.4f}" for k, v in row.items() if k != "step")
-            log(f"[{name}] step {state.step}/{cfg.steps} {shown} ({rate:.2f} steps/s, eta {math.ceil(eta)} s)")
+            if bar is None:
+                log(f"[{name}] step {state.step}/{cfg.steps} {shown} ({rate:.2f} steps/s, eta {math.ceil(eta)} s)")
             window = []
         if state.step % cfg.save_every == 0 or state.step == cfg.steps:
             save_state(run_dir, modules, optimizer, state, rng)
+    if bar is not None:
+        bar.close()
     for m in modules.values():
         m.eval()
     return state

@@ -17,7 +17,7 @@ import torch
 from ..diffusion.schedule import DDIMSchedule
 from ..models.vae import latent_mask_from_frames
 from ..motion.recover import features_to_joints_torch
-from ..motion.skeleton import FEATURE_SLICES, FOOT_LEFT, FOOT_RIGHT, MAX_FRAMES, MIN_FRAMES
+from ..motion.skeleton import FEATURE_SLICES, FOOT_LEFT, FOOT_RIGHT, FPS, MAX_FRAMES, MIN_FRAMES
 from ..typed_config import TypedConfig
 from .data import Batch, ContentSet, StyleSet, pad_batch
 from .loop import LoopConfig, train_loop
@@ -60,6 +60,13 @@ class DenoiserTrainConfig(TypedConfig):
     batch_size: int = 32
     style_share: float = 0.25
     text_dropout: float = 0.1  # unconditional rows for classifier-free guidance
+    # MDM-style foot-contact term (Tevet et al. 2023, Sec. 3 "geometric losses"): the squared speed (m²/s²) of
+    # the ankles and toes of the decoded x̂0 on the frames the target's contact labels mark as planted. The
+    # v-loss alone left the stance foot sliding in every sampled walk (docs/fidelity.md, "Foot skating").
+    # Counted from ``foot_from_step`` so a recipe can add it to an already trained backbone and still be
+    # rerun from scratch to the same result.
+    foot_weight: float = 0.0
+    foot_from_step: int = 0
 
 
 @dataclass(frozen=True)
@@ -184,22 +191,46 @@ def _diffusion_inputs(schedule: DDIMSchedule, z0: torch.Tensor, rng: np.random.G
     return t, schedule.add_noise(z0, noise, t), schedule.v_target(z0, noise, t)
 
 
+_CONTACT_JOINTS = list(FOOT_LEFT + FOOT_RIGHT)  # the order of HumanML3D's four contact channels
+CONTACTS = FEATURE_SLICES["contacts"]
+
+
+def contact_foot_speed(features: torch.Tensor, target: torch.Tensor, mask: torch.Tensor,
+                       mean: np.ndarray, std: np.ndarray) -> torch.Tensor:
+    """Mean squared speed (m²/s²) of the ankles and toes of ``features`` where ``target``'s contact labels
+    say the foot is planted; both are normalised feature tensors ``[B, T, 263]``, ``mask`` their real frames."""
+    lengths = mask.sum(1)
+    joints = features_to_joints_torch(_denormalize(features, mean, std), lengths)[:, :, _CONTACT_JOINTS]
+    contact = (_denormalize(target, mean, std)[:, :-1, CONTACTS] > 0.5).to(joints)
+    m = mask.to(joints)
+    steps = (m[:, 1:] * m[:, :-1])[..., None] * contact
+    speed2 = (joints[:, 1:] - joints[:, :-1]).pow(2).sum(-1) * FPS**2
+    return (speed2 * steps).sum() / steps.sum().clamp_min(1.0)
+
+
 def train_denoiser(denoiser, vae, text_encoder, content: ContentSet, styles: StyleSet | None,
                    cfg: DenoiserTrainConfig, run_dir: Path, schedule: DDIMSchedule | None = None,
                    log: Callable[[str], None] = print):
-    """v-prediction loss on VAE latents with text dropout for classifier-free guidance."""
+    """v-prediction loss on VAE latents with text dropout for classifier-free guidance, plus the optional
+    foot-contact term on the decoded x̂0."""
     schedule = schedule or DDIMSchedule()
     _freeze(vae)
+    mean, std = content.mean, content.std
 
-    def step(rng: np.random.Generator, _: int) -> dict[str, torch.Tensor]:
+    def step(rng: np.random.Generator, index: int) -> dict[str, torch.Tensor]:
         batch = mixed_batch(rng, content, styles, cfg.batch_size, cfg.style_share, cfg.text_dropout)
         x, mask = _tensor(batch)
         z0, lmask = encode_latents(vae, x, mask)
         tokens, tmask = text_encoder.encode(batch.texts)
         t, z_t, v = _diffusion_inputs(schedule, z0, rng)
         pred = denoiser(z_t, t, tokens, tmask, lmask)
-        loss = masked_mse(pred, v, lmask)
-        return {"loss": loss}
+        l_v = masked_mse(pred, v, lmask)
+        if not cfg.foot_weight or index < cfg.foot_from_step:
+            return {"loss": l_v}
+        # The whole padded batch is decoded at once; frames past a clip's end are masked out of the term.
+        recon = vae.decode(schedule.predict_x0(z_t, pred, t))[:, : x.shape[1]]
+        foot = contact_foot_speed(recon, x, mask, mean, std)
+        return {"loss": l_v + cfg.foot_weight * foot, "l_v": l_v, "foot_m2s2": foot}
 
     return train_loop("denoiser", run_dir, {"denoiser": denoiser}, list(denoiser.parameters()), step, cfg.loop, log)
 

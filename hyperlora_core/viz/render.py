@@ -5,6 +5,7 @@ whole clip, so frames in a strip share one scale and the travel of the root is v
 """
 from __future__ import annotations
 
+import io
 from pathlib import Path
 
 import numpy as np
@@ -92,3 +93,15 @@ def render_gif(joints: np.ndarray, path: str | Path, size: int = 240, fps: int =
     path = Path(path)
     save_image(frames[0], path, save_all=True, append_images=frames[1:], duration=int(1000 / fps), loop=0)
     return path
+
+
+def gif_bytes(joints: np.ndarray, size: int = 160, step: int = 1, fps: float = FPS) -> bytes:
+    """An animated GIF of every ``step``-th frame as bytes in memory (played at the clip's real speed)."""
+    joints = _check(joints)
+    if step < 1:
+        raise ValueError(f"gif_bytes: step must be >= 1, found {step}")
+    frames = _frames(joints[::step], size, follow_root=False)
+    buf = io.BytesIO()
+    frames[0].save(buf, format="GIF", save_all=True, append_images=frames[1:],
+                   duration=max(int(round(1000 * step / fps)), 20), loop=0)
+    return buf.getvalue()
