@@ -17,7 +17,7 @@ import typer
 from . import app
 
 
-@app.command("import-reference")
+@app.command("import-reference", epilog="Example: hyperlora import-reference --reference ~/style-salad --out out/salad_bundle")
 def import_reference(
     out: Path = typer.Option(..., help="bundle directory to write"),
     reference: Path = typer.Option(None, help="root of the reference repository (junhyukjeon/style-salad) "

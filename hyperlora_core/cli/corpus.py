@@ -58,7 +58,7 @@ def _describe(summary: CorpusSummary) -> str:
     return "\n".join(lines)
 
 
-@app.command()
+@app.command(epilog="Example: hyperlora corpus --out out/corpus  (then hyperlora validate out/corpus/humanml3d)")
 def corpus(
     out: Path = typer.Option(..., "--out", help="folder to write (created)"),
     clips: int = typer.Option(DEFAULT_CLIPS, "--clips", min=1, help="content clips (HumanML3D layout)"),

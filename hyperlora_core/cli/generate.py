@@ -10,7 +10,7 @@ from . import app
 from ..fileio import atomic_write, npy_bytes
 
 
-@app.command()
+@app.command(epilog='Example: hyperlora generate --prompt "a person jogs in a circle" --style Zombie --style Old')
 def generate(
     prompt: str = typer.Option("a person walks forward.", help="what the person does"),
     style: list[str] = typer.Option(["Crouched", "ArmsAboveHead", "Zombie"], help="style names (repeat the option)"),

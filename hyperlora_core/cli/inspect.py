@@ -189,14 +189,14 @@ _SPLIT = typer.Option(None, "--split", help="split to read (HumanML3D train/val/
 _PROBLEMS = typer.Option(10, "--problems", min=0, help="skipped items to print in full")
 
 
-@app.command()
+@app.command(epilog="Examples: hyperlora validate out/augment · hyperlora validate /data/HumanML3D --kind humanml3d --split test")
 def validate(path: str = _PATH, kind: str = _KIND, strict: bool = _STRICT, split: str = _SPLIT,
              problems: int = _PROBLEMS) -> None:
     """Read every file of a dataset, clip library or pipeline output and report counts and problems."""
     _run(path, kind, strict, split, 0, problems)
 
 
-@app.command()
+@app.command(epilog="Examples: hyperlora inspect out/augment · hyperlora inspect /data/100STYLE --kind 100style")
 def inspect(path: str = _PATH, kind: str = _KIND, strict: bool = _STRICT, split: str = _SPLIT,
             problems: int = _PROBLEMS,
             items: int = typer.Option(10, "--items", min=0, help="items to list")) -> None:

@@ -10,7 +10,7 @@ import typer
 from . import app
 
 
-@app.command()
+@app.command(epilog="Example: hyperlora report out/augment  (then open out/augment/report.html in a browser)")
 def report(
     out: str = typer.Argument(..., help="pipeline output (folder or fsspec URL with shards/)"),
     html: str = typer.Option(None, "--html", help="page to write (default: OUT/report.html; required when OUT "

@@ -9,7 +9,7 @@ import typer
 from . import app
 
 
-@app.command()
+@app.command(epilog="Examples: hyperlora train --recipe embedded · hyperlora train --recipe embedded --scale 0.05 --out /tmp/quick")
 def train(
     recipe: str = typer.Option("embedded", help="training recipe"),
     corpus: Path = typer.Option(Path("out/corpus"), help="embedded corpus directory (written when missing)"),

@@ -67,3 +67,12 @@ def test_the_eval_command_shows_its_flags_and_examples_through_typer():
     for flag in ("--prompts", "--weights-nosupcon", "--foot-lambda", "--small-models"):
         assert flag in result.output
     assert "hyperlora eval --prompts 16 --steps 10" in result.output
+
+
+def test_every_command_shows_an_example_in_its_help():
+    commands = ["augment", "transfer", "eval", "inspect", "validate", "report", "render", "corpus", "train",
+                "generate", "import-reference"]
+    for name in commands:
+        result = runner.invoke(app, [name, "--help"], env={"COLUMNS": "300"})
+        assert result.exit_code == 0, (name, result.output)
+        assert f"hyperlora {name} " in result.output.split("Options")[-1], f"{name} --help shows no example"
