@@ -14,6 +14,12 @@
 ``npz``: ``DIR/<name>.npz`` per clip with ``joints``, ``features`` and ``meta`` (a JSON string of the
 row's ids, prompt, style, seed and metrics), plus ``mapping.csv``.
 
+``bvh``: ``DIR/<name>.bvh`` per clip, the joints on the SMPL-22 skeleton (metres, degrees, ``Frame Time``
+1 / fps), plus ``mapping.csv``. Rotations are solved from the joints (:mod:`hyperlora_core.motion.bvh`
+says why and how); a BVH cannot hold bone lengths that change over a clip, so the report names the
+largest joint error (:func:`~hyperlora_core.motion.bvh.max_error`; measured max 2.3e-6 m on rigid
+HumanML3D clips, max 10.2 cm / mean 9 mm on the embedded model's clips, whose bone lengths wobble).
+
 File names are the rows' ``name`` made file-safe (:func:`~hyperlora_core.data.safe_name`); two rows that
 would share a file name are refused before anything is written. Rows without stored features (a
 ``--no-write-features`` run) get them recomputed from the joints. Tokens are the caption's lower-case
@@ -35,13 +41,14 @@ from ..data import safe_name
 from ..data.corpus.writer import grouped_std
 from ..errors import InputError
 from ..fileio import atomic_write, npy_bytes, npz_bytes, write_text
-from ..motion import joints_to_features
+from ..motion import bvh, joints_to_features
+from ..progress import Progress
 from .plan import stable_int
 from ..shards.read import ShardArrays, read_output
 
 __all__ = ["FORMATS", "ExportReport", "export_run"]
 
-FORMATS = ("humanml3d", "npz")
+FORMATS = ("humanml3d", "npz", "bvh")
 SPLITS = (("train", 80), ("val", 5), ("test", 15))  # percent, HumanML3D's proportions
 _WORD = re.compile(r"[a-z0-9']+")
 
@@ -54,6 +61,7 @@ class ExportReport:
     splits: dict[str, int] = field(default_factory=dict)
     recomputed_features: int = 0
     outside_humanml3d_lengths: int = 0  # clips a HumanML3D reader skips (fewer than 40 or 200+ frames)
+    bvh_max_error: float | None = None  # metres: the largest joint error of the written BVH skeletons
 
     def summary(self) -> str:
         parts = [f"{self.clips} clips as {self.format} in {self.out}"]
@@ -63,6 +71,8 @@ class ExportReport:
             parts.append(f"features recomputed from joints for {self.recomputed_features}")
         if self.outside_humanml3d_lengths:
             parts.append(f"{self.outside_humanml3d_lengths} clips outside 40-199 frames (HumanML3D readers skip them)")
+        if self.bvh_max_error is not None:
+            parts.append(f"BVH joint error up to {self.bvh_max_error * 1000:.2f} mm")
         return "; ".join(parts)
 
 
@@ -123,6 +133,14 @@ def _meta(arrays: ShardArrays, i: int) -> str:
     })
 
 
+def _counted(names: list[str], fmt: str):
+    """(index, name) pairs, counted on a progress bar or periodic lines (docs/design.md §5)."""
+    with Progress(len(names), f"export {fmt}", "clips") as progress:
+        for i, n in enumerate(names):
+            yield i, n
+            progress.update(1)
+
+
 def export_run(out: str, directory: str | Path, fmt: str = "humanml3d",
                log: Callable[[str], None] = lambda _: None) -> ExportReport:
     """Write every clip of the run ``out`` (a folder or fsspec URL with ``shards/``) to ``directory``."""
@@ -136,11 +154,21 @@ def export_run(out: str, directory: str | Path, fmt: str = "humanml3d",
     report = ExportReport(str(d), fmt, len(arrays))
     if fmt == "npz":
         d.mkdir(parents=True, exist_ok=True)
-        for i, n in enumerate(names):
+        for i, n in _counted(names, fmt):
             feats, redone = _features(arrays, i)
             report.recomputed_features += redone
             atomic_write(d / f"{n}.npz", npz_bytes(joints=arrays.joints[i].astype(np.float32), features=feats,
                                                    meta=np.array(_meta(arrays, i))))
+        write_text(d / "mapping.csv", _mapping(arrays, names, None))
+        log(report.summary())
+        return report
+    if fmt == "bvh":
+        d.mkdir(parents=True, exist_ok=True)
+        report.bvh_max_error = 0.0
+        for i, n in _counted(names, fmt):
+            motion = bvh.solve(arrays.joints[i])
+            report.bvh_max_error = max(report.bvh_max_error, bvh.max_error(arrays.joints[i], motion))
+            write_text(d / f"{n}.bvh", bvh.to_bvh(arrays.joints[i], fps=float(arrays.fps[i]), motion=motion))
         write_text(d / "mapping.csv", _mapping(arrays, names, None))
         log(report.summary())
         return report
@@ -149,7 +177,7 @@ def export_run(out: str, directory: str | Path, fmt: str = "humanml3d",
         (d / sub).mkdir(parents=True, exist_ok=True)
     splits = [split_of(c) for c in arrays.clip_id]
     train_feats = []
-    for i, n in enumerate(names):
+    for i, n in _counted(names, fmt):
         feats, redone = _features(arrays, i)
         report.recomputed_features += redone
         report.outside_humanml3d_lengths += not 40 <= len(feats) < 200

@@ -1,5 +1,5 @@
 """``export_run`` / ``hyperlora export``: a run's shards as a HumanML3D folder the project's own reader
-reads back, and as per-clip .npz files; ids and file names map one to one."""
+reads back, as per-clip .npz files and as per-clip BVH files; ids and file names map one to one."""
 from __future__ import annotations
 
 import csv
@@ -11,9 +11,11 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from bvh import Bvh
 
 from hyperlora_core.data import HumanML3D
 from hyperlora_core.errors import InputError
+from hyperlora_core.motion import JOINT_NAMES, bvh
 from hyperlora_core.pipeline.config import AugmentConfig
 from hyperlora_core.pipeline.export import export_run, split_of
 from hyperlora_core.pipeline.job import prepare
@@ -91,6 +93,61 @@ def test_npz_export_holds_joints_features_and_metadata(run, tmp_path):
         assert meta["clip_id"] == int(arrays.clip_id[i]) and meta["prompt"] == arrays.prompts[i]
         assert np.array_equal(z["joints"], arrays.joints[i]) and np.array_equal(z["features"], arrays.features[i])
         assert set(meta["metrics"]) == set(arrays.metrics)
+
+
+def _bvh_positions(text: str) -> np.ndarray:
+    """(T, 22, 3) joints of a BVH file in JOINT_NAMES order: channels composed left to right, degrees
+    (tests/motion/test_bvh.py checks the same reading on rigid clips)."""
+    doc = Bvh(text)
+    frames = np.array(doc.frames, dtype=np.float64)
+    glob, pos, col = {}, {}, 0
+    for name in doc.get_joints_names():
+        rot, move = np.eye(3), np.zeros((len(frames), 3))
+        for ch in doc.joint_channels(name):
+            a = np.deg2rad(frames[:, col])
+            if ch.endswith("rotation"):
+                i, j = [(1, 2), (2, 0), (0, 1)]["XYZ".index(ch[0])]
+                m = np.broadcast_to(np.eye(3), (len(frames), 3, 3)).copy()
+                m[:, i, i], m[:, i, j], m[:, j, i], m[:, j, j] = np.cos(a), -np.sin(a), np.sin(a), np.cos(a)
+                rot = rot @ m
+            else:
+                move[:, "XYZ".index(ch[0])] = frames[:, col]
+            col += 1
+        parent = doc.joint_parent(name)
+        offset = np.array(doc.joint_offset(name))
+        base = (0.0, np.eye(3)) if parent is None else (pos[parent.name], glob[parent.name])
+        pos[name] = base[0] + base[1] @ offset + move
+        glob[name] = base[1] @ rot
+    return np.stack([pos[n] for n in JOINT_NAMES], axis=1)
+
+
+def test_bvh_export_writes_one_file_per_clip_that_replays_its_joints(run, tmp_path):
+    """Each file replays the skeleton solved from its clip (to 1e-5 m), and the report names how far that
+    is from the clip's joints. Rigid clips come back to 2.3e-6 m (tests/motion/test_bvh.py); the embedded
+    model's clips change bone lengths within a clip (shins by up to 18 cm), which a BVH cannot hold:
+    measured max 10.2 cm (ankles), mean 9 mm on these clips."""
+    arrays = read_output(run)
+    report = export_run(run, tmp_path / "bvh", "bvh")
+    with open(tmp_path / "bvh" / "mapping.csv") as f:
+        rows = list(csv.DictReader(f))
+    assert [int(r["clip_id"]) for r in rows] == arrays.clip_id.tolist() and report.clips == 6
+    files = sorted(p.name for p in (tmp_path / "bvh").iterdir())
+    assert files == sorted([f"{r['file']}.bvh" for r in rows] + ["mapping.csv"])
+    worst = 0.0
+    for i, r in enumerate(rows):
+        text = (tmp_path / "bvh" / f"{r['file']}.bvh").read_text()
+        doc = Bvh(text)
+        assert doc.nframes == len(arrays.joints[i]) == int(r["frames"]) and doc.frame_time == pytest.approx(0.05)
+        replayed = _bvh_positions(text)
+        np.testing.assert_allclose(replayed, bvh.solve(arrays.joints[i]).positions(), atol=1e-5)
+        worst = max(worst, float(np.linalg.norm(replayed - arrays.joints[i], axis=-1).max()))
+    assert report.bvh_max_error == pytest.approx(worst, abs=1e-5)
+    assert f"BVH joint error up to {report.bvh_max_error * 1000:.2f} mm" in report.summary()
+    env = dict(os.environ, RAY_USAGE_STATS_ENABLED="0")
+    done = subprocess.run([HYPERLORA, "export", run, str(tmp_path / "cli"), "--format", "bvh"], capture_output=True,
+                          text=True, env=env, timeout=120)
+    assert done.returncode == 0 and "6 clips as bvh" in done.stdout, done.stderr
+    assert len(list((tmp_path / "cli").glob("*.bvh"))) == 6
 
 
 def test_a_run_without_stored_features_exports_features_from_its_joints(tmp_path, tiny_corpus):
