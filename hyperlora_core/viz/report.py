@@ -22,6 +22,7 @@ import numpy as np
 
 from schemas.clip_shard import METRIC_COLUMNS, SCORE_COLUMNS
 
+from ..progress import Progress
 from ..errors import InputError
 from ..fileio import read_json, write_text
 from ..shards.check import check_manifest
@@ -303,8 +304,10 @@ def build_report(out: str, *, per_style: int = 4, size: int = 160, step: int = 2
         raise InputError(f"{str(out).rstrip('/')}/{SHARD_DIR}", "no shards",
                          expected="shard-*.parquet files of a pipeline output", found="none")
     run = _Run()
-    for url in urls:
-        _add_shard(run, read_shard(url), per_style)
+    with Progress(len(urls), "report", "shards") as progress:
+        for url in urls:
+            _add_shard(run, read_shard(url), per_style)
+            progress.update(1)
     n_errors, error_rows, error_problems = _read_errors(out)
     manifest, manifest_problem = _read_doc(out, MANIFEST_FILE)
     plan, _ = _read_doc(out, PLAN_FILE)
