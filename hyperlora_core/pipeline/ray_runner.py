@@ -21,7 +21,9 @@ import ray
 
 from ..errors import InputError
 from ..progress import Progress
+from .config import AugmentConfig
 from .job import PreparedJob, for_cluster, prepare, write_manifest
+from .lock import OutputLock
 from .precompute import TEXT_CHUNK, UNCOND_KEY_TEXTS, style_task, text_chunks, text_task
 from .worker import ShardActor, WorkerSettings
 
@@ -128,6 +130,11 @@ def run(cfg, log: Callable[[str], None] = print) -> dict[str, Any]:
     """Plan, precompute, sample and record one job; returns the manifest (or the plan record when nothing was left)."""
     t0 = time.perf_counter()
     cfg = for_cluster(cfg)
+    with OutputLock(cfg.out, "augment" if isinstance(cfg, AugmentConfig) else "transfer", log):
+        return _run_locked(cfg, t0, log)
+
+
+def _run_locked(cfg, t0: float, log: Callable[[str], None]) -> dict[str, Any]:
     job = prepare(cfg, log)
     log(f"plan: {job.record['planned']} clips in {job.plan.n_shards} shards "
         f"({len(job.finished)} already written, {len(job.pending)} to do) -> {cfg.out}")
