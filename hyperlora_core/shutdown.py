@@ -43,16 +43,27 @@ def exit_process(code: int) -> NoReturn:
 def run_then_exit(main: Callable[[], object]) -> NoReturn:
     """Call ``main`` and end the process with its result (a return value or a ``SystemExit``).
 
-    An uncaught exception prints its traceback and gives status 1, as the interpreter would;
-    KeyboardInterrupt keeps Python's own handling (status 130 and the signal's semantics).
+    An uncaught exception becomes one line on stderr (:func:`hyperlora_core.failures.describe`: what went
+    wrong, where, and what to do) and status 1 or 2; with ``--debug`` (removed from ``sys.argv`` before
+    ``main`` runs) or ``HYPERLORA_DEBUG=1`` its traceback is printed too. Ctrl-C says what was kept
+    and leaves with status 130, as the shell expects of SIGINT.
     """
+    from .failures import DEBUG_FLAG, INTERRUPTED, debug_requested, describe
+
+    debug = debug_requested(sys.argv[1:])
+    sys.argv[1:] = [a for a in sys.argv[1:] if a != DEBUG_FLAG]
     try:
         code = exit_code(main())
     except SystemExit as done:
         code = exit_code(done.code)
     except KeyboardInterrupt:
-        raise
-    except BaseException:  # noqa: BLE001 - reported exactly as the interpreter would, then status 1
-        traceback.print_exc()
-        code = 1
+        if debug:
+            traceback.print_exc()
+        print(INTERRUPTED, file=sys.stderr)
+        code = 130
+    except BaseException as exc:  # noqa: BLE001 - every failure ends as one clear line and a status
+        if debug:
+            traceback.print_exc()
+        line, code = describe(exc)
+        print(line, file=sys.stderr)
     exit_process(code)

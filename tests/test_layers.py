@@ -16,7 +16,7 @@ REPO = Path(__file__).resolve().parents[1]
 
 # rank: a unit imports only units of strictly lower rank (docs/design.md §2 draws the same graph).
 RANKS = {
-    "errors": 0, "shutdown": 0, "progress": 0, "core": 0,
+    "errors": 0, "progress": 0, "core": 0, "failures": 1, "shutdown": 2,
     "motion": 1, "fileio": 1, "typed_config": 1, "schemas": 1, "arrays": 2,
     "shards": 3,
     "data": 4, "models": 4, "diffusion": 4,
