@@ -98,12 +98,13 @@ EMBEDDED_V2 = dataclasses.replace(
                             window_frames=196, loop=dataclasses.replace(EMBEDDED.vae.loop, steps=1800)),
     denoiser=dataclasses.replace(EMBEDDED.denoiser, style_share=0.25,
                                  loop=dataclasses.replace(EMBEDDED.denoiser.loop, steps=6000, cycles=1)))
-# Candidate (docs/fidelity.md, "Foot skating"): "embedded" with a third 3,000-step denoiser cycle that adds
-# the MDM-style foot-contact term on the decoded x̂0 (weight 2: about the v-loss's size at the start,
-# measured 0.17-0.37 m²/s² against 0.40-0.54); resumes from "embedded"'s denoiser at step 6,000.
+# Tried, not shipped (docs/fidelity.md, "A foot-contact term"): "embedded" with a third 3,000-step denoiser cycle adding
+# the MDM-style foot-contact term on the decoded x̂0, weighted by ᾱ_t (weight 4: unweighted, the term
+# measured 0.17-0.37 m²/s² against the v-loss's 0.40-0.54, and ᾱ_t averages ~0.4 over t); resumes from
+# "embedded"'s denoiser at step 6,000.
 EMBEDDED_FOOT = dataclasses.replace(
     EMBEDDED, name="embedded-foot",
-    denoiser=dataclasses.replace(EMBEDDED.denoiser, foot_weight=2.0, foot_from_step=6000,
+    denoiser=dataclasses.replace(EMBEDDED.denoiser, foot_weight=4.0, foot_from_step=6000,
                                  loop=dataclasses.replace(EMBEDDED.denoiser.loop, steps=9000, cycles=3)))
 RECIPES = {"embedded": EMBEDDED, "embedded-foot": EMBEDDED_FOOT, "embedded-nosupcon": EMBEDDED_NO_SUPCON, "embedded-v4": EMBEDDED_V4, "embedded-v3": EMBEDDED_V3,
            "embedded-v2": EMBEDDED_V2}

@@ -67,6 +67,16 @@ class DenoiserTrainConfig(TypedConfig):
     # rerun from scratch to the same result.
     foot_weight: float = 0.0
     foot_from_step: int = 0
+    # Per-sample weight of the term: "alpha_bar" scales it by ᾱ_t, the signal share of z_t. At high t the
+    # x̂0 is an average over gait phases whose feet move with the root, so an unweighted term mostly
+    # teaches "walk slower": 400 steps of it cut walking FSR 0.80 -> 0.58 but the root speed 1.02 -> 0.37
+    # m/s (8 walking prompts, docs/fidelity.md). "uniform" is MDM's unweighted form.
+    foot_weighting: str = "alpha_bar"
+
+    def __post_init__(self) -> None:
+        if self.foot_weighting not in ("alpha_bar", "uniform"):
+            raise ValueError(f"DenoiserTrainConfig.foot_weighting: expected 'alpha_bar' or 'uniform', "
+                             f"found {self.foot_weighting!r}")
 
 
 @dataclass(frozen=True)
@@ -196,16 +206,20 @@ CONTACTS = FEATURE_SLICES["contacts"]
 
 
 def contact_foot_speed(features: torch.Tensor, target: torch.Tensor, mask: torch.Tensor,
-                       mean: np.ndarray, std: np.ndarray) -> torch.Tensor:
+                       mean: np.ndarray, std: np.ndarray, weights: torch.Tensor | None = None) -> torch.Tensor:
     """Mean squared speed (m²/s²) of the ankles and toes of ``features`` where ``target``'s contact labels
-    say the foot is planted; both are normalised feature tensors ``[B, T, 263]``, ``mask`` their real frames."""
+    say the foot is planted; both are normalised feature tensors ``[B, T, 263]``, ``mask`` their real frames.
+    ``weights`` [B] scale each clip's share (the mean stays over every planted frame step)."""
     lengths = mask.sum(1)
     joints = features_to_joints_torch(_denormalize(features, mean, std), lengths)[:, :, _CONTACT_JOINTS]
     contact = (_denormalize(target, mean, std)[:, :-1, CONTACTS] > 0.5).to(joints)
     m = mask.to(joints)
     steps = (m[:, 1:] * m[:, :-1])[..., None] * contact
     speed2 = (joints[:, 1:] - joints[:, :-1]).pow(2).sum(-1) * FPS**2
-    return (speed2 * steps).sum() / steps.sum().clamp_min(1.0)
+    per_clip = (speed2 * steps).sum((1, 2))
+    if weights is not None:
+        per_clip = per_clip * weights.to(per_clip)
+    return per_clip.sum() / steps.sum().clamp_min(1.0)
 
 
 def train_denoiser(denoiser, vae, text_encoder, content: ContentSet, styles: StyleSet | None,
@@ -229,7 +243,8 @@ def train_denoiser(denoiser, vae, text_encoder, content: ContentSet, styles: Sty
             return {"loss": l_v}
         # The whole padded batch is decoded at once; frames past a clip's end are masked out of the term.
         recon = vae.decode(schedule.predict_x0(z_t, pred, t))[:, : x.shape[1]]
-        foot = contact_foot_speed(recon, x, mask, mean, std)
+        weights = schedule.alpha_bar(t) if cfg.foot_weighting == "alpha_bar" else None
+        foot = contact_foot_speed(recon, x, mask, mean, std, weights)
         return {"loss": l_v + cfg.foot_weight * foot, "l_v": l_v, "foot_m2s2": foot}
 
     return train_loop("denoiser", run_dir, {"denoiser": denoiser}, list(denoiser.parameters()), step, cfg.loop, log)

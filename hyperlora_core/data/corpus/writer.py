@@ -26,22 +26,44 @@ style's n-th clip. The features come from the same processing as real data, quir
 a clip's smoothed facing crosses -z (circles, turn-arounds; about 4 % of content clips) the root
 quaternion changes sign and one frame's yaw velocity is wrong, so the recovered path bends there.
 ``new_joints`` are recovered from the features, so the two files agree as they do in HumanML3D.
+
+The folder appears whole or not at all. Everything is written into a sibling
+``<out>.tmp-<host>-<pid>-<random>`` (same parent, so the same filesystem) with ``corpus.json`` last,
+the completion marker, and the sibling is then renamed onto ``out`` in one ``os.rename``. A writer
+killed midway leaves only its temporary folder, which the next writer removes once that pid is no
+longer alive (a live writer's is left alone). Of two writers racing for one ``out``, the second
+rename fails; that writer discards its copy and uses the winner's, which has the same bytes when
+the arguments are the same. An ``out`` that already holds a complete corpus of the same arguments is
+used as it is; one of other arguments, or a non-empty folder without ``corpus.json`` (other files,
+or a corpus half-written by a version of this writer that wrote in place), is refused, never mixed.
+Worker processes die with the writer: they ask the kernel for SIGKILL when their parent dies
+(``PR_SET_PDEATHSIG``, Linux), check their parent between clips elsewhere, ignore Ctrl-C (the
+parent handles it) and are killed as soon as the parent leaves the pool on any exception.
 """
 from __future__ import annotations
 
+import errno
+import functools
 import json
 import os
+import re
+import shutil
+import signal
+import socket
 import sys
 import time
+import uuid
 import warnings
 from concurrent.futures import ProcessPoolExecutor
 from concurrent.futures.process import BrokenProcessPool
 from dataclasses import asdict, dataclass, field
 from multiprocessing import get_context
 from pathlib import Path
+from typing import Callable
 
 import numpy as np
 
+from ...errors import InputError
 from ...fileio import atomic_write, npy_bytes, write_text
 from ...motion.features import joints_to_features
 from ...motion.mirror import mirror_joints
@@ -60,6 +82,9 @@ SPLIT_SHARES = (("train", 0.80), ("val", 0.05), ("test", 0.15))
 MIRROR_FRACTION = 0.1
 STD_FLOOR = 1e-3
 _SPLIT_STREAM, _LENGTH_STREAM = 2, 3
+MARKER = "corpus.json"  # written last: a folder with it is a complete corpus
+TMP_TAG = ".tmp-"  # <out>.tmp-<host>-<pid>-<random>: a writer's unfinished copy, beside out
+GENERATOR = "hyperlora_core.data.corpus"
 
 
 @dataclass
@@ -76,6 +101,7 @@ class CorpusSummary:
     styles: dict = field(default_factory=dict)
     frames: int = 0
     seconds: float = 0.0
+    reused: bool = False  # True: out already held this corpus (or another writer finished it first)
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -159,16 +185,74 @@ def _can_spawn() -> bool:
     return path is None or os.path.exists(path)
 
 
-def _run(jobs: list, fn, workers: int) -> list:
-    """``fn`` over ``jobs`` in order, in ``workers`` spawned processes when that is possible."""
-    if workers > 1 and len(jobs) > 1 and _can_spawn():
+_PR_SET_PDEATHSIG = 1  # <linux/prctl.h>
+_parent_pid: int | None = None  # in a worker: the writer that started it
+
+
+def _die_with_parent(parent: int) -> None:
+    """Pool initializer: end this worker when ``parent`` (the writer) ends, whichever way it ends.
+
+    On Linux the kernel sends SIGKILL to this process when its parent dies (``PR_SET_PDEATHSIG``);
+    a parent that died before the call is caught by comparing ``getppid``. Elsewhere
+    :func:`_checked_job` compares ``getppid`` before every clip. Ctrl-C is ignored here: a terminal
+    sends it to the whole process group, and the parent then ends the pool itself.
+    """
+    global _parent_pid
+    _parent_pid = parent
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    if sys.platform.startswith("linux"):
         try:
-            # spawn, not fork: the caller may be a threaded process (torch, a Ray driver).
-            with ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn")) as pool:
-                return list(pool.map(fn, jobs, chunksize=max(1, len(jobs) // (8 * workers))))
+            import ctypes
+
+            ctypes.CDLL(None, use_errno=True).prctl(_PR_SET_PDEATHSIG, int(signal.SIGKILL), 0, 0, 0)
+        except (OSError, AttributeError):
+            pass  # no prctl (an odd libc): the getppid check below and in _checked_job remains
+    if os.getppid() != parent:
+        os._exit(1)
+
+
+def _checked_job(fn: Callable, args: tuple):
+    """``fn(args)`` in a worker, unless the writer that started the worker is gone."""
+    if _parent_pid is not None and os.getppid() != _parent_pid:
+        os._exit(1)
+    return fn(args)
+
+
+def _kill_workers(pool: ProcessPoolExecutor) -> None:
+    """End a pool's worker processes now (SIGKILL): their pending clips are of no use to anyone."""
+    kill = getattr(pool, "kill_workers", None)  # Python 3.14+
+    if kill is not None:
+        kill()
+        return
+    for process in list((getattr(pool, "_processes", None) or {}).values()):
+        try:
+            process.kill()
+        except (OSError, ValueError, AttributeError):
+            pass  # already gone, or not started yet
+
+
+def _run(jobs: list, fn, workers: int) -> list:
+    """``fn`` over ``jobs`` in order, in ``workers`` spawned processes when that is possible.
+
+    The workers never outlive this call: an exception here (Ctrl-C's KeyboardInterrupt, a failed
+    clip, a SIGTERM handler that raises) kills them at once instead of waiting for the clips still
+    queued, and the writer's own death kills them through the kernel (:func:`_die_with_parent`).
+    """
+    if workers > 1 and len(jobs) > 1 and _can_spawn():
+        # spawn, not fork: the caller may be a threaded process (torch, a Ray driver).
+        pool = ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn"),
+                                   initializer=_die_with_parent, initargs=(os.getpid(),))
+        try:
+            return list(pool.map(functools.partial(_checked_job, fn), jobs,
+                                 chunksize=max(1, len(jobs) // (8 * workers))))
         except BrokenProcessPool:
             warnings.warn("corpus worker processes failed to start (a script without an "
                           "`if __name__ == '__main__':` guard?); writing in this process instead", stacklevel=3)
+        except BaseException:
+            _kill_workers(pool)
+            raise
+        finally:
+            pool.shutdown(wait=True, cancel_futures=True)
     return [fn(j) for j in jobs]
 
 
