@@ -23,7 +23,7 @@ RANKS = {
     "viz": 5, "weights": 5, "judges": 5,
     "training": 6,
     "pipeline": 7,
-    "eval": 8,
+    "eval": 8, "bench": 8,
     "cli": 9, "jobs": 9,
 }
 

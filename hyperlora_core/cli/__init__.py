@@ -5,7 +5,7 @@ import typer
 
 app = typer.Typer(
     name="hyperlora",
-    help="Stylized text-to-motion datasets with HyperLoRA: augment, transfer, inspect, validate, export, report, corpus, train, generate, render, import-reference.",
+    help="Stylized text-to-motion datasets with HyperLoRA: augment, transfer, inspect, validate, export, report, bench, corpus, train, generate, render, import-reference.",
     no_args_is_help=True,
     add_completion=False,
 )
@@ -28,6 +28,7 @@ def _register() -> None:
     from . import export  # noqa: F401
     from . import jobs  # noqa: F401
     from . import report  # noqa: F401
+    from . import bench  # noqa: F401
 
 
 def main() -> None:

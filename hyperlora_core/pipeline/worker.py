@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import resource
 import time
 from collections import OrderedDict
 from dataclasses import dataclass
@@ -261,7 +262,9 @@ class ShardWorker:
         seconds = time.perf_counter() - started
         return {"shard": k, "rows": len(rows), "errors": len(errors), "seconds": round(seconds, 3),
                 "frames": int(sum(r["length"] for r in rows)), "device": self.device.type,
-                "clips_per_s": round(len(rows) / seconds, 3) if seconds > 0 else None}
+                "clips_per_s": round(len(rows) / seconds, 3) if seconds > 0 else None,
+                # Peak resident memory of this process so far (Linux reports KiB): per actor in the manifest.
+                "peak_rss_mb": round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0, 1)}
 
 
 class ShardActor:

@@ -71,7 +71,7 @@ def test_the_eval_command_shows_its_flags_and_examples_through_typer():
 
 def test_every_command_shows_an_example_in_its_help():
     commands = ["augment", "transfer", "eval", "inspect", "validate", "report", "render", "corpus", "train",
-                "generate", "import-reference"]
+                "generate", "import-reference", "bench"]
     for name in commands:
         result = runner.invoke(app, [name, "--help"], env={"COLUMNS": "300"})
         assert result.exit_code == 0, (name, result.output)
