@@ -45,10 +45,16 @@ def render_examples(out: Path, count: int) -> list[Path]:
 
 def _describe(summary: CorpusSummary) -> str:
     rate = summary.frames / max(summary.seconds, 1e-9)
+    if summary.reused:  # already complete (or finished first by a writer running beside this one)
+        head = (f"{summary.out_dir} already holds this corpus: {summary.n_clips} content clips "
+                f"(+{summary.n_mirrored} mirrored) and {summary.n_style_clips} style clips, left as it is "
+                "(remove the folder to write it again)")
+    else:
+        head = (f"wrote {summary.n_clips} content clips (+{summary.n_mirrored} mirrored) and "
+                f"{summary.n_style_clips} style clips to {summary.out_dir} in {summary.seconds:.1f} s "
+                f"({summary.frames} frames, {rate:.0f} frames/s)")
     lines = [
-        f"wrote {summary.n_clips} content clips (+{summary.n_mirrored} mirrored) and "
-        f"{summary.n_style_clips} style clips to {summary.out_dir} in {summary.seconds:.1f} s "
-        f"({summary.frames} frames, {rate:.0f} frames/s)",
+        head,
         "  splits: " + ", ".join(f"{k} {v}" for k, v in summary.splits.items()),
         f"  actions: {len(summary.actions)} ({', '.join(summary.actions)})",
         f"  styles: {len([s for s, n in summary.styles.items() if n])} with clips of {len(summary.styles)}",
@@ -60,7 +66,8 @@ def _describe(summary: CorpusSummary) -> str:
 
 @app.command(epilog="Example: hyperlora corpus --out out/corpus  (then hyperlora validate out/corpus/humanml3d)")
 def corpus(
-    out: Path = typer.Option(..., "--out", help="folder to write (created)"),
+    out: Path = typer.Option(..., "--out", help="folder to write (created; it must be missing or empty, or hold "
+                                                "this corpus already, which is then left as it is)"),
     clips: int = typer.Option(DEFAULT_CLIPS, "--clips", min=1, help="content clips (HumanML3D layout)"),
     style_clips: int = typer.Option(DEFAULT_STYLE_CLIPS, "--style-clips", min=0, help="style clips (100STYLE layout)"),
     seed: int = typer.Option(0, "--seed", min=0, help="corpus seed; the same seed writes the same bytes"),

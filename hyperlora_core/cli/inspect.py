@@ -2,7 +2,10 @@
 
 Both read every file with the project's readers (so they check exactly what a job would load) and
 print counts plus the :class:`~hyperlora_core.data.ReadReport` summary; ``inspect`` also lists the
-first items. With ``--strict`` the first problem stops the read and the exit code is 1.
+first items. With ``--strict`` the first problem stops the read and the exit code is 1. Bad clips
+are reported and skipped, as a job would skip them; a HumanML3D folder's missing or malformed
+``Mean.npy``/``Std.npy`` makes ``validate`` exit 1 (training and evaluation cannot use the folder),
+while ``inspect`` prints it as a problem line (a folder read only for prompts or clips needs neither).
 
 A pipeline output (kind ``run``: a folder with ``shards/``, ``plan.json`` or ``manifest.json``) is
 read with :mod:`hyperlora_core.shards.check` instead: ``inspect`` prints its summary (counts,
@@ -43,7 +46,10 @@ def detect_kind(path: str) -> str:
     return "clips"
 
 
-def _read_humanml3d(path: str, strict: bool, split: str | None, show: Callable[[str], None]) -> ReadReport:
+Read = tuple[ReadReport, list[InputError]]  # the report, and problems that make the whole dataset unusable
+
+
+def _read_humanml3d(path: str, strict: bool, split: str | None, show: Callable[[str], None]) -> Read:
     data = HumanML3D(path, split=split, strict=strict)
     entries = captions = segments = 0
     for entry in data:
@@ -52,17 +58,20 @@ def _read_humanml3d(path: str, strict: bool, split: str | None, show: Callable[[
         segments += entry.name != entry.clip_id
         show(f"{entry.name}  {entry.length} frames  {len(entry.captions)} captions  {entry.captions[0].text!r}")
     typer.echo(f"ids: {len(data)}  entries: {entries} ({segments} segments)  captions: {captions}")
-    try:  # training and the evaluator need them; a dataset without them is not usable as one
+    # Training and the evaluator need Mean/Std; a folder read only for its prompts or clips does not,
+    # so inspect reports them as problem lines, validate fails on them (see _run).
+    problems = data.statistics_problems()
+    if problems and strict:
+        raise problems[0]
+    for err in problems:
+        typer.echo(f"statistics: problem: {err}")
+    if not problems:
         mean, std = data.mean_std()
         typer.echo(f"statistics: Mean.npy/Std.npy ({mean.shape[0]},), std {float(std.min()):.4g}..{float(std.max()):.4g}")
-    except InputError as err:
-        if strict:
-            raise
-        typer.echo(f"statistics: problem: {err}")
-    return data.report
+    return data.report, problems
 
 
-def _read_style100(path: str, strict: bool, split: str | None, show: Callable[[str], None]) -> ReadReport:
+def _read_style100(path: str, strict: bool, split: str | None, show: Callable[[str], None]) -> Read:
     data = Style100(path, strict=strict, split=split)
     frames = 0
     for clip in data:
@@ -70,10 +79,10 @@ def _read_style100(path: str, strict: bool, split: str | None, show: Callable[[s
         show(f"{clip.id}  {clip.style} (label {clip.label})  {clip.content}  {clip.length} frames")
     data.unseen_styles()
     typer.echo(f"clips with files: {len(data)}  styles: {len(data.styles())}  frames: {frames}")
-    return data.report
+    return data.report, []
 
 
-def _read_clips(path: str, strict: bool, split: str | None, show: Callable[[str], None]) -> ReadReport:
+def _read_clips(path: str, strict: bool, split: str | None, show: Callable[[str], None]) -> Read:
     library = read_clip_library(path, strict=strict)
     clips = with_joints = frames = 0
     for record in library:
@@ -84,7 +93,7 @@ def _read_clips(path: str, strict: bool, split: str | None, show: Callable[[str]
              f"{record.source}")
     typer.echo(f"library: {library.kind}  files: {len(library.files())}  clips: {clips} "
                f"(with joints: {with_joints})  frames: {frames}")
-    return library.report
+    return library.report, []
 
 
 _READERS = {"humanml3d": _read_humanml3d, "100style": _read_style100, "clips": _read_clips}
@@ -171,7 +180,7 @@ def _run(path: str, kind: str | None, strict: bool, split: str | None, listing: 
         shown[0] += 1
 
     try:
-        report = _READERS[kind](path, strict, split, show)
+        report, unusable = _READERS[kind](path, strict, split, show)
     except InputError as err:
         typer.echo(f"error: {err}", err=True)
         raise typer.Exit(1) from None
@@ -180,6 +189,11 @@ def _run(path: str, kind: str | None, strict: bool, split: str | None, listing: 
         typer.echo(f"  {line}")
     if len(report.skipped) > problems:
         typer.echo(f"  ... and {len(report.skipped) - problems} more")
+    if unusable and not inspecting:
+        files = ", ".join(dict.fromkeys(Path(err.source).name for err in unusable))
+        typer.echo(f"error: {path}: not usable for training or evaluation: {len(unusable)} problem(s) with "
+                   f"{files} (the 'statistics: problem' lines above)", err=True)
+        raise typer.Exit(1)
 
 
 _PATH = typer.Argument(..., help="dataset root, clip folder, pipeline output, .npy/.parquet file or fsspec URL")
@@ -192,7 +206,10 @@ _PROBLEMS = typer.Option(10, "--problems", min=0, help="skipped items to print i
 @app.command(epilog="Examples: hyperlora validate out/augment · hyperlora validate /data/HumanML3D --kind humanml3d --split test")
 def validate(path: str = _PATH, kind: str = _KIND, strict: bool = _STRICT, split: str = _SPLIT,
              problems: int = _PROBLEMS) -> None:
-    """Read every file of a dataset, clip library or pipeline output and report counts and problems."""
+    """Read every file of a dataset, clip library or pipeline output and report counts and problems.
+
+    Exits 1 on a pipeline output's problems and on a HumanML3D folder without usable Mean.npy/Std.npy;
+    bad clips are reported and skipped (exit 1 for them too with --strict)."""
     _run(path, kind, strict, split, 0, problems)
 
 

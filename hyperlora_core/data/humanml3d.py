@@ -38,6 +38,7 @@ PROBLEM_EMPTY_CAPTIONS = "empty caption file"
 PROBLEM_NOT_UTF8 = "caption file is not UTF-8"
 PROBLEM_BAD_CAPTION = "malformed caption line"
 PROBLEM_BAD_STATS = "bad normalisation statistics"
+STATS_FILES = ("Mean.npy", "Std.npy")
 
 
 def is_mirrored(clip_id: str) -> bool:
@@ -158,6 +159,29 @@ def read_caption_file(path: str | os.PathLike[str], report: ReadReport, strict: 
         except InputError as err:
             report.problem(err, strict)
     return captions
+
+
+def _read_stat(path: Path) -> np.ndarray:
+    """One of ``Mean.npy`` / ``Std.npy`` as float32 ``(263,)`` finite values, else ``InputError`` naming it."""
+    expected = f"({FEATURE_DIM},) statistics beside new_joint_vecs/"
+    if not path.is_file():
+        raise InputError(str(path), PROBLEM_BAD_STATS + ": missing file", expected=expected,
+                         found="a folder" if path.exists() else "no file")
+    try:
+        arr = load_npy(path)
+    except InputError as err:  # pickled, truncated, not numbers...
+        raise InputError(str(path), f"{PROBLEM_BAD_STATS}: {err.problem}", expected=err.expected or expected,
+                         found=err.found) from None
+    if arr.shape != (FEATURE_DIM,):
+        raise InputError(str(path), PROBLEM_BAD_STATS + ": wrong shape", expected=f"({FEATURE_DIM},)",
+                         found=str(arr.shape))
+    with np.errstate(over="ignore"):  # float64 beyond float32's range becomes inf, reported below
+        arr = arr.astype(np.float32)
+    bad = np.flatnonzero(~np.isfinite(arr))
+    if len(bad):
+        raise InputError(str(path), PROBLEM_BAD_STATS + ": non-finite values", expected="finite float32 values",
+                         found=f"{len(bad)} values (e.g. index {bad[0]}: {arr[bad[0]]})")
+    return arr
 
 
 def read_id_list(path: str | os.PathLike[str]) -> list[str]:
@@ -313,28 +337,40 @@ class HumanML3D:
 
     # ---- normalisation ---------------------------------------------------------------------
     def mean_std(self) -> tuple[np.ndarray, np.ndarray]:
-        """``Mean.npy`` and ``Std.npy`` as float32 ``(263,)``; ``InputError`` if missing, misshaped or std <= 0."""
+        """``Mean.npy`` and ``Std.npy`` as float32 ``(263,)``; else the first of :meth:`statistics_problems`
+        is raised (an ``InputError``)."""
         if self._stats is None:
-            stats = []
-            for name in ("Mean.npy", "Std.npy"):
-                path = self.root / name
-                if not path.is_file():
-                    raise InputError(str(path), PROBLEM_BAD_STATS + ": missing file",
-                                     expected=f"({FEATURE_DIM},) statistics beside new_joint_vecs/")
-                arr = load_npy(path)
-                if arr.shape != (FEATURE_DIM,):
-                    raise InputError(str(path), PROBLEM_BAD_STATS + ": wrong shape", expected=f"({FEATURE_DIM},)",
-                                     found=str(arr.shape))
-                arr = arr.astype(np.float32)
-                if not np.isfinite(arr).all():
-                    raise InputError(str(path), PROBLEM_BAD_STATS + ": non-finite values",
-                                     found=f"{int((~np.isfinite(arr)).sum())} values")
-                stats.append(arr)
-            if (stats[1] <= 0).any():
-                raise InputError(str(self.root / "Std.npy"), PROBLEM_BAD_STATS + ": std must be > 0",
-                                 found=f"{int((stats[1] <= 0).sum())} values <= 0")
-            self._stats = (stats[0], stats[1])
+            stats, problems = self._load_stats()
+            if problems:
+                raise problems[0]
+            self._stats = stats
         return self._stats
+
+    def statistics_problems(self) -> list[InputError]:
+        """Every problem of ``Mean.npy`` and ``Std.npy`` (missing, unreadable, not ``(263,)``, non-finite,
+        a std <= 0), each naming its file, what was expected and what was found; empty when both are usable.
+
+        Reading clips never needs them (a folder used as prompts or sources may lack them); training
+        and evaluation do, so ``hyperlora validate`` reports them and fails.
+        """
+        return self._load_stats()[1]
+
+    def _load_stats(self) -> tuple[tuple[np.ndarray, np.ndarray] | None, list[InputError]]:
+        arrays, problems = [], []
+        for name in STATS_FILES:
+            path = self.root / name
+            try:
+                arrays.append(_read_stat(path))
+            except InputError as err:
+                problems.append(err)
+                arrays.append(None)
+        std = arrays[1]
+        if std is not None and (std <= 0).any():
+            bad = np.flatnonzero(std <= 0)
+            problems.append(InputError(str(self.root / STATS_FILES[1]), PROBLEM_BAD_STATS + ": std must be > 0",
+                                       expected="every value > 0 (the features are divided by it)",
+                                       found=f"{len(bad)} values <= 0 (e.g. index {bad[0]}: {std[bad[0]]:g})"))
+        return (None if problems else (arrays[0], arrays[1])), problems
 
     def normalize(self, features: np.ndarray) -> np.ndarray:
         """``(features - Mean) / Std`` over the last axis (..., 263), float32."""

@@ -72,7 +72,9 @@ def test_validate_of_a_humanml3d_folder_reports_missing_statistics(tiny_corpus, 
     assert ok.exit_code == 0 and "statistics: Mean.npy/Std.npy (263,)" in ok.output
     (hml / "Std.npy").unlink()
     lax = runner.invoke(app, ["validate", str(hml), "--kind", "humanml3d", "--split", "test"])
-    assert lax.exit_code == 0 and "statistics: problem" in lax.output and "Std.npy" in lax.output
+    assert lax.exit_code == 1 and "statistics: problem" in lax.output and "Std.npy" in lax.output
+    looked = runner.invoke(app, ["inspect", str(hml), "--kind", "humanml3d", "--split", "test"])
+    assert looked.exit_code == 0 and "statistics: problem" in looked.output
     strict = runner.invoke(app, ["validate", str(hml), "--kind", "humanml3d", "--split", "test", "--strict"])
     assert strict.exit_code == 1 and "Std.npy" in strict.output
 

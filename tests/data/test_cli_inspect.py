@@ -47,6 +47,47 @@ def test_validate_humanml3d_lists_problems_and_strict_exits_1(tmp_path, build):
     assert _run("validate", root, "--split", "train").exit_code == 1  # no train.txt here
 
 
+def test_validate_humanml3d_without_mean_and_std_names_both_and_exits_1(tmp_path, build):
+    root = build.humanml3d(tmp_path, {"000001": 60}, stats=False)
+    result = _run("validate", root, "--kind", "humanml3d")
+    assert result.exit_code == 1, result.output
+    for name in ("Mean.npy", "Std.npy"):
+        assert (f"statistics: problem: {root / name}: bad normalisation statistics: missing file; "
+                f"expected (263,) statistics beside new_joint_vecs/; found no file") in result.output
+    assert "not usable for training or evaluation: 2 problem(s) with Mean.npy, Std.npy" in result.output
+    assert "loaded: 1" in result.output  # the clips are still read and reported
+    assert _run("validate", root).exit_code == 1  # the same when the layout is detected
+    # inspect looks, it does not judge: a folder used only for its prompts needs no statistics.
+    looked = _run("inspect", root)
+    assert looked.exit_code == 0, looked.output
+    assert f"statistics: problem: {root / 'Mean.npy'}" in looked.output and "not usable" not in looked.output
+    strict = _run("validate", root, "--strict")
+    assert strict.exit_code == 1 and "Mean.npy: bad normalisation statistics: missing file" in strict.output
+
+
+@pytest.mark.parametrize("name, array, problem, found", [
+    ("Mean.npy", np.zeros((2, 263), np.float32), "wrong shape", "found (2, 263)"),
+    ("Mean.npy", np.full(263, np.inf, np.float32), "non-finite values", "found 263 values (e.g. index 0: inf)"),
+    ("Std.npy", np.zeros(263, np.float32), "std must be > 0", "found 263 values <= 0 (e.g. index 0: 0)"),
+    ("Std.npy", -np.ones(263), "std must be > 0", "found 263 values <= 0 (e.g. index 0: -1)"),
+])
+def test_validate_humanml3d_with_malformed_statistics_exits_1(tmp_path, build, name, array, problem, found):
+    root = build.humanml3d(tmp_path, {"000001": 60})
+    np.save(root / name, array)
+    result = _run("validate", root)
+    assert result.exit_code == 1, result.output
+    assert f"{root / name}: bad normalisation statistics: {problem}; expected " in result.output
+    assert found in result.output and f"problem(s) with {name}" in result.output
+    assert _run("inspect", root).exit_code == 0
+
+
+def test_validate_humanml3d_with_good_statistics_prints_them_and_succeeds(tmp_path, build):
+    root = build.humanml3d(tmp_path, {"000001": 60})
+    result = _run("validate", root)
+    assert result.exit_code == 0, result.output
+    assert "statistics: Mean.npy/Std.npy (263,), std 2..2" in result.output and "problem" not in result.output
+
+
 def test_inspect_lists_the_first_items(hml_fixture):
     result = _run("inspect", hml_fixture / "new_joints", "--items", "5")
     assert result.exit_code == 0, result.output

@@ -1,6 +1,8 @@
 """HumanML3D reader: the official layout, caption segments, normalisation, and every way a file can be bad."""
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -200,6 +202,40 @@ def test_missing_or_misshaped_statistics_are_clear_errors(tmp_path, build):
     np.save(root / "Std.npy", np.zeros(263, np.float32))
     with pytest.raises(InputError, match="Std.npy: bad normalisation statistics: std must be > 0"):
         HumanML3D(root).mean_std()
+
+
+def test_statistics_problems_lists_every_bad_file_with_what_was_expected_and_found(tmp_path, build):
+    root = build.humanml3d(tmp_path, {"000001": 60}, stats=False)
+    data = HumanML3D(root)
+    # A folder read for its prompts or clips needs no Mean/Std: reading the clips never asks for them.
+    assert [e.name for e in data] == ["000001"] and data.report.ok
+    missing = data.statistics_problems()
+    assert [(e.source, e.problem, e.found) for e in missing] == [
+        (str(root / "Mean.npy"), "bad normalisation statistics: missing file", "no file"),
+        (str(root / "Std.npy"), "bad normalisation statistics: missing file", "no file")]
+    assert all(e.expected.startswith("(263,)") for e in missing)
+    mean, std = np.zeros(263, np.float32), np.ones(263, np.float32)
+    mean[5] = np.nan
+    std[[7, 9]] = [0.0, -1.0]
+    np.save(root / "Mean.npy", mean)
+    np.save(root / "Std.npy", std)
+    bad = HumanML3D(root).statistics_problems()
+    assert [(Path(e.source).name, e.problem) for e in bad] == [
+        ("Mean.npy", "bad normalisation statistics: non-finite values"),
+        ("Std.npy", "bad normalisation statistics: std must be > 0")]
+    assert bad[0].expected == "finite float32 values" and bad[0].found == "1 values (e.g. index 5: nan)"
+    assert bad[1].expected.startswith("every value > 0") and bad[1].found == "2 values <= 0 (e.g. index 7: 0)"
+    np.save(root / "Mean.npy", np.zeros((263, 1), np.float32))
+    (root / "Std.npy").write_bytes(b"not a npy file")
+    shape, unreadable = HumanML3D(root).statistics_problems()
+    assert (shape.problem, shape.expected, shape.found) == ("bad normalisation statistics: wrong shape", "(263,)",
+                                                            "(263, 1)")
+    assert unreadable.source == str(root / "Std.npy")
+    assert unreadable.problem == "bad normalisation statistics: unreadable file" and unreadable.found
+    np.save(root / "Mean.npy", np.zeros(263))  # float64 is fine: read as float32
+    np.save(root / "Std.npy", np.full(263, 0.5))
+    good = HumanML3D(root)
+    assert good.statistics_problems() == [] and good.mean_std()[1].dtype == np.float32
 
 
 def test_layout_errors_name_the_root_or_split_file(tmp_path, build):

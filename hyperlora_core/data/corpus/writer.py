@@ -2,7 +2,8 @@
 
 Layout under ``out_dir``::
 
-    corpus.json                               seed, counts, styles, actions, content-code mapping, version
+    corpus.json                               seed, counts, styles, actions, content-code mapping, frames,
+                                              version; written last: it marks a complete corpus
     humanml3d/new_joint_vecs/<id>.npy         (T, 263) float32 features, 40 <= T <= 195
     humanml3d/new_joints/<id>.npy             (T, 22, 3) float32 joints recovered from them (as HumanML3D does)
     humanml3d/texts/<id>.txt                  3 lines ``caption#tokens#0.0#0.0``
@@ -306,32 +307,173 @@ def default_workers(total_clips: int) -> int:
     return max(1, min(8, len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1))
 
 
+def _host() -> str:
+    """This machine's name as it appears in temporary folder names (pids only mean something on one host)."""
+    return re.sub(r"[^A-Za-z0-9_.-]", "_", socket.gethostname()) or "host"
+
+
+def temporary_folder(out: Path) -> Path:
+    """A fresh name for this process's unfinished copy of ``out``: a sibling, so that the final
+    rename stays on one filesystem."""
+    return out.parent / f"{out.name}{TMP_TAG}{_host()}-{os.getpid()}-{uuid.uuid4().hex[:12]}"
+
+
+def _pid_alive(pid: int) -> bool:
+    """Whether process ``pid`` exists and is not a zombie (a killed writer nobody has reaped yet)."""
+    if pid <= 0:
+        return False
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True  # another user's process
+    try:
+        stat = Path(f"/proc/{pid}/stat").read_text()
+    except OSError:
+        return True  # no /proc (or it just ended): trust kill(0)
+    return stat.rpartition(")")[2].split()[:1] not in (["Z"], ["X"])
+
+
+def remove_stale_temporaries(out: str | os.PathLike[str]) -> list[Path]:
+    """Remove the temporary copies of ``out`` whose writer, on this host, is no longer alive; return them.
+
+    A live writer's copy, and every copy made on another host (its pid means nothing here), is left alone.
+    """
+    out = Path(os.path.realpath(out))
+    prefix = out.name + TMP_TAG
+    removed = []
+    try:
+        siblings = list(os.scandir(out.parent))
+    except OSError:
+        return removed
+    for entry in siblings:
+        if not entry.name.startswith(prefix):
+            continue
+        host, _, rest = entry.name[len(prefix):].rpartition("-")[0].rpartition("-")
+        if host != _host() or not rest.isdigit() or _pid_alive(int(rest)):
+            continue
+        shutil.rmtree(entry.path, ignore_errors=True)
+        if not os.path.lexists(entry.path):
+            removed.append(Path(entry.path))
+    return removed
+
+
+def read_marker(out: str | os.PathLike[str]) -> dict | None:
+    """The ``corpus.json`` of a complete corpus at ``out``; None when there is none (or it is not one of ours)."""
+    try:
+        meta = json.loads((Path(out) / MARKER).read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return None
+    return meta if isinstance(meta, dict) and meta.get("generator") == GENERATOR else None
+
+
+def _arguments(meta: dict) -> dict:
+    return {k: meta.get(k) for k in ("version", "seed", "n_clips", "n_style_clips", "mirror_fraction")}
+
+
+def _describe_arguments(args: dict) -> str:
+    return (f"version {args['version']}, seed {args['seed']}, {args['n_clips']} content clips, "
+            f"{args['n_style_clips']} style clips, mirror fraction {args['mirror_fraction']}")
+
+
+def _existing(out: Path, shown: str, wanted: dict) -> dict | None:
+    """The marker of a complete corpus of ``wanted`` arguments at ``out``; None when ``out`` is missing or
+    an empty folder; InputError for anything else (a file, other files, another corpus)."""
+    if not os.path.lexists(out):
+        return None
+    if not out.is_dir():
+        raise InputError(shown, "cannot write the corpus here", expected="a folder (or nothing) at this path",
+                         found="a file")
+    meta = read_marker(out)
+    if meta is not None:
+        if _arguments(meta) == wanted:
+            return meta
+        raise InputError(shown, "holds a complete corpus of other arguments", field=MARKER,
+                         expected=_describe_arguments(wanted), found=_describe_arguments(_arguments(meta)) +
+                         "; remove the folder to write it again, or choose another one")
+    names = sorted(os.listdir(out))
+    if not names:
+        return None
+    listing = ", ".join(names[:6]) + (f", ... ({len(names)} entries)" if len(names) > 6 else "")
+    raise InputError(shown, f"not empty and no {MARKER} of a finished corpus: an incomplete corpus or other files",
+                     expected=f"a missing or empty folder, or a complete corpus ({MARKER}, written last, marks one)",
+                     found=f"{listing}; if this is a corpus half-written by an earlier version of hyperlora "
+                           "(killed while writing in place), delete the folder and run again")
+
+
+def _summary(shown: str, meta: dict, reused: bool, seconds: float = 0.0, records=None, plans=None) -> CorpusSummary:
+    seed, n_clips, n_style = int(meta["seed"]), int(meta["n_clips"]), int(meta["n_style_clips"])
+    if records is not None:
+        actions = {a: sum(1 for r in records if r["action"] == a) for a in ACTION_NAMES}
+        styles = {s: sum(1 for p in plans if p["style"] == s) for s in STYLE_NAMES}
+    else:  # the plans are cheap seeded draws: no clip is generated
+        drawn = [content_plan(seed, k, meta["mirror_fraction"])[0] for k in range(n_clips)]
+        actions = {a: drawn.count(a) for a in ACTION_NAMES}
+        chosen = [style_plan(seed, k)["style"] for k in range(n_style)]
+        styles = {s: chosen.count(s) for s in STYLE_NAMES}
+    return CorpusSummary(shown, seed, n_clips, int(meta["n_mirrored"]), n_style, dict(meta["splits"]), actions,
+                         styles, int(meta.get("frames", 0)), seconds, reused)
+
+
+def _place(tmp: Path, out: Path, shown: str, wanted: dict) -> dict | None:
+    """Rename the finished ``tmp`` onto ``out`` (None), or, when another writer got there first with
+    the same corpus, discard ``tmp`` and return that corpus's marker."""
+    try:
+        os.rename(tmp, out)  # onto nothing or an empty folder; atomic
+        return None
+    except OSError as exc:
+        if exc.errno not in (errno.ENOTEMPTY, errno.EEXIST, errno.ENOTDIR, errno.EISDIR):
+            raise
+    shutil.rmtree(tmp, ignore_errors=True)
+    meta = _existing(out, shown, wanted)  # raises unless it is a complete corpus of our arguments
+    if meta is None:  # emptied again meanwhile: a third party is busy here
+        raise InputError(shown, "cannot write the corpus here", expected="a folder no other program changes",
+                         found="its content changed while the corpus was written")
+    return meta
+
+
 def write_corpus(out_dir: str | os.PathLike[str], n_clips: int = DEFAULT_CLIPS,
                  n_style_clips: int = DEFAULT_STYLE_CLIPS, seed: int = 0, *,
                  mirror_fraction: float = MIRROR_FRACTION, workers: int | None = None) -> CorpusSummary:
-    """Write the corpus under ``out_dir`` (created; existing clip files are overwritten)."""
+    """Write the corpus at ``out_dir`` whole (see the module notes), or use the one already there.
+
+    ``out_dir`` may be missing or an empty folder; one holding the complete corpus of these
+    arguments is used as it is (``reused`` in the summary); anything else raises ``InputError``.
+    """
     if n_clips < 1 or n_style_clips < 0:
         raise ValueError(f"n_clips >= 1 and n_style_clips >= 0 expected, found {n_clips} and {n_style_clips}")
     start = time.perf_counter()
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
+    shown = str(out_dir)
+    out = Path(os.path.realpath(out_dir))  # a symlinked out: write beside its target, on its filesystem
+    wanted = {"version": CORPUS_VERSION, "seed": int(seed), "n_clips": n_clips, "n_style_clips": n_style_clips,
+              "mirror_fraction": mirror_fraction}
+    out.parent.mkdir(parents=True, exist_ok=True)
+    remove_stale_temporaries(out)
+    meta = _existing(out, shown, wanted)
+    if meta is not None:
+        return _summary(shown, meta, True, time.perf_counter() - start)
     workers = default_workers(n_clips + n_style_clips) if workers is None else workers
-    records = _write_humanml3d(out / "humanml3d", seed, n_clips, mirror_fraction, workers)
-    plans = _write_100style(out / "100style", seed, n_style_clips, workers) if n_style_clips else []
-
-    splits = {name: sum(len(r["ids"]) for r in records if r["split"] == name) for name, _ in SPLIT_SHARES}
-    actions = {a: sum(1 for r in records if r["action"] == a) for a in ACTION_NAMES}
-    styles = {s: sum(1 for p in plans if p["style"] == s) for s in STYLE_NAMES}
-    n_mirrored = sum(len(r["ids"]) - 1 for r in records)
-    meta = {
-        "version": CORPUS_VERSION, "generator": "hyperlora_core.data.corpus", "seed": int(seed), "fps": FPS,
-        "n_clips": n_clips, "n_mirrored": n_mirrored, "n_style_clips": n_style_clips,
-        "mirror_fraction": mirror_fraction, "splits": splits, "actions": list(ACTION_NAMES),
-        "styles": list(STYLE_NAMES), "unseen_styles": list(UNSEEN_STYLES),
-        "content_codes": {c: list(a) for c, a in CODE_ACTIONS.items()},
-        "style_frames": list(STYLE_FRAMES),
-    }
-    write_text(out / "corpus.json", json.dumps(meta, indent=1) + "\n")
-    frames = sum(r["frames"] for r in records) + sum(p["frames"] for p in plans)
-    return CorpusSummary(str(out), int(seed), n_clips, n_mirrored, n_style_clips, splits, actions, styles,
-                         frames, time.perf_counter() - start)
+    tmp = temporary_folder(out)
+    tmp.mkdir()
+    try:
+        records = _write_humanml3d(tmp / "humanml3d", seed, n_clips, mirror_fraction, workers)
+        plans = _write_100style(tmp / "100style", seed, n_style_clips, workers) if n_style_clips else []
+        splits = {name: sum(len(r["ids"]) for r in records if r["split"] == name) for name, _ in SPLIT_SHARES}
+        meta = {
+            "version": CORPUS_VERSION, "generator": GENERATOR, "seed": int(seed), "fps": FPS,
+            "n_clips": n_clips, "n_mirrored": sum(len(r["ids"]) - 1 for r in records), "n_style_clips": n_style_clips,
+            "mirror_fraction": mirror_fraction, "splits": splits, "actions": list(ACTION_NAMES),
+            "styles": list(STYLE_NAMES), "unseen_styles": list(UNSEEN_STYLES),
+            "content_codes": {c: list(a) for c, a in CODE_ACTIONS.items()},
+            "style_frames": list(STYLE_FRAMES),
+            "frames": sum(r["frames"] for r in records) + sum(p["frames"] for p in plans),
+        }
+        write_text(tmp / MARKER, json.dumps(meta, indent=1) + "\n")  # last: the corpus is complete
+        winner = _place(tmp, out, shown, wanted)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    if winner is not None:
+        return _summary(shown, winner, True, time.perf_counter() - start)
+    return _summary(shown, meta, False, time.perf_counter() - start, records, plans)

@@ -34,3 +34,16 @@ def test_corpus_command_prints_json_on_request(tmp_path):
 def test_corpus_command_rejects_a_negative_seed(tmp_path):
     result = runner.invoke(app, ["corpus", "--out", str(tmp_path / "c"), "--seed", "-1"])
     assert result.exit_code != 0
+
+
+def test_corpus_command_leaves_a_complete_corpus_and_refuses_other_arguments(tmp_path):
+    out = tmp_path / "c"
+    args = ["corpus", "--out", str(out), "--clips", "3", "--style-clips", "1"]
+    assert runner.invoke(app, args).exit_code == 0
+    before = (out / "humanml3d" / "Mean.npy").stat().st_mtime_ns
+    again = runner.invoke(app, args)
+    assert again.exit_code == 0, again.output
+    assert "already holds this corpus" in again.output and "left as it is" in again.output
+    assert (out / "humanml3d" / "Mean.npy").stat().st_mtime_ns == before
+    other = runner.invoke(app, ["corpus", "--out", str(out), "--clips", "4", "--style-clips", "1"])
+    assert other.exit_code == 2 and "holds a complete corpus of other arguments" in other.output
