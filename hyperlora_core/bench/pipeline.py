@@ -31,7 +31,13 @@ class PipelineBench:
     styles: int = 13  # 16 × 13 = 208 clips: the issue asks for at least 200
     steps: int = 20
     corpus: str = "out/corpus"
-    threads: tuple[int, ...] = (1, 2)  # torch threads per Ray actor to compare
+    # Ray placements to compare (config overrides): threads change float rounding, so only one thread
+    # per actor keeps a clip's bytes independent of the cluster; two actors on half a CPU each use both cores.
+    variants: tuple[tuple[str, tuple[tuple[str, object], ...]], ...] = (
+        ("ray_1actor_1thread", (("actors", 1), ("threads", 1))),
+        ("ray_1actor_2threads", (("actors", 1), ("threads", 2))),
+        ("ray_2actors_1thread", (("actors", 2), ("cpus_per_actor", 0.5), ("threads", 1))),
+    )
 
 
 def _config(out: Path, b: PipelineBench, **kw) -> AugmentConfig:
@@ -57,11 +63,11 @@ def in_process(out: Path, b: PipelineBench) -> dict:
     return {"clips": clips, "startup_s": t1 - t0, "sample_s": t2 - t1, "total_s": t2 - t0}
 
 
-def ray_job(out: Path, b: PipelineBench, threads: int) -> dict:
+def ray_job(out: Path, b: PipelineBench, overrides: dict) -> dict:
     from ..pipeline.ray_runner import run
 
     t0 = time.perf_counter()
-    manifest = run(_config(out, b, threads=threads), log=lambda _: None)
+    manifest = run(_config(out, b, **overrides), log=lambda _: None)
     total = time.perf_counter() - t0
     tm = manifest["timings"]
     actor_rss = [s.get("peak_rss_mb") for s in manifest.get("shards_this_run", []) if s.get("peak_rss_mb")]
@@ -95,8 +101,8 @@ def run(b: PipelineBench = PipelineBench()) -> list[dict]:
         # In-process runs first and last, the Ray variants between: a drift of the machine shows as a
         # difference between the two baselines (both are printed).
         baseline.append(in_process(Path(tmp) / "inproc0", b))
-        for threads in b.threads:
-            results[f"ray_threads{threads}"] = ray_job(Path(tmp) / f"ray{threads}", b, threads)
+        for name, overrides in b.variants:
+            results[name] = ray_job(Path(tmp) / name, b, dict(overrides))
         baseline.append(in_process(Path(tmp) / "inproc1", b))
 
     def rates(r: dict) -> dict:

@@ -115,17 +115,23 @@ def run(model: str = "embedded", b: SamplerBench = SamplerBench()) -> list[dict]
     guided_cfg = dataclasses.replace(plain_cfg, style_guidance=True, guidance_lambda=0.75)
     plain, guided = make_sampler(bundle, plain_cfg), make_sampler(bundle, guided_cfg)
     tables = plain.film_tables(x.style)
+    # The same number of denoiser rows unstylized: 3B/2 clips give the 3B rows of B stylized clips.
+    x_rows = Inputs(bundle, dataclasses.replace(b, clips=3 * b.clips // 2))
     ctx = {"model": model, "clips": b.clips, "frames": b.frames, "steps": b.steps, "reps": b.reps,
            "threads": torch.get_num_threads()}
     rows = []
 
     t = interleaved({"unstylized": lambda: _run(plain, x, False), "stylized": lambda: _run(plain, x, True, tables),
+                     "unstylized_same_rows": lambda: _run(plain, x_rows, False),
                      "guided": lambda: _run(guided, x, True, tables),
                      "reference_way": lambda: reference_way_forwards(bundle, plain, x),
                      "tables": lambda: table_forwards(bundle, plain, x, tables)}, reps=b.reps)
     rows.append(emit("stylized_per_row_over_unstylized", **ctx, goal="<= 1.02",
-                     ratio=paired_ratio(t["stylized"], t["unstylized"], 3 * b.clips, 2 * b.clips),
-                     note="denoiser rows: 3B stylized (3-way CFG), 2B unstylized"))
+                     ratio=paired_ratio(t["stylized"], t["unstylized_same_rows"], 3 * b.clips, 2 * x_rows.B),
+                     ratio_batch_of_b=paired_ratio(t["stylized"], t["unstylized"], 3 * b.clips, 2 * b.clips),
+                     note=f"same denoiser rows per step: {b.clips} stylized clips (3-way CFG, {3 * b.clips} rows) vs "
+                          f"{x_rows.B} unstylized ({2 * x_rows.B} rows); ratio_batch_of_b compares with {b.clips} "
+                          f"unstylized clips ({2 * b.clips} rows)"))
     rows.append(emit("stylized_batch_over_unstylized_batch", **ctx, ratio=paired_ratio(t["stylized"], t["unstylized"]),
                      seconds={k: round(spread(v)["median"], 4) for k, v in t.items()}))
     rows.append(emit("guided_over_unguided", **ctx, goal="<= 1.05", ratio=paired_ratio(t["guided"], t["stylized"])))

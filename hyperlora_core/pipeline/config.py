@@ -71,7 +71,8 @@ class JobConfig(TypedConfig):
     seed: int = _opt(0, "base seed of every clip's noise", min=0)
     write_features: bool = _opt(True, "also write the 263-d features column")
     actors: int = _opt(0, "sampler actors (0: as many as the cluster fits)", min=0)
-    cpus_per_actor: float = _opt(1.0, "CPUs reserved per sampler actor", min=0.0)
+    cpus_per_actor: float | None = _opt(None, "CPUs reserved per sampler actor (none: one actor per CPU, "
+                                        "together reserving all but one CPU for Ray Data's tasks)", min=0.0)
     gpus_per_actor: float | None = _opt(None, "GPUs per sampler actor (none: 1 when the cluster has GPUs, "
                                               "else 0)", min=0.0)
     threads: int = _opt(1, "torch threads per actor", min=1)

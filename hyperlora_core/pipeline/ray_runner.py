@@ -60,19 +60,30 @@ def placement(cfg, n_pending: int) -> dict[str, Any]:
     elif gpa > 0 and gpus < gpa:
         raise InputError("ray cluster", "GPU requested but not available", field="gpus_per_actor",
                          expected=f"a cluster with at least {gpa:g} GPU(s)", found=f"{gpus:g} GPUs")
-    cpa = float(cfg.cpus_per_actor)
+    if cfg.cpus_per_actor is None and gpa == 0:
+        # One single-threaded actor per CPU, each reserving a share so that together they leave one CPU
+        # free: every core samples (threads per actor would change float rounding, and so the bytes, with
+        # the cluster's size), and Ray Data's read/write tasks still find a CPU (a pool that reserves every
+        # CPU hangs). Measured: 1.19x the in-process rate end to end, where one actor managed 0.80x
+        # (docs/performance.md).
+        actors = int(cfg.actors) if cfg.actors else max(1, int(cpus))
+        cpa = max(cpus - 1.0, 0.0) / actors
+    else:
+        cpa = float(cfg.cpus_per_actor) if cfg.cpus_per_actor is not None else 1.0
     if cpa > max(cpus - 1, 0) and gpa == 0:
         raise InputError("ray cluster", "not enough CPUs for an actor and the read/write tasks",
                          field="cpus_per_actor", expected=f"at most {max(cpus - 1, 0):g} (one CPU stays free)",
                          found=f"{cpa:g} of {cpus:g} CPUs")
-    if cfg.actors:
+    if cfg.cpus_per_actor is None and gpa == 0:
+        pass  # chosen above
+    elif cfg.actors:
         actors = int(cfg.actors)
     elif gpa > 0:
         actors = max(1, int(gpus // gpa))
     else:
         # One CPU stays free: an actor pool that reserves every CPU starves Ray Data's own tasks and hangs.
         actors = max(1, int((cpus - 1) // cpa))
-    if gpa == 0 and actors * cpa > cpus - 1:
+    if gpa == 0 and actors * cpa > cpus - 1 + 1e-9:  # shares of (C - 1) / C sum to C - 1 up to rounding
         raise InputError("ray cluster", "the actor pool would reserve every CPU", field="actors",
                          expected=f"actors × cpus_per_actor ≤ {cpus - 1:g}", found=f"{actors} × {cpa:g}")
     actors = max(1, min(actors, n_pending))
