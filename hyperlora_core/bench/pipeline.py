@@ -88,6 +88,35 @@ def plan_growth() -> list[dict]:
     return rows
 
 
+def precompute_growth(corpus: str, steps: int) -> list[dict]:
+    """Precompute seconds for growing numbers of prompts and of styles (each cached once: linear in each,
+    never in their product). The bundle is loaded once beforehand so the figures are the per-item work."""
+    from ..pipeline.precompute import load_bundle, precompute_style, precompute_text_chunk
+    from ..pipeline.cache import TensorCache
+    from ..pipeline.sources import load_styles
+    from ..diffusion import SamplerConfig
+
+    bundle = load_bundle("embedded")
+    model_hash = bundle.content_hash()
+    styles, _ = load_styles("embedded", corpus=corpus, log=lambda _: None)
+    sampler = SamplerConfig(steps=steps)
+    rows = []
+    with tempfile.TemporaryDirectory(prefix="hyperlora-bench-pre-") as tmp:
+        precompute_text_chunk(bundle, model_hash, ["warm up"], TensorCache(f"{tmp}/warm"))  # loads the text encoder
+        for n in (16, 64, 256):
+            store = TensorCache(f"{tmp}/text{n}")
+            t0 = time.perf_counter()
+            precompute_text_chunk(bundle, model_hash, [f"a person walks and waves, take {i}" for i in range(n)], store)
+            rows.append({"what": "prompts", "n": n, "seconds": round(time.perf_counter() - t0, 3)})
+        for n in (1, 4, 16):
+            store = TensorCache(f"{tmp}/style{n}")
+            t0 = time.perf_counter()
+            for ref in (styles * 16)[:n]:
+                precompute_style(bundle, model_hash, ref.id, ref.features, sampler, store)
+            rows.append({"what": "styles", "n": n, "seconds": round(time.perf_counter() - t0, 3)})
+    return rows
+
+
 def peak_rss_mb() -> float:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
 
@@ -120,6 +149,7 @@ def run(b: PipelineBench = PipelineBench()) -> list[dict]:
                          end_to_end=round(r["clips_per_s_total"] / base_total, 3),
                          sampling=round(r["clips_per_s_sampling"] / base_sampling, 3), ray=r, in_process=baseline))
     rows.append(emit("plan_growth", rows=plan_growth()))
+    rows.append(emit("precompute_growth", steps=b.steps, rows=precompute_growth(b.corpus, b.steps)))
     rows.append(emit("peak_rss_driver_mb", value=round(peak_rss_mb(), 1),
                      note="this process (the in-process runs' models and the Ray driver); each actor's peak is "
                           "peak_rss_mb in the run manifest's shards_this_run"))
