@@ -121,27 +121,30 @@ def run(model: str = "embedded", b: SamplerBench = SamplerBench()) -> list[dict]
            "threads": torch.get_num_threads()}
     rows = []
 
-    t = interleaved({"unstylized": lambda: _run(plain, x, False), "stylized": lambda: _run(plain, x, True, tables),
-                     "unstylized_same_rows": lambda: _run(plain, x_rows, False),
-                     "guided": lambda: _run(guided, x, True, tables),
-                     "reference_way": lambda: reference_way_forwards(bundle, plain, x),
-                     "tables": lambda: table_forwards(bundle, plain, x, tables)}, reps=b.reps)
+    # Each figure interleaves only its own two variants: with six in one cycle, a variant's time depended
+    # on which one ran before it (measured: 1.095 vs 1.00 for the same pair at the SALAD size).
+    stylized = lambda: _run(plain, x, True, tables)  # noqa: E731
+    same = interleaved({"unstylized_same_rows": lambda: _run(plain, x_rows, False), "stylized": stylized}, reps=b.reps)
+    batch = interleaved({"unstylized": lambda: _run(plain, x, False), "stylized": stylized}, reps=b.reps)
+    guide = interleaved({"stylized": stylized, "guided": lambda: _run(guided, x, True, tables)}, reps=b.reps)
+    ref = interleaved({"reference_way": lambda: reference_way_forwards(bundle, plain, x),
+                       "tables": lambda: table_forwards(bundle, plain, x, tables)}, reps=b.reps)
     rows.append(emit("stylized_per_row_over_unstylized", **ctx, goal="<= 1.02",
-                     ratio=paired_ratio(t["stylized"], t["unstylized_same_rows"], 3 * b.clips, 2 * x_rows.B),
-                     ratio_batch_of_b=paired_ratio(t["stylized"], t["unstylized"], 3 * b.clips, 2 * b.clips),
+                     ratio=paired_ratio(same["stylized"], same["unstylized_same_rows"], 3 * b.clips, 2 * x_rows.B),
+                     ratio_batch_of_b=paired_ratio(batch["stylized"], batch["unstylized"], 3 * b.clips, 2 * b.clips),
                      note=f"same denoiser rows per step: {b.clips} stylized clips (3-way CFG, {3 * b.clips} rows) vs "
                           f"{x_rows.B} unstylized ({2 * x_rows.B} rows); ratio_batch_of_b compares with {b.clips} "
                           f"unstylized clips ({2 * b.clips} rows)"))
-    rows.append(emit("stylized_batch_over_unstylized_batch", **ctx, ratio=paired_ratio(t["stylized"], t["unstylized"]),
-                     seconds={k: round(spread(v)["median"], 4) for k, v in t.items()}))
-    rows.append(emit("guided_over_unguided", **ctx, goal="<= 1.05", ratio=paired_ratio(t["guided"], t["stylized"])))
-    rows.append(emit("reference_way_over_tables", **ctx, ratio=paired_ratio(t["reference_way"], t["tables"]),
+    rows.append(emit("stylized_batch_over_unstylized_batch", **ctx, ratio=paired_ratio(batch["stylized"], batch["unstylized"]),
+                     seconds={k: round(spread(v)["median"], 4) for k, v in {**batch, **guide, **ref}.items()}))
+    rows.append(emit("guided_over_unguided", **ctx, goal="<= 1.05", ratio=paired_ratio(guide["guided"], guide["stylized"])))
+    rows.append(emit("reference_way_over_tables", **ctx, ratio=paired_ratio(ref["reference_way"], ref["tables"]),
                      note="per-step low-rank update recomputed per sample vs FiLM tables computed once: our speed-up"))
 
     flops = count_flops(lambda: _run(plain, x, True, tables))
     guided_flops = count_flops(lambda: _run(guided, x, True, tables))
     peak = matmul_peak()
-    achieved = flops / spread(t["stylized"])["median"]
+    achieved = flops / spread(batch["stylized"])["median"]
     rows.append(emit("flops_per_clip", **ctx, stylized=flops / b.clips, guided=guided_flops / b.clips,
                      per_step_per_clip=flops / b.clips / b.steps))
     rows.append(emit("achieved_over_matmul_peak", **ctx, goal=">= 0.30 (SALAD size)", ratio=round(achieved / peak, 4),
