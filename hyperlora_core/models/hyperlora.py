@@ -93,9 +93,7 @@ class HyperLoRA(nn.Module):
         """The stylized FiLM table for per-row timesteps, ``base_film(t) + delta(s, φ(e_t))`` ``[N, F, 2W]``
         (the training path: gradients reach ψ through the low-rank factors)."""
         self._check_denoiser(denoiser)
-        phi = denoiser.film_inputs(denoiser.time_embedding(t))
-        if phi.shape[0] == 1 and s.shape[0] > 1:
-            phi = phi.expand(s.shape[0], -1)
+        phi = denoiser.film_inputs(denoiser.time_embedding(t))  # [N or 1, W]: einsum broadcasts one timestep
         return denoiser.film_from_phi(phi) + self.delta(s, phi)
 
     def merged_weights(self, s: torch.Tensor, denoiser) -> torch.Tensor:

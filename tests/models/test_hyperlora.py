@@ -137,3 +137,49 @@ def test_adapter_module_names_match_the_reference(models):
             "head_B.0.bias", "head_B.3.weight"} <= keys
     assert hyper.nets[0].head_A[3].weight.shape == (2 * 32, 12)  # r·W rows
     assert hyper.nets[0].head_B[3].weight.shape == (64 * 2, 12)  # 2W·r rows
+
+
+# ------------------------------------------------------------------------- what mutation testing found unpinned
+
+def test_a_stylized_film_for_one_timestep_is_the_same_for_every_style_row(models):
+    den, hyper, _ = models
+    randomise_B(hyper)
+    s = styles(2)
+    shared = hyper.stylized_film(s, torch.tensor([500]), den)  # one timestep, broadcast to the 2 styles
+    per_row = hyper.stylized_film(s, torch.tensor([500, 500]), den)
+    assert shared.shape == (2, den.num_films, 2 * den.width)
+    torch.testing.assert_close(shared, per_row)
+    torch.testing.assert_close(shared[1], hyper.stylized_film(s[1:], torch.tensor([500]), den)[0])
+
+
+def test_the_factors_of_A_start_kaiming_uniform_and_unbiased_and_B_at_zero():
+    hyper = HyperLoRA(HYP, 3, 32)
+    bound = 1.0 / 12**0.5  # kaiming_uniform(a=√5) on fan_in = style_dim: gain √(1/3) · √(3 / fan_in)
+    for net in hyper.nets:
+        w = net.head_A[-1].weight
+        assert 0.95 * bound < float(w.abs().max()) <= bound + 1e-6, "A's last layer: kaiming uniform, a=√5"
+        assert torch.count_nonzero(net.head_A[-1].bias) == 0
+        assert torch.count_nonzero(net.head_A[1].bias) > 0, "only the last layer's bias starts at zero"
+        assert torch.count_nonzero(net.head_B[-1].weight) == 0 and torch.count_nonzero(net.head_B[-1].bias) == 0
+
+
+def test_a_film_output_width_other_than_2W_is_honoured():
+    hyper = HyperLoRA(HYP, 2, 8, film_out=10)
+    a, b = hyper.factors(styles(3))
+    assert a.shape == (3, 2, 2, 8) and b.shape == (3, 2, 10, 2)
+    assert HyperLoRA(HYP, 2, 8).film_out == 16
+
+
+def test_wrong_styles_and_denoisers_are_refused_naming_the_shapes(models):
+    den, hyper, _ = models
+    with pytest.raises(ValueError, match=r"HyperLoRA: expected s \[N, 12\], got \(2, 13\)"):
+        hyper.factors(torch.zeros(2, 13))
+    with pytest.raises(ValueError, match=r"HyperLoRA: expected s \[N, 12\], got \(12,\)"):
+        hyper.factors(torch.zeros(12))
+    fewer = HyperLoRA(HYP, den.num_films - 1, den.width)
+    with pytest.raises(ValueError, match=rf"HyperLoRA built for {den.num_films - 1} generators of width "
+                                         rf"{den.width}, denoiser has {den.num_films} of width {den.width}"):
+        fewer.merged_weights(styles(1), den)
+    narrower = HyperLoRA(HYP, den.num_films, den.width // 2)
+    with pytest.raises(ValueError, match="denoiser has"):
+        narrower.film_table(styles(1), den, torch.tensor([10]))
