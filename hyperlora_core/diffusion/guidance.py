@@ -25,12 +25,6 @@ def latent_frame_mask(latent_mask: torch.Tensor, like: torch.Tensor) -> torch.Te
     return latent_mask.to(like.dtype).view(latent_mask.shape + (1,) * (like.ndim - latent_mask.ndim))
 
 
-def masked_norm(x: torch.Tensor, latent_mask: torch.Tensor) -> torch.Tensor:
-    """Per-sample L2 norm over real latent frames only: [B, T', J, D] → [B]."""
-    m = latent_frame_mask(latent_mask, x)
-    return (x * m).flatten(1).pow(2).sum(1).sqrt()
-
-
 def normalized_step(grad: torch.Tensor, latent_mask: torch.Tensor, lam: float, eps: float) -> torch.Tensor:
     """λ g / (‖g‖ + ε) with the norm per sample over real frames; padded frames get no step."""
     m = latent_frame_mask(latent_mask, grad)

@@ -37,7 +37,7 @@ import torch
 
 from .config import SamplerConfig
 from .constraints import ConstraintGuide, MotionConstraints
-from .guidance import cfg_combine, latent_frame_mask, normalized_step, reference_unit_step, style_guidance_grad
+from .guidance import cfg3_combine, cfg_combine, latent_frame_mask, normalized_step, reference_unit_step, style_guidance_grad
 from .schedule import DDIMSchedule
 
 
@@ -238,8 +238,9 @@ class StylizedSampler:
                             film=torch.cat(films))
                 v_u, v_t = v_all[:B], v_all[B:2 * B]
                 v = cfg_combine(v_u, v_t, cfg.w_text)
-                if Bs:
-                    v = v.index_add(0, sidx_d, cfg.w_style * (v_all[2 * B:] - v_t.index_select(0, sidx_d)))
+                if Bs:  # the style rows get the paper's 3-way guidance (docs/design.md §4 "Sampling") in place of text CFG
+                    v = v.index_copy(0, sidx_d, cfg3_combine(v_u.index_select(0, sidx_d), v_t.index_select(0, sidx_d),
+                                                             v_all[2 * B:], cfg.w_text, cfg.w_style))
                 v = v * m
 
             if cfg.guided_at(k) and (guide_style or cidx is not None or guide_feet):
