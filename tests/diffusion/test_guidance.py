@@ -61,6 +61,8 @@ def test_style_losses_see_real_frames_only(encoder):
     torch.testing.assert_close(style_loss(encoder, z, mask, target), (s_hat - target).pow(2).sum(-1))
     raw = encoder.pooled(z, mask) * 7
     torch.testing.assert_close(reference_style_loss(encoder, z, mask, target), (raw - target).pow(2).mean(-1))
+    for loss in (style_loss, reference_style_loss):  # a float64 reference embedding does not promote the loss
+        assert loss(encoder, z, mask, target.double()).dtype == torch.float32
 
 
 def test_the_guidance_gradient_is_the_papers_by_default_and_moves_only_z(encoder):
