@@ -60,12 +60,15 @@ def placement(cfg, n_pending: int) -> dict[str, Any]:
     elif gpa > 0 and gpus < gpa:
         raise InputError("ray cluster", "GPU requested but not available", field="gpus_per_actor",
                          expected=f"a cluster with at least {gpa:g} GPU(s)", found=f"{gpus:g} GPUs")
-    if cfg.cpus_per_actor is None and gpa == 0:
+    nodes = sum(1 for n in ray.nodes() if n.get("Alive") and n.get("Resources", {}).get("CPU", 0) > 0)
+    shares = cfg.cpus_per_actor is None and gpa == 0 and nodes == 1
+    if shares:
         # One single-threaded actor per CPU, each reserving a share so that together they leave one CPU
         # free: every core samples (threads per actor would change float rounding, and so the bytes, with
         # the cluster's size), and Ray Data's read/write tasks still find a CPU (a pool that reserves every
         # CPU hangs). Measured: 1.19x the in-process rate end to end, where one actor managed 0.80x
-        # (docs/performance.md).
+        # (docs/performance.md). Only on one node: across nodes the scheduler may leave every node with
+        # less than a whole free CPU, so several nodes keep one whole CPU per actor.
         actors = int(cfg.actors) if cfg.actors else max(1, int(cpus))
         cpa = max(cpus - 1.0, 0.0) / actors
     else:
@@ -74,7 +77,7 @@ def placement(cfg, n_pending: int) -> dict[str, Any]:
         raise InputError("ray cluster", "not enough CPUs for an actor and the read/write tasks",
                          field="cpus_per_actor", expected=f"at most {max(cpus - 1, 0):g} (one CPU stays free)",
                          found=f"{cpa:g} of {cpus:g} CPUs")
-    if cfg.cpus_per_actor is None and gpa == 0:
+    if shares:
         pass  # chosen above
     elif cfg.actors:
         actors = int(cfg.actors)
