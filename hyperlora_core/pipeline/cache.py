@@ -4,7 +4,10 @@ Precomputed text features and style entries (embedding + per-step FiLM tables) a
 ``<root>/<kind>/<key>.safetensors``, where the key hashes the model bundle's content hash with the
 input it was computed from, so a rerun or a second job with the same models reuses them and a
 changed model can never read a stale entry. Entries are written to a temporary name and moved into
-place, so a killed writer never leaves a half entry under the final name.
+place, so a killed writer never leaves a half entry under the final name, and each carries the sha256 of
+its tensors in its metadata: ``get`` refuses an entry whose bytes changed since (safetensors itself checks
+only the header), and :meth:`TensorCache.valid` — what precompute asks before reusing one — says no, so
+the next run recomputes it.
 """
 from __future__ import annotations
 
@@ -45,6 +48,19 @@ def style_key(model_hash: str, features: np.ndarray, steps: int, steps_offset: i
     return _digest("style", model_hash, str(arr.shape), arr.tobytes(), f"{steps}/{steps_offset}")
 
 
+DIGEST_KEY = "sha256"
+
+
+def tensors_digest(tensors: Mapping[str, torch.Tensor]) -> str:
+    """sha256 over the entry's tensors in name order: each name, dtype, shape and raw bytes."""
+    h = hashlib.sha256()
+    for name in sorted(tensors):
+        t = tensors[name].detach().cpu().contiguous()
+        h.update(f"{name}|{t.dtype}|{tuple(t.shape)}|".encode())
+        h.update(t.view(torch.uint8).numpy().tobytes() if t.numel() else b"")
+    return h.hexdigest()
+
+
 class TensorCache:
     """``put``/``get``/``has`` of named-tensor entries under ``root`` (a local path or URL)."""
 
@@ -63,8 +79,10 @@ class TensorCache:
 
     def put(self, kind: str, key: str, tensors: Mapping[str, torch.Tensor],
             metadata: Mapping[str, str] | None = None) -> str:
-        data = st_save({k: v.detach().cpu().contiguous() for k, v in tensors.items()},
-                       metadata={k: str(v) for k, v in (metadata or {}).items()})
+        tensors = {k: v.detach().cpu().contiguous() for k, v in tensors.items()}
+        meta = {k: str(v) for k, v in (metadata or {}).items()}
+        meta[DIGEST_KEY] = tensors_digest(tensors)
+        data = st_save(tensors, metadata=meta)
         atomic_write(self.url(kind, key), data, problem="cannot write cache entry")
         return self.url(kind, key)
 
@@ -77,6 +95,31 @@ class TensorCache:
             raise InputError(url, "missing cache entry", expected="an entry written by the precompute stage",
                              found="no file") from None
         try:
-            return st_load(data)
+            tensors = st_load(data)
+            recorded = _metadata(data).get(DIGEST_KEY)
         except (SafetensorError, ValueError, RuntimeError) as exc:
             raise InputError(url, "unreadable cache entry", expected="a safetensors file", found=str(exc)) from None
+        if recorded is None:
+            raise InputError(url, "unverifiable cache entry", expected=f"a {DIGEST_KEY} of its tensors in the metadata "
+                             "(entries of this version)", found="none (an older entry: the next run recomputes it)")
+        found = tensors_digest(tensors)
+        if found != recorded:
+            raise InputError(url, "damaged cache entry", field=DIGEST_KEY, expected=recorded, found=found)
+        return tensors
+
+    def valid(self, kind: str, key: str) -> bool:
+        """Whether the entry exists and its tensors still match the digest written with them."""
+        try:
+            self.get(kind, key)
+        except InputError:
+            return False
+        return True
+
+
+def _metadata(data: bytes) -> dict[str, str]:
+    """The ``__metadata__`` of a safetensors file's JSON header."""
+    import json
+
+    n = int.from_bytes(data[:8], "little")
+    header = json.loads(data[8:8 + n].decode("utf-8"))
+    return header.get("__metadata__") or {}

@@ -49,7 +49,7 @@ def text_chunks(texts: Sequence[str], chunk_size: int = TEXT_CHUNK) -> list[tupl
 def precompute_text_chunk(bundle, model_hash: str, texts: Sequence[str], cache: TensorCache) -> tuple[str, bool]:
     """Encode one chunk of prompts (tokens [n, L, E], mask [n, L]) into the cache; returns (key, computed)."""
     key = text_key(model_hash, texts)
-    if cache.has(TEXT, key):
+    if cache.valid(TEXT, key):  # a damaged or older entry is recomputed
         return key, False
     tok, mask = bundle.text_encoder.encode(list(texts))
     cache.put(TEXT, key, {"tokens": torch.as_tensor(tok).float(), "mask": torch.as_tensor(mask).bool()},
@@ -62,7 +62,7 @@ def precompute_style(bundle, model_hash: str, ref_id: str, features: np.ndarray,
                      cache: TensorCache) -> tuple[str, bool]:
     """f_θ embedding [S] and stylized FiLM tables [K, F, 2W] of one reference into the cache; returns (key, computed)."""
     key = style_key(model_hash, features, sampler.steps, sampler.steps_offset)
-    if cache.has(STYLE, key):
+    if cache.valid(STYLE, key):
         return key, False
     try:
         emb = encode_style_refs(bundle, [features])
@@ -82,7 +82,7 @@ def text_task(weights: str, model_hash: str, chunks: list[list[str]], cache: str
     """Body of one text precompute task: cache each chunk; returns how many were computed and reused."""
     torch.set_num_threads(max(1, int(threads)))
     store = TensorCache(cache)
-    if all(store.has(TEXT, text_key(model_hash, texts)) for texts in chunks):
+    if all(store.valid(TEXT, text_key(model_hash, texts)) for texts in chunks):
         return _tally([False] * len(chunks))  # a rerun: no need to load the models at all
     bundle = load_bundle(weights)
     return _tally([precompute_text_chunk(bundle, model_hash, texts, store)[1] for texts in chunks])
@@ -94,7 +94,7 @@ def style_task(weights: str, model_hash: str, refs: list[tuple[str, np.ndarray]]
     torch.set_num_threads(max(1, int(threads)))
     store = TensorCache(cache)
     keys = [style_key(model_hash, f, sampler.steps, sampler.steps_offset) for _, f in refs]
-    if all(store.has(STYLE, k) for k in keys):
+    if all(store.valid(STYLE, k) for k in keys):
         return _tally([False] * len(refs))
     bundle = load_bundle(weights)
     return _tally([precompute_style(bundle, model_hash, ref_id, f, sampler, store)[1] for ref_id, f in refs])

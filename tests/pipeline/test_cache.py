@@ -1,0 +1,72 @@
+"""The precompute cache trusts content, not names: a damaged entry is refused, and precompute rewrites it."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+from safetensors.torch import save as st_save
+
+from hyperlora_core.errors import InputError
+from hyperlora_core.pipeline.cache import STYLE, TEXT, TensorCache, tensors_digest
+
+
+def _entry():
+    return {"tokens": torch.arange(24, dtype=torch.float32).reshape(2, 3, 4), "mask": torch.tensor([[1, 1, 0]] * 2).bool()}
+
+
+def test_an_entry_comes_back_as_written_and_counts_as_valid(tmp_path):
+    cache = TensorCache(str(tmp_path))
+    cache.put(TEXT, "k", _entry(), {"texts": "2"})
+    got = cache.get(TEXT, "k")
+    assert torch.equal(got["tokens"], _entry()["tokens"]) and torch.equal(got["mask"], _entry()["mask"])
+    assert cache.valid(TEXT, "k") and not cache.valid(TEXT, "other") and not cache.valid(STYLE, "k")
+
+
+def test_flipped_bytes_in_an_entry_are_refused_naming_its_digest(tmp_path):
+    cache = TensorCache(str(tmp_path))
+    url = cache.put(TEXT, "k", _entry())
+    data = bytearray(open(url, "rb").read())
+    data[-20] ^= 0xFF  # inside the tensor bytes: safetensors' own header checks cannot see it
+    open(url, "wb").write(bytes(data))
+    with pytest.raises(InputError, match="damaged cache entry; field sha256; expected [0-9a-f]{64}"):
+        cache.get(TEXT, "k")
+    assert not cache.valid(TEXT, "k")
+
+
+def test_an_entry_without_a_digest_is_not_trusted(tmp_path):
+    cache = TensorCache(str(tmp_path))
+    (tmp_path / TEXT).mkdir()
+    (tmp_path / TEXT / "old.safetensors").write_bytes(st_save(_entry()))
+    with pytest.raises(InputError, match="unverifiable cache entry"):
+        cache.get(TEXT, "old")
+    assert not cache.valid(TEXT, "old")
+
+
+def test_the_digest_sees_names_shapes_dtypes_and_values():
+    base = tensors_digest(_entry())
+    assert tensors_digest(_entry()) == base
+    variants = [{"tokens": _entry()["tokens"].reshape(3, 2, 4), "mask": _entry()["mask"]},
+                {"tokens": _entry()["tokens"].double(), "mask": _entry()["mask"]},
+                {"tokenz": _entry()["tokens"], "mask": _entry()["mask"]},
+                {"tokens": _entry()["tokens"] + 1e-6, "mask": _entry()["mask"]}]
+    assert len({tensors_digest(v) for v in variants} | {base}) == 5
+
+
+def test_precompute_rewrites_a_damaged_style_entry(tmp_path):
+    from hyperlora_core.diffusion.config import SamplerConfig
+    from hyperlora_core.pipeline.precompute import load_bundle, precompute_style
+
+    bundle = load_bundle("embedded")
+    cache = TensorCache(str(tmp_path))
+    features = np.random.default_rng(0).normal(size=(60, 263)).astype(np.float32)
+    sampler = SamplerConfig(steps=3)
+    key, computed = precompute_style(bundle, "h", "ref", features, sampler, cache)
+    assert computed and precompute_style(bundle, "h", "ref", features, sampler, cache) == (key, False)
+    good = cache.get(STYLE, key)
+    url = cache.url(STYLE, key)
+    data = bytearray(open(url, "rb").read())
+    data[-8] ^= 0x01
+    open(url, "wb").write(bytes(data))
+    assert precompute_style(bundle, "h", "ref", features, sampler, cache) == (key, True), "recomputed"
+    again = cache.get(STYLE, key)
+    assert all(torch.equal(again[k], good[k]) for k in good)
