@@ -118,6 +118,13 @@ def _inspect_run(path: str, problems: int) -> None:
                f"error rows: {s['error_rows']}  schema: {versions}")
     if isinstance(s["plan"], dict):
         typer.echo(f"plan: {s['plan'].get('planned')} clips in {s['plan'].get('shards')} shards")
+        skipped = s["plan"].get("skipped_inputs") or []
+        if skipped:  # inputs --skip-bad-inputs left out: no clip was planned for them, so no error row names them
+            typer.echo(f"skipped inputs: {len(skipped)} (--skip-bad-inputs; not planned, so not in the errors table)")
+            for line in skipped[:problems]:
+                typer.echo(f"  {line}")
+            if len(skipped) > problems:
+                typer.echo(f"  ... and {len(skipped) - problems} more")
     if s["unreadable"]:
         typer.echo(f"unreadable: {len(s['unreadable'])} files, e.g. {s['unreadable'][0]} (run validate)")
     typer.echo(f"jobs: {_counts(s['jobs'])}")

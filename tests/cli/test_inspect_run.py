@@ -111,3 +111,15 @@ def test_inspect_of_a_folder_that_is_no_output_fails(tmp_path):
     assert result.exit_code == 1
     assert "no pipeline output" in result.output
     assert _run("validate", tmp_path / "absent", "--kind", "run").exit_code == 1
+
+
+def test_inspect_lists_the_inputs_a_run_skipped(tmp_path):
+    out = _output(str(tmp_path / "run"), shards=1, per_shard=2, errors=0)
+    skipped = [f"styles/bad{i}.npy: not finite; expected finite features; found NaN at frame 3" for i in range(3)]
+    with fsspec.open(f"{out}/plan.json", "w") as f:
+        json.dump({"planned": 2, "shards": 1, "skipped_inputs": skipped}, f)
+    result = _run("inspect", out, "--problems", "2")
+    assert result.exit_code == 0, result.output
+    assert "skipped inputs: 3 (--skip-bad-inputs; not planned, so not in the errors table)" in result.output
+    assert skipped[0] in result.output and skipped[1] in result.output and skipped[2] not in result.output
+    assert "... and 1 more" in result.output
