@@ -159,9 +159,18 @@ def _inspect_run(path: str, problems: int) -> None:
 
 
 def _validate_run(path: str, problems: int) -> None:
+    from ..pipeline.cache import TensorCache
+
     report = validate_output(path)
     typer.echo(report.summary(limit=problems))
-    if not report.ok:
+    # The run's own precompute cache (a shared --cache elsewhere is checked by the jobs that read it).
+    entries, damaged, older = TensorCache(f"{str(path).rstrip('/')}/cache").check_all()
+    if entries:
+        typer.echo(f"cache: {entries} entries, {len(damaged)} damaged, {older} from an older version without a "
+                   "digest (the next run recomputes both; only damage fails validate)")
+        for err in damaged[:problems]:
+            typer.echo(f"  problem: {err}")
+    if not report.ok or damaged:
         raise typer.Exit(1)
 
 

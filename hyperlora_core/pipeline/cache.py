@@ -107,6 +107,30 @@ class TensorCache:
             raise InputError(url, "damaged cache entry", field=DIGEST_KEY, expected=recorded, found=found)
         return tensors
 
+    def check_all(self) -> tuple[int, list[InputError], int]:
+        """Every entry under the root read and verified: (entries, damaged ones, entries of older versions
+        without a digest). No root: (0, [], 0)."""
+        problems: list[InputError] = []
+        older = 0
+        n = 0
+        for kind in (TEXT, STYLE):
+            folder = f"{self._path.rstrip('/')}/{kind}"
+            if not self.fs.exists(folder):
+                continue
+            for path in sorted(self.fs.ls(folder, detail=False)):
+                name = path.rsplit("/", 1)[-1]
+                if not name.endswith(".safetensors") or name.startswith("."):
+                    continue  # a temporary file of an unfinished write
+                n += 1
+                try:
+                    self.get(kind, name[: -len(".safetensors")])
+                except InputError as err:
+                    if err.problem == "unverifiable cache entry":
+                        older += 1
+                    else:
+                        problems.append(err)
+        return n, problems, older
+
     def valid(self, kind: str, key: str) -> bool:
         """Whether the entry exists and its tensors still match the digest written with them."""
         try:

@@ -70,3 +70,33 @@ def test_precompute_rewrites_a_damaged_style_entry(tmp_path):
     assert precompute_style(bundle, "h", "ref", features, sampler, cache) == (key, True), "recomputed"
     again = cache.get(STYLE, key)
     assert all(torch.equal(again[k], good[k]) for k in good)
+
+
+def test_validate_checks_the_runs_cache_entries(tmp_path):
+    from typer.testing import CliRunner
+
+    from hyperlora_core.cli import _register, app
+    from hyperlora_core.shards import build_shard_table, shard_url, write_table_atomic
+
+    _register()
+    out = tmp_path / "run"
+    row = {"clip_id": 1, "name": "clip_1", "job": "augment", "prompt_id": "p", "prompt": "a person waves",
+           "style_id": None, "style_label": None, "variant": 0, "seed": 1, "length": 8, "fps": 20.0,
+           "style_embedding": None, "generated_style_embedding": np.ones(8, np.float32),
+           "joints": np.zeros((8, 22, 3), np.float32), "sampler": "{}", "model_hash": "h"}
+    from schemas.clip_shard import METRIC_COLUMNS
+
+    row.update({m: 0.5 for m in METRIC_COLUMNS})
+    row["style_similarity"] = None
+    write_table_atomic(build_shard_table([row]), shard_url(str(out), 0))
+    (out / "plan.json").write_text('{"planned": 1, "shards": 1}')
+    cache = TensorCache(str(out / "cache"))
+    cache.put(TEXT, "a", _entry())
+    url = cache.put(TEXT, "b", _entry())
+    ok = CliRunner().invoke(app, ["validate", str(out)])
+    assert ok.exit_code == 0 and "cache: 2 entries, 0 damaged" in ok.output, ok.output
+    data = bytearray(open(url, "rb").read())
+    data[-4] ^= 0x10
+    open(url, "wb").write(bytes(data))
+    bad = CliRunner().invoke(app, ["validate", str(out)])
+    assert bad.exit_code == 1 and "cache: 2 entries, 1 damaged, 0 from an older version" in bad.output and "b.safetensors: damaged" in bad.output
