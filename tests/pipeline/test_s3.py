@@ -97,3 +97,18 @@ def test_the_one_writer_lock_holds_on_s3(s3):
             OutputLock(url, "transfer", log=lambda _: None).acquire()
     with OutputLock(url, "transfer", log=lambda _: None):
         pass
+
+
+@pytest.mark.ray
+def test_the_ray_job_writes_to_s3_and_a_rerun_has_nothing_to_do(s3, tiny_corpus):
+    repo = Path(__file__).resolve().parents[2]
+    url = f"s3://hyperlora-test/ray-{time.time_ns()}"
+    args = [sys.executable, str(repo / "jobs" / "augment.py"), "--out", url, "--corpus", str(tiny_corpus),
+            "--prompts", "2", "--styles", "2", "--variants", "1", "--steps", "3", "--shard-size", "2"]
+    env = {k: v for k, v in s3.items() if k != "RAY_ADDRESS"}  # a local Ray: its workers inherit the S3 settings
+    done = subprocess.run(args, cwd=repo, env=env, capture_output=True, text=True, timeout=600)
+    assert done.returncode == 0, done.stdout[-3000:] + done.stderr[-3000:]
+    report = validate_output(url)
+    assert report.ok and report.rows == 4, report.summary()
+    again = subprocess.run(args, cwd=repo, env=env, capture_output=True, text=True, timeout=600)
+    assert again.returncode == 0 and "nothing to do" in again.stdout, again.stdout[-2000:] + again.stderr[-2000:]
