@@ -295,7 +295,30 @@ def _damaged_shards(out: str, plan: Plan, finished: set[int]) -> dict[int, str]:
             damaged[k] = "unreadable errors file"
         elif rows + errors != planned:
             damaged[k] = f"{rows} rows + {errors} error rows, {planned} planned"
+        else:
+            why = _clip_ids_differ(out, plan, k, errors > 0)
+            if why:
+                damaged[k] = why
     return damaged
+
+
+def _clip_ids_differ(out: str, plan: Plan, k: int, has_errors: bool) -> str | None:
+    """Why shard ``k``'s rows are not the plan's clips, or None. Reading the column also verifies its
+    pages' checksums, so a shard whose ids were damaged in place is caught here too."""
+    from ..shards.read import read_columns
+
+    try:
+        ids = read_columns(shard_url(out, k), ["clip_id"])["clip_id"]
+        if has_errors:
+            ids += read_columns(errors_url(out, k), ["clip_id"])["clip_id"]
+    except InputError as err:
+        return f"unreadable clip ids ({err.problem})"
+    planned = {t.clip_id for t in plan.shard_tasks(k)}
+    if set(ids) != planned or len(ids) != len(planned):
+        stray = sorted(set(ids) - planned)
+        return (f"clip ids differ from the plan (e.g. {stray[0]} is not planned in shard {k})" if stray
+                else f"clip ids differ from the plan ({len(ids)} rows, {len(set(ids))} distinct, {len(planned)} planned)")
+    return None
 
 
 def scorer_content_hash(scorers: str, text_encoder: Any = None) -> str | None:

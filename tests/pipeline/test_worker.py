@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import dataclasses
+import json
 from pathlib import Path
 
 import numpy as np
@@ -337,6 +338,27 @@ def test_a_resume_redoes_a_damaged_shard_and_trusts_only_shards_that_add_up(tmp_
     lines.clear()
     assert prepare(cfg, log=lines.append).pending == [1]
     assert any("1: 0 rows + 0 error rows, 3 planned" in line for line in lines)
+    # the right number of rows, but not the plan's clips: redone as well
+    ShardWorker(again.plan, settings).run_shard(1)
+    other = read_shard(str(shard1))
+    table = build_shard_table([{**_row_dict(other, i), "clip_id": 7 + i} for i in range(len(other))])
+    write_table_atomic(table, str(shard1))
+    lines.clear()
+    assert prepare(cfg, log=lines.append).pending == [1]
+    assert any("1: clip ids differ from the plan (e.g. 7 is not planned in shard 1)" in line for line in lines)
+
+
+def _row_dict(arrays, i: int) -> dict:
+    """Row ``i`` of read-back shard arrays as the writer's row mapping (to write a tampered copy)."""
+    row = {"clip_id": int(arrays.clip_id[i]), "name": arrays.names[i], "job": arrays.jobs[i],
+           "prompt_id": arrays.prompt_ids[i], "prompt": arrays.prompts[i], "style_id": arrays.style_ids[i],
+           "style_label": arrays.style_labels[i], "source_id": arrays.source_ids[i], "variant": int(arrays.variants[i]),
+           "seed": int(arrays.seeds[i]), "length": int(arrays.lengths[i]), "fps": float(arrays.fps[i]),
+           "style_embedding": arrays.style_embedding[i], "generated_style_embedding": arrays.generated_style_embedding[i],
+           "joints": arrays.joints[i], "features": arrays.features[i], "sampler": json.dumps(arrays.sampler[i]),
+           "model_hash": arrays.model_hash[i]}
+    row.update({m: float(v[i]) for m, v in arrays.metrics.items()})
+    return row
 
 
 def test_a_deleted_plan_is_rebuilt_only_when_the_shards_are_this_runs(tmp_path, tiny_corpus):
