@@ -38,6 +38,24 @@ def test_fid_matches_the_closed_form_for_known_gaussians():
     assert M.fid(mu1, np.eye(4), mu1, np.eye(4)) == pytest.approx(0.0, abs=1e-12)
 
 
+def test_fid_matches_the_closed_form_for_non_commuting_covariances():
+    # Tr(sqrt(S1 S2)) = Tr(sqrt(S1^1/2 S2 S1^1/2)), a symmetric PSD square root computed here by eigh alone
+    rng = np.random.default_rng(5)
+    a1, a2 = rng.normal(size=(4, 4)), rng.normal(size=(4, 4))
+    s1, s2 = a1 @ a1.T + 0.1 * np.eye(4), a2 @ a2.T + 0.1 * np.eye(4)
+    assert not np.allclose(s1 @ s2, s2 @ s1), "the case the commuting test cannot see"
+
+    def psd_sqrt(m):
+        w, v = np.linalg.eigh(m)
+        return v @ np.diag(np.sqrt(np.clip(w, 0, None))) @ v.T
+
+    r1 = psd_sqrt(s1)
+    mu1, mu2 = np.array([0.5, -1.0, 2.0, 0.0]), np.zeros(4)
+    expected = float(((mu1 - mu2) ** 2).sum() + np.trace(s1 + s2 - 2 * psd_sqrt(r1 @ s2 @ r1)))
+    assert M.fid(mu1, s1, mu2, s2) == pytest.approx(expected, rel=1e-8)
+    assert M.fid(mu2, s2, mu1, s1) == pytest.approx(expected, rel=1e-8), "symmetric in its two sets"
+
+
 def test_fid_from_samples_approaches_the_closed_form():
     rng = np.random.default_rng(3)
     x = rng.normal(size=(40000, 3)) * np.sqrt([1.0, 2.0, 0.5])

@@ -1,6 +1,8 @@
 """Style encoder f_θ and HyperLoRA f_ψ: identity at init, merged weights == low-rank FiLM, per-step tables."""
 from __future__ import annotations
 
+import dataclasses
+
 import pytest
 import torch
 import torch.nn.functional as F
@@ -183,3 +185,20 @@ def test_wrong_styles_and_denoisers_are_refused_naming_the_shapes(models):
     narrower = HyperLoRA(HYP, den.num_films, den.width // 2)
     with pytest.raises(ValueError, match="denoiser has"):
         narrower.film_table(styles(1), den, torch.tensor([10]))
+
+
+def test_the_update_scales_with_the_configured_scale_and_nothing_else(models):
+    den, hyper, _ = models
+    randomise_B(hyper)
+    half = HyperLoRA(dataclasses.replace(HYP, scale=0.5), den.num_films, den.width)
+    half.load_state_dict(hyper.state_dict())
+    s, t = styles(2), torch.tensor([100, 700])
+    torch.testing.assert_close(half.delta(s, den.film_inputs(den.time_embedding(t))),
+                               0.5 * hyper.delta(s, den.film_inputs(den.time_embedding(t))))
+    base = den.base_film(t)
+    torch.testing.assert_close(half.stylized_film(s, t, den) - base, 0.5 * (hyper.stylized_film(s, t, den) - base))
+    weight, _ = den.film_weight()
+    torch.testing.assert_close(half.merged_weights(s, den) - weight, 0.5 * (hyper.merged_weights(s, den) - weight))
+    steps = torch.tensor([999, 500, 0])
+    table = den.film_from_phi(den.film_inputs(den.time_embedding(steps)))[None]
+    torch.testing.assert_close(half.film_table(s, den, steps) - table, 0.5 * (hyper.film_table(s, den, steps) - table))
