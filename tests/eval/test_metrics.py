@@ -139,3 +139,85 @@ def test_bad_inputs_name_the_argument():
         M.fid_from_embeddings(np.full((4, 2), np.nan), np.zeros((4, 2)))
     with pytest.raises(InputError, match="mu2"):
         M.fid(np.zeros(3), np.eye(3), np.zeros(2), np.eye(3))
+
+
+# ------------------------------------------------------------------ refusals and inputs mutation testing found unpinned
+
+@pytest.mark.parametrize(("call", "message"), [
+    (lambda: M.fid_from_embeddings(np.zeros(5), np.zeros((4, 2))),
+     "a: embeddings must be a 2-D numeric array; expected shape (N, D); found shape (5,)"),
+    (lambda: M.fid_from_embeddings("not numbers", np.zeros((4, 2))),
+     "a: embeddings must be a 2-D numeric array; expected shape (N, D); found str"),
+    (lambda: M.fid_from_embeddings(np.zeros((1, 2)), np.zeros((4, 2))),
+     "a: too few embeddings; expected at least 2 rows and 1 column; found shape (1, 2)"),
+    (lambda: M.fid_from_embeddings(np.zeros((4, 2)), np.zeros((4, 0))),
+     "b: too few embeddings; expected at least 2 rows and 1 column; found shape (4, 0)"),
+    (lambda: M.fid_from_embeddings(np.zeros((4, 2)), np.array([[0.0, np.inf]] * 3 + [[np.nan, 1.0]])),
+     "b: embeddings contain NaN or inf; found 4 values"),
+    (lambda: M.fid_from_embeddings(np.zeros((4, 3)), np.zeros((4, 2))),
+     "b: embedding width differs from a's; expected 3 columns; found 2 columns"),
+    (lambda: M.r_precision(np.zeros((4, 2)), np.zeros((3, 2)), batch_size=2),
+     "motion_emb: text and motion embeddings must be matched pairs; expected 4 rows like text_emb; found 3 rows"),
+    (lambda: M.r_precision(np.zeros((4, 2)), np.zeros((4, 2)), batch_size=5),
+     "batch_size: R-Precision needs at least one full batch of matched pairs; expected 1 <= batch_size <= 4 "
+     "(the number of pairs); found 5"),
+    (lambda: M.r_precision(np.zeros((4, 2)), np.zeros((4, 2)), batch_size=2, top_k=3),
+     "top_k: top_k out of range; expected 1..2; found 3"),
+    (lambda: M.topk_accuracy(np.zeros((2, 3)), np.array([0.0, 1.0])),
+     "labels: one integer label per row of scores; expected shape (2,) ints; found shape (2,) float64"),
+    (lambda: M.topk_accuracy(np.zeros((2, 3)), np.array([0, -1])),
+     "labels: label outside the score columns; expected 0..2; found -1"),
+    (lambda: M.topk_accuracy(np.zeros((2, 3)), np.array([0, 1]), ks=(1, 0)),
+     "ks: top-k values must be positive ints; found (1, 0)"),
+    (lambda: M.topk_accuracy(np.zeros((2, 3)), np.array([0, 1]), ks=()), "ks: top-k values must be positive ints"),
+    (lambda: M.mean_confidence_interval([1.0, np.nan]),
+     "values: need one or more finite values, one per repetition; found shape (2,)"),
+    (lambda: M.mean_confidence_interval(3.0), "values: need one or more finite values"),
+    (lambda: M.diversity(np.zeros((5, 2)), pairs=0), "pairs: diversity needs at least as many embeddings as pairs; "
+     "expected 1 <= pairs <= 5 (the number of embeddings); found 0"),
+])
+def test_each_refusal_names_the_argument_what_was_expected_and_what_was_found(call, message):
+    with pytest.raises(InputError) as err:
+        call()
+    assert str(err.value).startswith(message), str(err.value)
+
+
+def test_float32_embeddings_give_the_float64_result():
+    rng = np.random.default_rng(11)
+    a, b = rng.normal(size=(300, 6)), rng.normal(size=(250, 6)) + 0.3
+    a32, b32 = a.astype(np.float32), b.astype(np.float32)
+    assert M.fid_from_embeddings(a32, b32) == M.fid_from_embeddings(a32.astype(np.float64), b32.astype(np.float64))
+    mu, cov = M.activation_stats(a32)
+    assert mu.dtype == np.float64 and cov.dtype == np.float64
+    assert M.fid(mu.astype(np.float32), cov.astype(np.float32), mu, cov) == pytest.approx(0.0, abs=1e-6)
+
+
+def test_topk_counts_every_row_for_k_past_the_classes_and_breaks_ties_to_the_lower_index():
+    scores = np.array([[0.2, 0.2, 0.6], [0.5, 0.5, 0.0]])
+    # label 1: row 0 ranks it third (0.6, then the 0.2 tie goes to class 0), row 1 second (tie: class 0 first)
+    assert M.topk_accuracy(scores, np.array([1, 1]), ks=(1, 2, 3, 7)) == {"top1": 0.0, "top2": 0.5, "top3": 1.0,
+                                                                         "top7": 1.0}
+    assert M.topk_accuracy(scores, np.array([0, 0]), ks=(1,)) == {"top1": 0.5}
+    assert M.topk_accuracy(-scores, np.array([2, 2]), ks=(1,)) == {"top1": 0.5}, "logits work: only order counts"
+
+
+def test_r_precision_counts_hits_at_each_k_over_full_batches_only():
+    text = np.array([[0.0], [1.0], [2.0], [3.0], [100.0]])
+    motion = np.array([[1.0], [0.0], [2.0], [3.1], [0.0]])  # pair 0 and 1 swapped; the 5th pair is dropped
+    got = M.r_precision(text, motion, batch_size=4, top_k=2)
+    np.testing.assert_allclose(got, [2 / 4, 4 / 4])
+    assert M.matching_score(text[:4], motion[:4]) == pytest.approx((1 + 1 + 0 + 0.1) / 4)
+
+
+def test_fid_refuses_mismatched_non_finite_or_non_psd_statistics_naming_them():
+    with pytest.raises(InputError) as err:
+        M.fid(np.zeros(2), np.eye(2), np.zeros(2), np.eye(3))
+    assert str(err.value).startswith("cov2: Gaussian statistics of different sizes; expected shape (2, 2); "
+                                     "found shape (3, 3)")
+    with pytest.raises(InputError) as err:
+        M.fid(np.array([0.0, np.nan]), np.eye(2), np.zeros(2), np.eye(2))
+    assert str(err.value).startswith("mu1: statistics contain NaN or inf")
+    with pytest.raises(InputError) as err:
+        M.fid(np.zeros(2), np.diag([1.0, -1.0]), np.zeros(2), np.eye(2))  # not a covariance: a complex root
+    assert str(err.value).startswith("cov1/cov2: matrix square root of the covariance product is complex; "
+                                     "expected imaginary part <= 0.001; found 1")
