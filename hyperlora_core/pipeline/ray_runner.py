@@ -25,7 +25,8 @@ from .config import AugmentConfig
 from .job import PreparedJob, for_cluster, prepare, write_manifest
 from .lock import OutputLock
 from .precompute import TEXT_CHUNK, UNCOND_KEY_TEXTS, style_task, text_chunks, text_task
-from .worker import ShardActor, WorkerSettings
+from .local import worker_settings
+from .worker import ShardActor
 
 # Where the package lives: a local Ray's workers get it on PYTHONPATH, so an uninstalled checkout runs too
 # (on a cluster, ``ray job submit --working-dir .`` puts the working directory there itself).
@@ -61,8 +62,7 @@ def placement(cfg, n_pending: int) -> dict[str, Any]:
         raise InputError("ray cluster", "GPU requested but not available", field="gpus_per_actor",
                          expected=f"a cluster with at least {gpa:g} GPU(s)", found=f"{gpus:g} GPUs")
     nodes = sum(1 for n in ray.nodes() if n.get("Alive") and n.get("Resources", {}).get("CPU", 0) > 0)
-    shares = cfg.cpus_per_actor is None and gpa == 0 and nodes == 1
-    if shares:
+    if cfg.cpus_per_actor is None and gpa == 0 and nodes == 1:
         # One single-threaded actor per CPU, each reserving a share so that together they leave one CPU
         # free: every core samples (threads per actor would change float rounding, and so the bytes, with
         # the cluster's size), and Ray Data's read/write tasks still find a CPU (a pool that reserves every
@@ -73,19 +73,17 @@ def placement(cfg, n_pending: int) -> dict[str, Any]:
         cpa = max(cpus - 1.0, 0.0) / actors
     else:
         cpa = float(cfg.cpus_per_actor) if cfg.cpus_per_actor is not None else 1.0
-    if cpa > max(cpus - 1, 0) and gpa == 0:
-        raise InputError("ray cluster", "not enough CPUs for an actor and the read/write tasks",
-                         field="cpus_per_actor", expected=f"at most {max(cpus - 1, 0):g} (one CPU stays free)",
-                         found=f"{cpa:g} of {cpus:g} CPUs")
-    if shares:
-        pass  # chosen above
-    elif cfg.actors:
-        actors = int(cfg.actors)
-    elif gpa > 0:
-        actors = max(1, int(gpus // gpa))
-    else:
-        # One CPU stays free: an actor pool that reserves every CPU starves Ray Data's own tasks and hangs.
-        actors = max(1, int((cpus - 1) // cpa))
+        if cpa > max(cpus - 1, 0) and gpa == 0:
+            raise InputError("ray cluster", "not enough CPUs for an actor and the read/write tasks",
+                             field="cpus_per_actor", expected=f"at most {max(cpus - 1, 0):g} (one CPU stays free)",
+                             found=f"{cpa:g} of {cpus:g} CPUs")
+        if cfg.actors:
+            actors = int(cfg.actors)
+        elif gpa > 0:
+            actors = max(1, int(gpus // gpa))
+        else:
+            # One CPU stays free: an actor pool that reserves every CPU starves Ray Data's own tasks and hangs.
+            actors = max(1, int((cpus - 1) // cpa))
     if gpa == 0 and actors * cpa > cpus - 1 + 1e-9:  # shares of (C - 1) / C sum to C - 1 up to rounding
         raise InputError("ray cluster", "the actor pool would reserve every CPU", field="actors",
                          expected=f"actors × cpus_per_actor ≤ {cpus - 1:g}", found=f"{actors} × {cpa:g}")
@@ -119,9 +117,7 @@ def precompute(job: PreparedJob, log: Callable[[str], None]) -> dict[str, int]:
 
 def sample(job: PreparedJob, where: dict[str, Any], log: Callable[[str], None]) -> list[dict[str, Any]]:
     cfg = job.cfg
-    settings = WorkerSettings(out=cfg.out, cache=job.cache, weights=cfg.weights, sampler=cfg.sampler_config(),
-                              batch_size=cfg.batch_size, write_features=cfg.write_features, text_chunk=TEXT_CHUNK,
-                              threads=cfg.threads, device=where["device"], scorers=cfg.scorers)
+    settings = worker_settings(job, threads=cfg.threads, device=where["device"])
     ctx = ray.data.DataContext.get_current()
     ctx.enable_progress_bars = False
     ds = ray.data.from_items([{"shard": k} for k in job.pending], override_num_blocks=len(job.pending))
