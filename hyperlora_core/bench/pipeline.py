@@ -19,9 +19,8 @@ import torch
 from ..pipeline.config import AugmentConfig
 from ..pipeline.job import prepare
 from ..pipeline.plan import AugmentPlan
-from ..pipeline.precompute import TEXT_CHUNK, UNCOND_KEY_TEXTS, style_task, text_chunks, text_task
+from ..pipeline.local import local_worker
 from ..pipeline.sources import Prompt, StyleRef
-from ..pipeline.worker import ShardWorker, WorkerSettings
 from .timing import emit
 
 
@@ -49,14 +48,7 @@ def in_process(out: Path, b: PipelineBench) -> dict:
     cfg = _config(out, b)
     t0 = time.perf_counter()
     job = prepare(cfg, log=lambda _: None)
-    sampler = cfg.sampler_config()
-    chunks = [t for _, t in text_chunks(job.plan.texts(), TEXT_CHUNK)] + [list(UNCOND_KEY_TEXTS)]
-    text_task(cfg.weights, job.model_hash, chunks, job.cache)
-    style_task(cfg.weights, job.model_hash, [(s.id, s.features) for s in job.styles], sampler, job.cache)
-    settings = WorkerSettings(out=cfg.out, cache=job.cache, weights=cfg.weights, sampler=sampler,
-                              batch_size=cfg.batch_size, write_features=cfg.write_features, text_chunk=TEXT_CHUNK,
-                              threads=torch.get_num_threads(), scorers=cfg.scorers)
-    worker = ShardWorker(job.plan, settings, log=lambda _: None)
+    worker = local_worker(job, threads=torch.get_num_threads())
     t1 = time.perf_counter()
     clips = sum(worker.run_shard(k)["rows"] for k in job.pending)
     t2 = time.perf_counter()

@@ -8,8 +8,7 @@ import time
 
 from hyperlora_core.pipeline.config import AugmentConfig
 from hyperlora_core.pipeline.job import prepare, write_manifest
-from hyperlora_core.pipeline.precompute import TEXT_CHUNK, UNCOND_KEY_TEXTS, style_task, text_chunks, text_task
-from hyperlora_core.pipeline.worker import ShardWorker, WorkerSettings
+from hyperlora_core.pipeline.local import local_worker
 
 
 def pause(point: str, stop_at: str) -> None:
@@ -21,14 +20,8 @@ def pause(point: str, stop_at: str) -> None:
 def main(out: str, corpus: str, stop_at: str) -> None:
     cfg = AugmentConfig(out=out, corpus=corpus, prompts=2, styles=2, variants=2, steps=3, batch_size=4, shard_size=2)
     job = prepare(cfg, log=lambda _: None)
-    sampler = cfg.sampler_config()
-    chunks = [t for _, t in text_chunks(job.plan.texts(), TEXT_CHUNK)] + [list(UNCOND_KEY_TEXTS)]
-    text_task(cfg.weights, job.model_hash, chunks, job.cache)
-    style_task(cfg.weights, job.model_hash, [(s.id, s.features) for s in job.styles], sampler, job.cache)
+    worker = local_worker(job)  # precomputes first
     pause("plan", stop_at)
-    worker = ShardWorker(job.plan, WorkerSettings(out=cfg.out, cache=job.cache, weights=cfg.weights, sampler=sampler,
-                                                  batch_size=cfg.batch_size, text_chunk=TEXT_CHUNK, scorers=cfg.scorers),
-                         log=lambda _: None)
     summaries = []
     for k in job.pending:
         summaries.append(worker.run_shard(k))

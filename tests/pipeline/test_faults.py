@@ -19,8 +19,7 @@ from hyperlora_core.errors import InputError
 from hyperlora_core.failures import describe
 from hyperlora_core.pipeline.config import AugmentConfig
 from hyperlora_core.pipeline.job import prepare
-from hyperlora_core.pipeline.precompute import TEXT_CHUNK, UNCOND_KEY_TEXTS, style_task, text_chunks, text_task
-from hyperlora_core.pipeline.worker import ShardWorker, WorkerSettings
+from hyperlora_core.pipeline.local import local_worker
 from hyperlora_core.shards import list_shards, read_output, validate_output
 
 DRIVER = Path(__file__).with_name("fault_driver.py")
@@ -90,13 +89,7 @@ def _run_in_process(out: str, corpus: Path) -> tuple[list[int], list[BaseExcepti
     cfg = AugmentConfig(out=out, corpus=str(corpus), prompts=2, styles=2, variants=2, steps=3, batch_size=4,
                         shard_size=2)
     job = prepare(cfg, log=lambda _: None)
-    sampler = cfg.sampler_config()
-    chunks = [t for _, t in text_chunks(job.plan.texts(), TEXT_CHUNK)] + [list(UNCOND_KEY_TEXTS)]
-    text_task(cfg.weights, job.model_hash, chunks, job.cache)
-    style_task(cfg.weights, job.model_hash, [(s.id, s.features) for s in job.styles], sampler, job.cache)
-    worker = ShardWorker(job.plan, WorkerSettings(out=out, cache=job.cache, weights=cfg.weights, sampler=sampler,
-                                                  batch_size=4, text_chunk=TEXT_CHUNK, scorers=cfg.scorers),
-                         log=lambda _: None)
+    worker = local_worker(job)
     failed, errors = [], []
     for k in job.pending:
         try:
