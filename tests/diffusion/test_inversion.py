@@ -77,10 +77,20 @@ def test_transfer_end_to_end(tiny_bundle):
     assert styled.has_style.tolist() == [True, False]
     assert np.isfinite(styled.style_embeddings[0]).all() and np.isnan(styled.style_embeddings[1]).all()
     assert all(np.isfinite(f).all() for f in styled.features)
-    # text-conditioned inversion needs the source captions
-    both = transfer(bundle, sources, ["walk", "jump"], None, SamplerConfig(steps=4, inversion_condition="text"),
-                    source_texts=["a person walks", "a person jumps"])
-    assert len(both) == 2
+    # text-conditioned inversion: inverted under the source captions and sampled back under the same captions
+    # with exactly that prediction (w_text 1, no style), it gives back the source's latent too
+    captions = ["a person walks", "a person jumps"]
+    text_cfg = SamplerConfig(steps=20, w_text=1.0, style_guidance=False, inversion_condition="text")
+    both = transfer(bundle, sources, captions, None, text_cfg, source_texts=captions)
+    assert both.lengths.tolist() == [60, 44]
+    for b, n in enumerate(lat_len.tolist()):
+        err = np.linalg.norm(both.latents[b] - z_src[b, :n].numpy()) / np.linalg.norm(z_src[b, :n].numpy())
+        assert err < 0.25, (b, err)
+    # ... and the captions are what it inverted under: other source texts give another clip
+    other = transfer(bundle, sources, captions, None, text_cfg, source_texts=["a person kicks", "a person sits"])
+    assert not np.allclose(other.latents[0], both.latents[0], atol=1e-4)
+    with pytest.raises(ValueError, match="one source text per source"):
+        transfer(bundle, sources, captions, None, text_cfg)
 
 
 def test_the_two_inversion_starts_differ_by_the_first_move_only(tiny):
