@@ -227,8 +227,11 @@ def test_style_selection_unseen_styles_and_text_only(tmp_path, tiny_corpus):
     assert np.isnan(arrays.style_embedding).all() and np.isnan(arrays.metrics["style_similarity"]).all()
 
 
-def test_retry_errors_reruns_only_the_shards_with_failed_clips_and_replaces_their_errors(augment_run, tmp_path):
+def test_retry_errors_reruns_only_the_shards_with_failed_clips_and_replaces_their_errors(augment_run, tmp_path,
+                                                                                          monkeypatch):
     import shutil
+
+    import hyperlora_core.pipeline.worker as worker_module
 
     from hyperlora_core.shards.write import errored_shards
 
@@ -245,7 +248,17 @@ def test_retry_errors_reruns_only_the_shards_with_failed_clips_and_replaces_thei
     first = prepare(cfg, log=lambda _: None)
     assert first.pending == [0]
     bad = dataclasses.replace(settings, out=str(out), cache=str(cache))
+    # The order of the writes is what makes a kill at any point safe (a spy; the real writers run).
+    writes: list[str] = []
+    real_write, real_remove = worker_module.write_table_atomic, worker_module.remove_file
+    monkeypatch.setattr(worker_module, "write_table_atomic",
+                        lambda table, url: (writes.append("write " + Path(url).parent.name), real_write(table, url))[1])
+    monkeypatch.setattr(worker_module, "remove_file",
+                        lambda url: (writes.append("remove " + Path(url).parent.name), real_remove(url))[1])
     ShardWorker(first.plan, bad).run_shard(0)
+    # a new shard: its errors first, the shard file last (its presence marks the shard finished)
+    assert writes == ["write errors", "write shards"]
+    writes.clear()
     assert errored_shards(str(out)) == {0} and prepare(cfg, log=lambda _: None).pending == []  # done, with errors
 
     (cache / STYLE / f"{broken}.safetensors").write_bytes(good)  # the cause is fixed
@@ -254,6 +267,8 @@ def test_retry_errors_reruns_only_the_shards_with_failed_clips_and_replaces_thei
     assert retry.pending == [0] and retry.finished == {1} and any("retrying 1 shards" in x for x in lines)
     summary = ShardWorker(retry.plan, bad).run_shard(0)
     assert summary["errors"] == 0 and summary["rows"] == len(job.plan.shard_tasks(0))
+    # a retried shard: the new clip file replaces the old one first, then the stale errors file goes
+    assert writes == ["write shards", "remove errors"]
     assert errored_shards(str(out)) == set()  # the stale error rows are gone
     a, b = read_shard(shard_url(settings.out, 0)), read_shard(shard_url(str(out), 0))
     assert a.clip_id.tolist() == b.clip_id.tolist() == [t.clip_id for t in job.plan.shard_tasks(0)]
