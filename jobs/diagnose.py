@@ -2,12 +2,15 @@
 
     python jobs/diagnose.py                                   # shipped bundle, embedded corpus
     python jobs/diagnose.py --weights out/train/embedded/bundle --clips 4 --steps 10
+    python jobs/diagnose.py --gait                            # the gait probe only (foot skating, speed)
 
 For each style with a physical defining statistic (pelvis height, wrists above the head, arms forward,
 trunk lean, forward bend, stance width, knee height, arm span, cadence), measures the effect against
 Neutral on real clips, VAE reconstructions, teacher-forced x̂0 with and without the adapter, and full
 samples without CFG, with CFG and with style guidance, beside the style classifier's recognition.
-Writes OUT/ladder.json and OUT/ladder.md.
+Writes OUT/ladder.json and OUT/ladder.md. ``--gait`` runs the gait probe instead: unstylized samples of 8
+locomotion prompts at w_text 3 and 1 beside the corpus's Neutral walks, measured for foot skating, root
+speed, stance-foot speed and toe lift (OUT/gait.json, OUT/gait.md).
 """
 from __future__ import annotations
 
@@ -25,7 +28,9 @@ from hyperlora_core.fileio import write_text
 from hyperlora_core.judges.classifier import load_classifier
 from hyperlora_core.judges.classifier import CLASSIFIER_NAME
 from hyperlora_core.judges.scorer import resolve_scorers
+from hyperlora_core.eval.gait import GaitConfig, gait_markdown, run_gait_probe
 from hyperlora_core.eval.ladder import LadderConfig, corpus_style_clips, ladder_markdown, run_ladder
+from hyperlora_core.motion.recover import features_to_joints
 from hyperlora_core.models.bundle import ModelBundle
 from hyperlora_core.pipeline.sources import ensure_corpus
 from hyperlora_core.weights import EMBEDDED_DIR
@@ -45,10 +50,21 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--w-style", type=float, default=d.w_style, help="style CFG weight of rungs 5 and 6")
     p.add_argument("--guidance-lambda", type=float, default=d.guidance_lambda, help="style-guidance step of rung 6")
     p.add_argument("--threads", type=int, default=2)
+    p.add_argument("--gait", action="store_true", help="run the gait probe instead of the ladder")
     args = p.parse_args(argv)
     torch.set_num_threads(args.threads)
     started = time.perf_counter()
     bundle = ModelBundle.load(args.weights)
+    if args.gait:
+        _, neutral = corpus_style_clips(ensure_corpus(args.corpus, "100style"), [])
+        real = [features_to_joints(f) for f in neutral.clips]
+        report = run_gait_probe(bundle, GaitConfig(steps=args.steps), real, log=lambda m: print(m, flush=True))
+        report.update(weights=str(args.weights), model_hash=bundle.content_hash(),
+                      seconds=round(time.perf_counter() - started, 1))
+        write_text(args.out / "gait.json", json.dumps(report, indent=1))
+        write_text(args.out / "gait.md", gait_markdown(report))
+        print(gait_markdown(report))
+        return 0
     scorers = resolve_scorers(args.scorers)
     classifier = load_classifier(scorers, CLASSIFIER_NAME) if scorers is not None else None
     styles, neutral = corpus_style_clips(ensure_corpus(args.corpus, "100style"),

@@ -115,6 +115,26 @@ def test_diversity_of_identical_vectors_is_zero_and_seeded():
         M.diversity(emb[:100])
 
 
+def test_diversity_is_the_mean_distance_of_two_draws_without_replacement_from_the_given_rng():
+    """T2M's calculate_diversity written out: two index sets of ``pairs``, each drawn without replacement."""
+    emb = np.random.default_rng(7).normal(size=(12, 3))
+    draw = np.random.default_rng(5)
+    first, second = draw.choice(12, 10, replace=False), draw.choice(12, 10, replace=False)
+    expected = float(np.mean([np.linalg.norm(emb[i] - emb[j]) for i, j in zip(first, second)]))
+    assert M.diversity(emb, pairs=10, rng=np.random.default_rng(5)) == pytest.approx(expected, rel=1e-12)
+    # the default draw is default_rng(0)'s, and one pair is a valid request (N = pairs is allowed too)
+    draw = np.random.default_rng(0)
+    first, second = draw.choice(12, 12, replace=False), draw.choice(12, 12, replace=False)
+    expected = float(np.mean(np.linalg.norm(emb[first] - emb[second], axis=1)))
+    assert M.diversity(emb, pairs=12) == pytest.approx(expected, rel=1e-12)
+    draw = np.random.default_rng(3)
+    i, j = draw.choice(12, 1, replace=False)[0], draw.choice(12, 1, replace=False)[0]
+    assert M.diversity(emb, pairs=1, rng=np.random.default_rng(3)) == pytest.approx(float(np.linalg.norm(emb[i] - emb[j])))
+    with pytest.raises(InputError) as err:
+        M.diversity(np.zeros(5))
+    assert err.value.source == "emb"
+
+
 def test_topk_accuracy_hand_case():
     scores = np.array([[0.1, 0.5, 0.4], [0.3, 0.3, 0.4], [0.9, 0.05, 0.05]])
     # ranks of the labels: row 0 first, row 1 third (tie 0 before 1), row 2 third (tie 1 before 2)
@@ -130,6 +150,11 @@ def test_mean_confidence_interval():
     mean, conf = M.mean_confidence_interval([[1.0, 0.0], [3.0, 0.0]])
     np.testing.assert_allclose(mean, [2.0, 0.0])
     np.testing.assert_allclose(conf, [1.96 / math.sqrt(2), 0.0])
+    # one repetition is a value without spread, not an error
+    assert M.mean_confidence_interval([0.25]) == (0.25, 0.0)
+    # float32 inputs are summed in float64: 1e8 + 1 - 1e8 would be 0 in float32
+    mean, _ = M.mean_confidence_interval(np.array([1e8, 1.0, -1e8], dtype=np.float32))
+    assert mean == pytest.approx(1.0 / 3.0, rel=1e-9)
 
 
 def test_bad_inputs_name_the_argument():

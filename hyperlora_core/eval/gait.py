@@ -1,0 +1,91 @@
+"""The gait probe: do sampled walks plant their feet? (docs/fidelity.md, "Foot skating").
+
+Unstylized samples of a few locomotion prompts, measured in the joints the way an animator would see a
+skating walk: the foot-skating ratio (:func:`~hyperlora_core.motion.metrics.foot_skating_ratio`), the
+root's planar speed (a shuffle that does not skate is not a walk either), the stance foot's speed (the
+slower foot's planar speed on frame steps where it is below the contact height) and how high the toes
+lift. The corpus's own walks of the same contents are measured alongside, as the reference.
+"""
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+from typing import Callable, Sequence
+
+import numpy as np
+
+from ..diffusion import SamplerConfig, generate
+from ..motion.metrics import foot_skating_ratio
+from ..motion.skeleton import FPS
+
+__all__ = ["GaitConfig", "WALK_PROMPTS", "gait_statistics", "run_gait_probe", "gait_markdown"]
+
+# Captions of the corpus's locomotion contents (data/corpus/captions.py), one per clip.
+WALK_PROMPTS = ("a person walks forward.", "a person walks in a circle.", "a person jogs forward.",
+                "a person walks backwards.", "a person runs forward.", "a person sidesteps to the left.",
+                "a person walks forward slowly.", "a person walks forward and turns around.")
+_TOES = (10, 11)
+_CONTACT = 0.05  # m, as the skating ratio's contact height
+
+
+@dataclass(frozen=True)
+class GaitConfig:
+    prompts: tuple[str, ...] = WALK_PROMPTS
+    frames: int = 160
+    steps: int = 20
+    w_texts: tuple[float, ...] = (3.0, 1.0)  # the shipped CFG weight, and none
+    seed: int = 0
+    sampler: SamplerConfig = field(default_factory=SamplerConfig)
+
+
+def gait_statistics(joints: np.ndarray, fps: float = FPS) -> dict[str, float]:
+    """Per clip (T, 22, 3): skating ratio, mean root planar speed (m/s), median stance-foot speed (m/s; NaN
+    without a grounded frame step) and the 95th percentile of toe height (m)."""
+    j = np.asarray(joints, dtype=np.float64)
+    root = np.linalg.norm(np.diff(j[:, 0, [0, 2]], axis=0), axis=1) * fps
+    toes = j[:, list(_TOES)]
+    speed = np.linalg.norm(np.diff(toes[:, :, [0, 2]], axis=0), axis=2) * fps  # [T-1, 2]
+    grounded = (toes[1:, :, 1] < _CONTACT) & (toes[:-1, :, 1] < _CONTACT)
+    stance = np.where(grounded, speed, np.inf).min(axis=1)
+    stance = stance[np.isfinite(stance)]
+    return {"fsr": foot_skating_ratio(j.astype(np.float32), fps), "root_speed": float(root.mean()),
+            "stance_speed": float(np.median(stance)) if stance.size else float("nan"),
+            "toe_height_p95": float(np.percentile(toes[:, :, 1], 95))}
+
+
+def _summary(per_clip: Sequence[dict[str, float]]) -> dict:
+    keys = ("fsr", "root_speed", "stance_speed", "toe_height_p95")
+    out = {f"{k}_median": float(np.nanmedian([c[k] for c in per_clip])) for k in keys}
+    out["fsr_mean"] = float(np.mean([c["fsr"] for c in per_clip]))
+    out["clips"] = [{k: round(float(c[k]), 4) for k in keys} for c in per_clip]
+    return out
+
+
+def run_gait_probe(bundle, cfg: GaitConfig = GaitConfig(), real_walks: Sequence[np.ndarray] = (),
+                   log: Callable[[str], None] = print) -> dict:
+    """Sample every prompt once per CFG weight (seeds ``seed..seed+n-1``) and measure the gait.
+
+    ``real_walks`` are joint arrays (T, 22, 3) of corpus walks, measured as the reference."""
+    n = len(cfg.prompts)
+    report: dict = {"prompts": list(cfg.prompts), "frames": cfg.frames, "steps": cfg.steps, "rows": {}}
+    for w in cfg.w_texts:
+        sampler = dataclasses.replace(cfg.sampler, steps=cfg.steps, w_text=float(w))
+        res = generate(bundle, list(cfg.prompts), None, [cfg.frames] * n, list(range(cfg.seed, cfg.seed + n)), sampler)
+        row = _summary([gait_statistics(j) for j in res.joints])
+        report["rows"][f"w_text {w:g}"] = row
+        log(f"gait, w_text {w:g}: FSR {row['fsr_mean']:.3f}, root speed {row['root_speed_median']:.2f} m/s, "
+            f"stance foot {row['stance_speed_median']:.2f} m/s, toe height p95 {row['toe_height_p95_median']:.3f} m")
+    if len(real_walks):
+        report["rows"]["real walks"] = _summary([gait_statistics(j) for j in real_walks])
+    return report
+
+
+def gait_markdown(report: dict) -> str:
+    lines = [f"Gait probe: {len(report['prompts'])} locomotion prompts, {report['frames']} frames, "
+             f"{report['steps']} DDIM steps, unstylized (medians over clips; FSR also as the mean).", "",
+             "| row | FSR mean | FSR median | root speed (m/s) | stance-foot speed (m/s) | toe height p95 (m) |",
+             "|---|---|---|---|---|---|"]
+    for name, r in report["rows"].items():
+        lines.append(f"| {name} | {r['fsr_mean']:.3f} | {r['fsr_median']:.3f} | {r['root_speed_median']:.2f} | "
+                     f"{r['stance_speed_median']:.2f} | {r['toe_height_p95_median']:.3f} |")
+    return "\n".join(lines) + "\n"
