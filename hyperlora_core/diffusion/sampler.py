@@ -125,6 +125,12 @@ class StylizedSampler:
     def device(self) -> torch.device:
         return next(self.denoiser.parameters()).device
 
+    @property
+    def dtype(self) -> torch.dtype:
+        """The denoiser's parameter dtype: inputs are cast to it (float32 for every shipped model; float64 lets
+        the reference-parity tests compare without float32's rounding luck at ReLU kinks)."""
+        return next(self.denoiser.parameters()).dtype
+
     # ------------------------------------------------------------------ precompute
     @torch.no_grad()
     def film_tables(self, styles: torch.Tensor) -> torch.Tensor:
@@ -151,7 +157,7 @@ class StylizedSampler:
         dev = self.device
         B = z_T.shape[0]
         K = cfg.steps
-        z = z_T.to(dev, torch.float32)
+        z = z_T.to(dev, self.dtype)
         lm = latent_mask.to(dev, torch.bool)
         if tuple(lm.shape) != tuple(z.shape[:2]):
             raise ValueError(f"StylizedSampler: latent_mask {tuple(lm.shape)} does not match z_T {tuple(z.shape)}")
@@ -169,7 +175,7 @@ class StylizedSampler:
         Bs = int(sidx.numel())
         sidx_d = sidx.to(dev)
         if style is not None:
-            style = style.to(dev, torch.float32)
+            style = style.to(dev, self.dtype)
             if style.shape[0] != B:
                 raise ValueError(f"StylizedSampler: style has {style.shape[0]} rows, expected {B}")
         film_s = None
@@ -177,9 +183,9 @@ class StylizedSampler:
             if film is not None:
                 if film.shape[0] != B or film.shape[1] != K:
                     raise ValueError(f"StylizedSampler: film must be [B={B}, K={K}, F, 2W], found {tuple(film.shape)}")
-                film_s = film.index_select(0, sidx.to(film.device)).to(dev, torch.float32)
+                film_s = film.index_select(0, sidx.to(film.device)).to(dev, self.dtype)
             elif style is not None:
-                film_s = self.film_tables(style.index_select(0, sidx_d)).to(torch.float32)
+                film_s = self.film_tables(style.index_select(0, sidx_d)).to(self.dtype)
             else:
                 raise ValueError("StylizedSampler: rows have a style but neither style embeddings nor FiLM tables")
         guide_style = Bs > 0 and cfg.style_guidance and cfg.guidance_lambda > 0
@@ -213,10 +219,10 @@ class StylizedSampler:
 
         # ---- the static part of the batched forward
         L = max(text.shape[1], uncond_text.shape[1])
-        text, text_mask = _pad_tokens(text.to(dev, torch.float32), text_mask.to(dev, torch.bool), L)
+        text, text_mask = _pad_tokens(text.to(dev, self.dtype), text_mask.to(dev, torch.bool), L)
         if text.shape[0] != B:
             raise ValueError(f"StylizedSampler: text has {text.shape[0]} rows, expected {B}")
-        u_tok, u_mask = _pad_tokens(uncond_text.to(dev, torch.float32), uncond_mask.to(dev, torch.bool), L)
+        u_tok, u_mask = _pad_tokens(uncond_text.to(dev, self.dtype), uncond_mask.to(dev, torch.bool), L)
         u_tok, u_mask = _rows(u_tok, B, "uncond_text"), _rows(u_mask, B, "uncond_mask")
         tok_in = torch.cat([u_tok, text, text.index_select(0, sidx_d)])
         tmask_in = torch.cat([u_mask, text_mask, text_mask.index_select(0, sidx_d)])

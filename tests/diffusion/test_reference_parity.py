@@ -8,6 +8,8 @@ The style-guidance move is compared with ``SamplerConfig(guidance_rule="referenc
 """
 from __future__ import annotations
 
+import copy
+
 from pathlib import Path
 
 import pytest
@@ -155,13 +157,20 @@ def test_every_step_s_guided_prediction_matches_the_reference(models, run_name, 
 
 def test_a_reverse_process_with_the_reference_s_style_guidance_rule_matches_it(models, guided_run):
     """Style-encoder guidance every step (style-salad's "combined" mode: MSE of the unnormalised StyleMLP
-    output against the unit target, unit-length move): every latent and the decoded motion match."""
-    vae, den, style_encoder, hyperlora = models
+    output against the unit target, unit-length move): every latent and the decoded motion match.
+
+    Run in float64: the style encoder is a ReLU MLP, and at step 7 one pre-activation sits so close to 0
+    that float32 rounding decides its side. Measured on an AMD EPYC host, float32 gives a guidance move 1.2e-2
+    off the reference's (and the trajectory 1.3e-3 off from then on) while float64 gives it to 4.5e-7; the
+    reference's float32 run happened to land on float64's side. The step-by-step checks above stay float32."""
+    vae, den, style_encoder, hyperlora = (copy.deepcopy(m).double() for m in models)
     r = guided_run
     cfg = SamplerConfig(steps=STEPS, w_text=W_TEXT, w_style=W_STYLE, guidance_rule="reference")
-    out = StylizedSampler(den, style_encoder, hyperlora, cfg=cfg).sample(
-        r.f["z_T"], r.latent_mask, r.text, r.text_mask, r.uncond, r.uncond_mask, style=r.style,
-        return_trajectory=True)
+    sampler = StylizedSampler(den, style_encoder, hyperlora, cfg=cfg)
+    assert sampler.dtype == torch.float64
+    out = sampler.sample(r.f["z_T"], r.latent_mask, r.text, r.text_mask, r.uncond, r.uncond_mask, style=r.style,
+                         return_trajectory=True)
+    assert out.z0.dtype == torch.float64
     for k in range(1, STEPS):
         assert_matches(out.trajectory[k], r.f["z_step_out"][k - 1], f"latent entering step {k}")
     assert_matches(out.z0, r.f["z0"], "final latent")

@@ -1,13 +1,11 @@
-"""The bytes a small run writes are pinned: a refactor of the pipeline must not change a single clip.
+"""The numbers a small run writes are pinned: a refactor of the pipeline must not change a single clip.
 
 The bundle is freshly initialised from a seed (not the shipped weights, which are retrained from time to
 time), so the pin changes only when the model code, the sampler, the plan or the shard writer changes —
-which is exactly when a user's clips would change too. Update the digests only for a deliberate change,
-and say so in the commit.
+which is exactly when a user's clips would change too. The pin is a fingerprint held to float rounding, not
+the bytes: float32 bytes differ between CPUs. Update it only for a deliberate change, and say so in the commit.
 """
 from __future__ import annotations
-
-import hashlib
 
 import numpy as np
 import pytest
@@ -26,14 +24,25 @@ pytestmark = pytest.mark.filterwarnings("ignore::DeprecationWarning")
 
 PINNED_CLIP_IDS = [4095669075974607791, 8421117689493061620, 3363187214007176104, 4006712236125890011,
                    1509297242867347117, 2611617006446056601]
-PINNED_JOINTS_SHA256 = "b82b031652ce33c4862a9d0ce97bdebe5eed3cc7c98b944857f183eaccd8e39c"
+# fingerprint() of each clip's joints, measured on an AMD EPYC host (the earlier sha256 pin of the bytes held on
+# one machine only: the same code wrote other float32 bytes here).
+PINNED_FINGERPRINTS = [
+    [33.804770618094835, -318.2526019036927, -945.8186352829307],
+    [26.71712049113887, -331.23988032872876, -944.3661594820685],
+    [4.5941426289296174, -203.04082191259675, -631.2010831232739],
+    [-222.72485165728472, 241.30046216660693, 207.60817979995088],
+    [-222.19237874186084, 241.7583321680769, 207.74668631274906],
+    [61.48864845657866, 111.6048816696499, -121.79514766404333],
+]
 
 
-def _digest(arrays) -> str:
-    h = hashlib.sha256()
-    for j in arrays.joints:
-        h.update(np.ascontiguousarray(j, dtype=np.float32).tobytes())
-    return h.hexdigest()
+def fingerprint(joints: np.ndarray) -> list[float]:
+    """Three fixed random projections of a clip's joints (m): any change of the numbers beyond float
+    rounding moves them, while float32 rounding, which differs between CPUs (SIMD kernels) and thread
+    counts, moves them by ~1e-6 of their scale."""
+    flat = np.asarray(joints, dtype=np.float64).reshape(-1)
+    w = np.random.default_rng(len(flat)).standard_normal((3, len(flat)))
+    return (w @ flat).tolist()
 
 
 def test_a_small_run_writes_the_pinned_joints(tmp_path, tiny_corpus):
@@ -58,4 +67,6 @@ def test_a_small_run_writes_the_pinned_joints(tmp_path, tiny_corpus):
     assert len(arrays) == len(job.plan) == 6  # 2 prompts x (2 styles + unstylized) x 1 variant
     ids = [int(i) for i in arrays.clip_id]
     assert ids == PINNED_CLIP_IDS
-    assert _digest(arrays) == PINNED_JOINTS_SHA256
+    got = [fingerprint(j) for j in arrays.joints]
+    scale = max(abs(v) for f in PINNED_FINGERPRINTS for v in f)
+    np.testing.assert_allclose(got, PINNED_FINGERPRINTS, rtol=0, atol=1e-4 * scale)
