@@ -6,7 +6,8 @@ Layout of a bundle directory::
                                  "content_hash": "..."}
     vae.safetensors / .json     one pair per model (checkpoint.save_model), sha256 recorded in both places
     denoiser.* style_encoder.* hyperlora.*
-    normalization.safetensors   mean, std (263,) of the 263-d features
+    normalization.safetensors   mean, std (263,) of the 263-d features; latent_mean, latent_std [7, D]
+                                when the VAE standardises its latents (STVAE.set_latent_stats)
 
 ``content_hash()`` is the sha256 of the canonical JSON of (config, per-file hashes): it changes when
 any weight, the normalisation or the config changes, and is what run manifests and precompute caches
@@ -171,6 +172,14 @@ class ModelBundle:
             raise InputError(str(stats_path), "normalisation file missing or changed", field=f"hashes.{_STATS}",
                              expected=str(doc["hashes"].get(_STATS)), found="a different or missing file")
         stats = load_file(str(stats_path))
+        if ("latent_mean" in stats) != ("latent_std" in stats):
+            raise InputError(str(stats_path), "latent statistics are incomplete",
+                             expected="both latent_mean and latent_std, or neither", found=", ".join(sorted(stats)))
+        if "latent_mean" in stats:
+            try:
+                models["vae"].set_latent_stats(stats["latent_mean"], stats["latent_std"])
+            except ValueError as exc:
+                raise InputError(str(stats_path), "unusable latent statistics", found=str(exc)) from exc
         bundle = cls(config, models["vae"], models["denoiser"], models["style_encoder"], models["hyperlora"],
                      stats.get("mean"), stats.get("std"), text_encoder)
         bundle._check_matches_config()
@@ -186,7 +195,10 @@ class ModelBundle:
                                  expected=str(want.to_dict()), found=str(have.to_dict()))
 
     def _stats_bytes(self) -> bytes:
-        return state_bytes({"mean": self.mean, "std": self.std})
+        stats = {"mean": self.mean, "std": self.std}
+        if self.vae.standardises_latents:  # absent otherwise, so bundles without them keep their bytes and hash
+            stats.update(latent_mean=self.vae.latent_mean.detach().cpu(), latent_std=self.vae.latent_std.detach().cpu())
+        return state_bytes(stats)
 
     def hashes(self) -> dict[str, str]:
         """sha256 of each model's (and the normalisation's) safetensors bytes, from the current weights."""

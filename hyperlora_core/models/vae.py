@@ -160,10 +160,32 @@ class STVAE(nn.Module):
         self.conv_enc = STConvEncoder(cfg)
         self.conv_dec = STConvDecoder(cfg)
         self.dist = MultiLinear(cfg.latent_dim, 2 * cfg.latent_dim, LATENT_JOINTS)
+        # Per-channel latent standardisation (identity unless set). Not in the state dict, so SALAD
+        # checkpoints and older bundles load unchanged; a bundle that sets it stores it with its feature
+        # statistics. Why: docs/fidelity.md ("Latent standardisation").
+        self.register_buffer("latent_mean", torch.zeros(LATENT_JOINTS, cfg.latent_dim), persistent=False)
+        self.register_buffer("latent_std", torch.ones(LATENT_JOINTS, cfg.latent_dim), persistent=False)
 
     @property
     def latent_dim(self) -> int:
         return self.cfg.latent_dim
+
+    @property
+    def standardises_latents(self) -> bool:
+        return bool((self.latent_mean != 0).any() or (self.latent_std != 1).any())
+
+    def set_latent_stats(self, mean: torch.Tensor, std: torch.Tensor) -> None:
+        """From now on ``encode`` returns ``(z - mean) / std`` and ``decode`` takes that back (both [7, D])."""
+        shape = (LATENT_JOINTS, self.cfg.latent_dim)
+        mean, std = torch.as_tensor(mean, dtype=torch.float32), torch.as_tensor(std, dtype=torch.float32)
+        for name, t in (("latent_mean", mean), ("latent_std", std)):
+            if tuple(t.shape) != shape or not bool(torch.isfinite(t).all()):
+                raise ValueError(f"STVAE.set_latent_stats: {name} must be a finite {list(shape)} tensor, "
+                                 f"found {list(t.shape)}{'' if bool(torch.isfinite(t).all()) else ' with NaN/inf'}")
+        if not bool((std > 0).all()):
+            raise ValueError(f"STVAE.set_latent_stats: latent_std must be > 0, found min {float(std.min()):g}")
+        self.latent_mean.copy_(mean.to(self.latent_mean))
+        self.latent_std.copy_(std.to(self.latent_std))
 
     def encode(self, x: torch.Tensor, mask: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
         if x.dim() != 3 or x.shape[-1] != FEATURE_DIM:
@@ -179,6 +201,8 @@ class STVAE(nn.Module):
         h = self.motion_enc(x)
         h, latent_mask = self.conv_enc(h, mask)
         mean, logvar = self.dist(h).chunk(2, dim=-1)
+        mean = (mean - self.latent_mean) / self.latent_std
+        logvar = logvar - 2.0 * torch.log(self.latent_std)
         if latent_mask is not None:
             mean, logvar = masked(mean, latent_mask), masked(logvar, latent_mask)
         return mean, logvar
@@ -187,7 +211,7 @@ class STVAE(nn.Module):
         if z.dim() != 4 or z.shape[2] != LATENT_JOINTS or z.shape[3] != self.cfg.latent_dim:
             raise ValueError(f"STVAE.decode: expected z [B, T', {LATENT_JOINTS}, {self.cfg.latent_dim}], "
                              f"got {tuple(z.shape)}")
-        return self.motion_dec(self.conv_dec(z))
+        return self.motion_dec(self.conv_dec(z * self.latent_std + self.latent_mean))
 
     @staticmethod
     def reparameterize(mean: torch.Tensor, logvar: torch.Tensor,

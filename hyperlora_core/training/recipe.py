@@ -23,7 +23,8 @@ from ..models.bundle import ModelBundle
 from ..models.config import DiffusionConfig, ModelConfig
 from .data import ContentSet, StyleSet
 from .loop import LoopConfig
-from .stages import AdapterTrainConfig, DenoiserTrainConfig, VAETrainConfig, train_adapter, train_denoiser, train_vae
+from .stages import (AdapterTrainConfig, DenoiserTrainConfig, VAETrainConfig, latent_statistics, train_adapter,
+                     train_denoiser, train_vae)
 
 
 VAE_STEPS = 3000
@@ -38,6 +39,9 @@ class Recipe:
     adapter: AdapterTrainConfig
     exclude_unseen: bool = True
     threads: int = 2
+    # Standardise the VAE's latents per channel before the denoiser sees them (stats measured once after
+    # the VAE stage, stored in the bundle): docs/fidelity.md, "Latent standardisation".
+    standardise_latents: bool = False
 
     def scaled(self, factor: float) -> "Recipe":
         """The same recipe with every stage's step count multiplied by ``factor`` (quick runs, tests)."""
@@ -52,7 +56,7 @@ class Recipe:
 
     def to_dict(self) -> dict:
         d = {"name": self.name, "model": self.model.to_dict(), "exclude_unseen": self.exclude_unseen,
-             "threads": self.threads}
+             "threads": self.threads, "standardise_latents": self.standardise_latents}
         for stage in ("vae", "denoiser", "adapter"):
             d[stage] = dataclasses.asdict(getattr(self, stage))
         return d
@@ -106,7 +110,14 @@ EMBEDDED_FOOT = dataclasses.replace(
     EMBEDDED, name="embedded-foot",
     denoiser=dataclasses.replace(EMBEDDED.denoiser, foot_weight=4.0, foot_from_step=6000,
                                  loop=dataclasses.replace(EMBEDDED.denoiser.loop, steps=9000, cycles=3)))
-RECIPES = {"embedded": EMBEDDED, "embedded-foot": EMBEDDED_FOOT, "embedded-nosupcon": EMBEDDED_NO_SUPCON, "embedded-v4": EMBEDDED_V4, "embedded-v3": EMBEDDED_V3,
+# Tried, not shipped (docs/fidelity.md, "Latent standardisation"): a fresh denoiser (2,000 steps) on per-channel
+# standardised latents of the embedded VAE, against the same run on raw latents (channel std 0.28-3.16, |mean|
+# up to 4.2): walking FSR 0.733 -> 0.629 at w_text 3, 0.715 -> 0.693 at w_text 1, root speed 1.26 -> 1.61 m/s.
+EMBEDDED_LATNORM = dataclasses.replace(
+    EMBEDDED, name="embedded-latnorm", standardise_latents=True,
+    denoiser=dataclasses.replace(EMBEDDED.denoiser, loop=LoopConfig(steps=2000, lr=5e-4, log_every=100, save_every=250,
+                                                                    decay_start=0.5)))
+RECIPES = {"embedded": EMBEDDED, "embedded-latnorm": EMBEDDED_LATNORM, "embedded-foot": EMBEDDED_FOOT, "embedded-nosupcon": EMBEDDED_NO_SUPCON, "embedded-v4": EMBEDDED_V4, "embedded-v3": EMBEDDED_V3,
            "embedded-v2": EMBEDDED_V2}
 
 
@@ -129,8 +140,18 @@ def run_recipe(recipe: Recipe, corpus_dir: str | Path, run_dir: str | Path,
     text_encoder = bundle.text_encoder
     schedule = DDIMSchedule.from_config(recipe.model.diffusion)  # the bundle records it; sampling reads it back
     history, times = {}, {}
+
+    def vae_stage():
+        state = train_vae(vae, content, styles, recipe.vae, run_dir / "vae", log)
+        if recipe.standardise_latents:  # recomputed on every (resumed) run: a function of the VAE and the data
+            vae.eval()
+            vae.set_latent_stats(*latent_statistics(vae, content))
+            log(f"latents standardised: channel std {float(vae.latent_std.min()):.2f}-{float(vae.latent_std.max()):.2f}, "
+                f"|mean| up to {float(vae.latent_mean.abs().max()):.2f}")
+        return state
+
     for name, run in (
-        ("vae", lambda: train_vae(vae, content, styles, recipe.vae, run_dir / "vae", log)),
+        ("vae", vae_stage),
         ("denoiser", lambda: train_denoiser(denoiser, vae, text_encoder, content, styles, recipe.denoiser,
                                             run_dir / "denoiser", schedule=schedule, log=log)),
         ("adapter", lambda: train_adapter(style_encoder, hyperlora, denoiser, vae, text_encoder, styles,

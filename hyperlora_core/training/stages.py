@@ -194,6 +194,21 @@ def encode_latents(vae, x: torch.Tensor, mask: torch.Tensor) -> tuple[torch.Tens
     return mu, latent_mask_from_frames(mask)
 
 
+@torch.no_grad()
+def latent_statistics(vae, content: ContentSet, batches: int = 40, batch_size: int = 32, seed: int = 1
+                      ) -> tuple[torch.Tensor, torch.Tensor]:
+    """Per-channel mean and std [7, D] of the VAE's latents (encoder means) over ``batches`` random batches of
+    content windows: what :meth:`STVAE.set_latent_stats` standardises by. Deterministic in ``seed``."""
+    rng = np.random.default_rng(seed)
+    latents = []
+    for _ in range(batches):
+        x, mask = _tensor(content.sample(rng, batch_size, 0.0))
+        z, lmask = encode_latents(vae, x, mask)
+        latents.append(z[lmask])
+    z = torch.cat(latents)
+    return z.mean(0), z.std(0)
+
+
 def _diffusion_inputs(schedule: DDIMSchedule, z0: torch.Tensor, rng: np.random.Generator):
     b = z0.shape[0]
     t = torch.from_numpy(rng.integers(0, schedule.num_train_steps, size=b)).long()

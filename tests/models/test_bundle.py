@@ -75,3 +75,41 @@ def test_the_format_and_the_schedule_are_recorded_and_an_old_format_is_refused(t
     with pytest.raises(InputError) as err:
         ModelBundle.load(tmp_path / "b")
     assert err.value.field == "format" and "timestep embedding" in str(err.value) and "config.json" in str(err.value)
+
+
+def test_latent_statistics_travel_with_the_bundle_and_only_change_its_hash_when_set(tmp_path):
+    plain = ModelBundle.create(CFG, seed=1)
+    before = plain.content_hash()
+    plain.save(tmp_path / "plain")
+    from safetensors.torch import load_file
+
+    assert set(load_file(str(tmp_path / "plain" / "normalization.safetensors"))) == {"mean", "std"}
+    g = torch.Generator().manual_seed(0)
+    mean, std = torch.randn(7, 16, generator=g), torch.rand(7, 16, generator=g) + 0.5
+    plain.vae.set_latent_stats(mean, std)
+    assert plain.content_hash() != before
+    h = plain.save(tmp_path / "std")
+    back = ModelBundle.load(tmp_path / "std")
+    assert back.content_hash() == h and torch.equal(back.vae.latent_mean, mean) and torch.equal(back.vae.latent_std, std)
+    with torch.no_grad():
+        for a, b in zip(outputs(plain.eval()), outputs(back.eval())):
+            assert torch.equal(a, b)
+
+
+def test_a_bundle_with_half_its_latent_statistics_is_refused(tmp_path):
+    from safetensors.torch import save_file
+
+    from hyperlora_core.models.tensor_file import file_sha256
+
+    bundle = ModelBundle.create(CFG, seed=1)
+    bundle.save(tmp_path)
+    stats = tmp_path / "normalization.safetensors"
+    save_file({"mean": bundle.mean, "std": bundle.std, "latent_mean": torch.zeros(7, 16)}, str(stats))
+    cfg = tmp_path / "config.json"
+    import json
+
+    doc = json.loads(cfg.read_text())
+    doc["hashes"]["normalization"] = file_sha256(stats)
+    cfg.write_text(json.dumps(doc))
+    with pytest.raises(InputError, match="latent statistics are incomplete"):
+        ModelBundle.load(tmp_path)

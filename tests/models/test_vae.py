@@ -120,3 +120,46 @@ def test_state_dict_uses_salads_key_names():
         "dist.bias": (7, 16),
     }.items():
         assert tuple(sd[key].shape) == shape, key
+
+
+def _stats(seed: int = 0) -> tuple[torch.Tensor, torch.Tensor]:
+    g = torch.Generator().manual_seed(seed)
+    return torch.randn(7, CFG.latent_dim, generator=g), torch.rand(7, CFG.latent_dim, generator=g) + 0.5
+
+
+def test_standardised_latents_are_the_raw_ones_shifted_and_scaled_and_decode_to_the_same_motion():
+    raw, std_vae = make_vae(), make_vae()
+    mean, std = _stats()
+    std_vae.set_latent_stats(mean, std)
+    assert not raw.standardises_latents and std_vae.standardises_latents
+    x = torch.randn(2, 16, 263)
+    with torch.no_grad():
+        z_raw, lv_raw = raw.encode(x)
+        z, lv = std_vae.encode(x)
+        torch.testing.assert_close(z, (z_raw - mean) / std)
+        torch.testing.assert_close(lv, lv_raw - 2 * torch.log(std))  # the same distribution, rescaled
+        torch.testing.assert_close(std_vae.decode(z), raw.decode(z_raw), atol=1e-5, rtol=1e-5)
+    # not in the state dict: SALAD's keys stay exactly SALAD's
+    assert "latent_mean" not in std_vae.state_dict() and "latent_std" not in std_vae.state_dict()
+
+
+def test_padding_stays_zero_after_standardisation():
+    vae = make_vae()
+    vae.set_latent_stats(*_stats())
+    x, mask = torch.randn(1, 16, 263), torch.zeros(1, 16, dtype=torch.bool)
+    mask[0, :8] = True
+    with torch.no_grad():
+        z, lv = vae.encode(x, mask)
+    assert bool((z[0, 2:] == 0).all()) and bool((lv[0, 2:] == 0).all()) and bool((z[0, :2] != 0).any())
+
+
+@pytest.mark.parametrize(("mean", "std", "message"), [
+    (torch.zeros(7, 4), torch.ones(7, 4), r"latent_mean must be a finite \[7, 8\] tensor, found \[7, 4\]"),
+    (torch.zeros(7, 8), torch.ones(7, 8).index_fill(1, torch.tensor([3]), 0.0), "latent_std must be > 0, found min 0"),
+    (torch.full((7, 8), float("nan")), torch.ones(7, 8), "latent_mean must be a finite .* with NaN/inf"),
+])
+def test_unusable_latent_statistics_are_refused_and_leave_the_vae_as_it_was(mean, std, message):
+    vae = make_vae()
+    with pytest.raises(ValueError, match=message):
+        vae.set_latent_stats(mean, std)
+    assert not vae.standardises_latents

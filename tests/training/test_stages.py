@@ -12,8 +12,8 @@ from hyperlora_core.models.config import (DenoiserConfig, HyperLoRAConfig, Model
 from hyperlora_core.training.data import ContentSet, StyleSet
 from hyperlora_core.training.loop import LoopConfig
 from hyperlora_core.training.recipe import EMBEDDED, Recipe, run_recipe
-from hyperlora_core.training.stages import (AdapterTrainConfig, DenoiserTrainConfig, VAETrainConfig, train_adapter,
-                                            train_denoiser, train_vae)
+from hyperlora_core.training.stages import (AdapterTrainConfig, DenoiserTrainConfig, VAETrainConfig, latent_statistics,
+                                            train_adapter, train_denoiser, train_vae)
 
 TINY = ModelConfig(
     vae=VAEConfig(latent_dim=8, dropout=0.0),
@@ -93,6 +93,29 @@ def test_a_recipe_run_resumes_and_yields_a_loadable_bundle(tiny_corpus, tmp_path
     assert again.content_hash() == bundle.content_hash()
     bundle.save(tmp_path / "bundle")
     assert ModelBundle.load(tmp_path / "bundle").content_hash() == bundle.content_hash()
+
+
+def test_a_recipe_that_standardises_latents_trains_the_denoiser_on_unit_channels_and_ships_the_statistics(
+        tiny_corpus, tmp_path):
+    recipe = dataclasses.replace(
+        EMBEDDED, name="tiny-std", model=TINY, standardise_latents=True,
+        vae=VAETrainConfig(loop=_loop(2), batch_size=4),
+        denoiser=DenoiserTrainConfig(loop=_loop(1), batch_size=4),
+        adapter=AdapterTrainConfig(loop=_loop(1), n_styles=3, per_style=2),
+    )
+    lines: list[str] = []
+    bundle, _ = run_recipe(recipe, tiny_corpus, tmp_path / "runs", log=lines.append)
+    assert bundle.vae.standardises_latents and any("latents standardised" in line for line in lines)
+    content = ContentSet(tiny_corpus / "humanml3d", split="train")
+    mean, std = latent_statistics(bundle.vae, content)  # measured again through the standardising VAE
+    torch.testing.assert_close(mean, torch.zeros_like(mean), atol=1e-4, rtol=0)
+    torch.testing.assert_close(std, torch.ones_like(std), atol=1e-4, rtol=0)
+    # the statistics are a function of the VAE and the data: a resumed run finds the same ones
+    again, _ = run_recipe(recipe, tiny_corpus, tmp_path / "runs", log=lambda _: None)
+    assert torch.equal(again.vae.latent_std, bundle.vae.latent_std) and again.content_hash() == bundle.content_hash()
+    h = bundle.save(tmp_path / "bundle")
+    assert ModelBundle.load(tmp_path / "bundle").content_hash() == h
+    assert not EMBEDDED.standardise_latents  # the shipped recipe does not (docs/fidelity.md)
 
 
 def test_scaled_recipes_keep_everything_but_the_step_counts():
