@@ -200,11 +200,72 @@ def test_bad_inputs_name_the_argument():
     (lambda: M.mean_confidence_interval(3.0), "values: need one or more finite values"),
     (lambda: M.diversity(np.zeros((5, 2)), pairs=0), "pairs: diversity needs at least as many embeddings as pairs; "
      "expected 1 <= pairs <= 5 (the number of embeddings); found 0"),
+    # every refusal names the argument that was wrong, whichever of a function's arguments it is
+    (lambda: M.euclidean_distance_matrix(np.zeros(3), np.zeros((2, 3))), "a: embeddings must be a 2-D numeric array"),
+    (lambda: M.euclidean_distance_matrix(np.zeros((2, 3)), np.zeros(3)), "b: embeddings must be a 2-D numeric array"),
+    (lambda: M.euclidean_distance_matrix(np.zeros((2, 3)), np.zeros((2, 2))),
+     "b: embedding width differs from a's; expected 3 columns; found 2 columns"),
+    (lambda: M.matching_score(np.zeros(3), np.zeros((2, 3))), "text_emb: embeddings must be a 2-D numeric array"),
+    (lambda: M.matching_score(np.zeros((2, 3)), np.zeros(3)), "motion_emb: embeddings must be a 2-D numeric array"),
+    (lambda: M.matching_score(np.zeros((2, 3)), np.zeros((2, 2))),
+     "motion_emb: embedding width differs from text_emb's; expected 3 columns; found 2 columns"),
+    (lambda: M.activation_stats(np.zeros((1, 3))), "emb: too few embeddings; expected at least 2 rows and 1 column; "
+     "found shape (1, 3)"),
+    (lambda: M.activation_stats(np.zeros(3)), "emb: embeddings must be a 2-D numeric array"),
+    (lambda: M.diversity(np.zeros(3)), "emb: embeddings must be a 2-D numeric array"),
+    (lambda: M.topk_accuracy(np.zeros(3), np.array([0])), "logits_or_probs: embeddings must be a 2-D numeric array"),
+    (lambda: M.euclidean_distance_matrix(np.array([[0.0, np.nan]]), np.zeros((1, 2))),
+     "a: embeddings contain NaN or inf; found 1 values"),
+    (lambda: M.fid(np.zeros(2), np.eye(2), np.zeros(3), np.eye(2)), "mu2: Gaussian statistics of different sizes; "
+     "expected shape (2,); found shape (3,)"),
+    (lambda: M.fid(np.zeros(2), np.eye(3), np.zeros(2), np.eye(2)), "cov1: Gaussian statistics of different sizes; "
+     "expected shape (2, 2); found shape (3, 3)"),
+    (lambda: M.r_precision(np.zeros((4, 2)), np.zeros((4, 2)), batch_size=2.0),
+     "batch_size: R-Precision needs at least one full batch"),
 ])
 def test_each_refusal_names_the_argument_what_was_expected_and_what_was_found(call, message):
     with pytest.raises(InputError) as err:
         call()
     assert str(err.value).startswith(message), str(err.value)
+
+
+def test_one_row_is_enough_where_no_covariance_is_taken():
+    np.testing.assert_allclose(M.euclidean_distance_matrix([[3.0, 4.0]], [[0.0, 0.0]]), [[5.0]])
+    assert M.matching_score([[3.0, 4.0]], [[0.0, 0.0]]) == 5.0
+
+
+def test_r_precision_accepts_a_batch_of_one_and_top_k_from_1_to_the_batch():
+    text = np.arange(6, dtype=np.float64)[:, None]
+    motion = text + np.array([[0.0], [5.0], [0.0], [0.0], [0.0], [0.0]])  # pair 1's motion sits far away
+    np.testing.assert_allclose(M.r_precision(text, motion, batch_size=1, top_k=1), [1.0])
+    np.testing.assert_allclose(M.r_precision(text, motion, batch_size=6, top_k=1), [5 / 6])
+    assert M.r_precision(text, motion, batch_size=6, top_k=6)[-1] == 1.0  # k = the batch: every text hits
+
+
+def test_distance_ties_go_to_the_lower_index_in_batches_past_sixteen():
+    """numpy's default sort is not stable past 16 elements: with 21 tied motions, text i's own motion (index i)
+    ranks i-th, so exactly the first k texts hit at k."""
+    text, motion = np.zeros((21, 2)), np.zeros((21, 2))
+    np.testing.assert_allclose(M.r_precision(text, motion, batch_size=21, top_k=3), [1 / 21, 2 / 21, 3 / 21])
+    scores = np.zeros((21, 21))
+    labels = np.arange(21)
+    assert M.topk_accuracy(scores, labels, ks=(1, 2)) == {"top1": 1 / 21, "top2": 2 / 21}
+
+
+@pytest.mark.filterwarnings("ignore:Matrix is singular")
+def test_fid_computes_in_float64_and_retries_a_singular_product_with_the_offset():
+    rng = np.random.default_rng(4)
+    a, b = rng.normal(size=(50, 5)), rng.normal(size=(60, 5)) + 0.2
+    (mu1, c1), (mu2, c2) = M.activation_stats(a), M.activation_stats(b)
+    args32 = [x.astype(np.float32) for x in (mu1, c1, mu2, c2)]
+    assert M.fid(*args32) == M.fid(*[x.astype(np.float64) for x in args32])  # exactly: no float32 arithmetic
+    # a nilpotent covariance product has no square root (scipy returns inf): T2M's 1e-6 offset is added to both
+    from scipy import linalg
+
+    n1, eye = np.array([[0.0, 1.0], [0.0, 0.0]]), np.eye(2)
+    off = 1e-6 * eye
+    expected = 2.0 - 2.0 * float(np.trace(linalg.sqrtm((n1 + off) @ (eye + off)).real))
+    assert M.fid(np.zeros(2), n1, np.zeros(2), eye) == pytest.approx(expected, rel=1e-12)
 
 
 def test_float32_embeddings_give_the_float64_result():

@@ -65,6 +65,23 @@ def test_ray_job_submit_augment_writes_every_planned_clip(head, tmp_path, tiny_c
     assert "rows 12" in reader.stdout, reader.stderr[-3000:]
 
 
+def test_two_separate_submits_with_one_and_two_actors_write_byte_identical_shards(head, tmp_path, tiny_corpus):
+    """A clip depends on its seed and the models only: two ``ray job submit`` runs of one config, one with a
+    single sampler actor and one with two, write the same shard files byte for byte."""
+    runs = {}
+    for actors in ("1", "2"):
+        out = tmp_path / f"actors{actors}"
+        done = _submit(head, "jobs/augment.py", "--out", str(out), "--prompts", "2", "--styles", "2", "--variants",
+                       "2", "--steps", "3", "--shard-size", "3", "--actors", actors, "--corpus", str(tiny_corpus))
+        assert done.returncode == 0, done.stdout[-4000:] + done.stderr[-4000:]
+        assert f"{actors} actor(s) on cpu" in done.stdout, done.stdout[-3000:]
+        runs[actors] = sorted((out / "shards").glob("shard-*.parquet"))
+    one, two = runs["1"], runs["2"]
+    assert [f.name for f in one] == [f.name for f in two] and len(one) == 3  # 8 clips in shards of 3
+    for a, b in zip(one, two, strict=True):
+        assert a.read_bytes() == b.read_bytes(), f"{a.name} differs between 1 and 2 actors"
+
+
 def test_a_stopped_job_resumes_and_writes_each_clip_exactly_once(head, tmp_path, tiny_corpus):
     out = tmp_path / "resume"
     # 24 one-clip shards of 20 steps: long enough (tens of seconds even on an idle machine) to stop mid-run.

@@ -8,7 +8,10 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
+
+from hyperlora_core.shards.read import read_output
 
 REPO = Path(__file__).resolve().parents[2]
 
@@ -28,6 +31,16 @@ def test_eval_job_writes_a_report_with_the_rows_it_ran(tmp_path, tiny_corpus):
     row = report["1"]
     for key in ("sra_top1", "r_precision_top3", "mm_dist", "fid", "fsr", "ms_per_clip"):
         assert row[key] is not None, key
-    assert row["clips"] == 4 and 0.0 <= row["sra_top1"] <= 1.0
+    # the row's numbers are its own shards': every clip scored, FSR the mean of their per-clip column
+    arrays = read_output(str(tmp_path / "ev" / "rows" / "1"))
+    assert row["clips"] == len(arrays.clip_id) == 4 and row["sra_n"] == 4  # every clip has a seen style
+    assert row["fsr"] == pytest.approx(float(np.mean(arrays.metrics["foot_skating_ratio"])), abs=1e-6)
+    assert all(round(row[k] * 4, 6) == int(round(row[k] * 4)) for k in ("sra_top1", "sra_top3", "sra_top5"))
+    assert row["sra_top1"] <= row["sra_top3"] <= row["sra_top5"] and row["fid"] >= 0.0 and row["ms_per_clip"] > 0
+    # ground truth: real clips do not skate, and their SRA is the classifier's own held-out accuracy
+    real = report["7"]
+    assert real["fsr"] == 0.0 and real["clips"] >= 1
+    classifier = json.loads((tmp_path / "ev" / "report.json").read_text())["context"]["classifier"]
+    assert real["sra_top1"] == classifier["heldout_top1"]
     md = (tmp_path / "ev" / "report.md").read_text()
     assert "| 1 | HyperLoRA (full) |" in md and "real clips (ground truth)" in md
