@@ -3,8 +3,11 @@
 Unstylized samples of a few locomotion prompts, measured in the joints the way an animator would see a
 skating walk: the foot-skating ratio (:func:`~hyperlora_core.motion.metrics.foot_skating_ratio`), the
 root's planar speed (a shuffle that does not skate is not a walk either), the stance foot's speed (the
-slower foot's planar speed on frame steps where it is below the contact height) and how high the toes
-lift. The corpus's own walks of the same contents are measured alongside, as the reference.
+slower foot's planar speed on frame steps where it is below the contact height), how high the toes
+lift, and the plant ratio: while a toe is on the ground, how fast it moves backwards relative to the
+pelvis along the direction of travel, as a fraction of the pelvis's speed (1 = planted: the body passes
+over the foot; 0 = the foot is carried along with the body). The corpus's own walks of the same contents
+are measured alongside, as the reference.
 """
 from __future__ import annotations
 
@@ -18,7 +21,7 @@ from ..diffusion import SamplerConfig, generate
 from ..motion.metrics import foot_skating_ratio
 from ..motion.skeleton import FPS
 
-__all__ = ["GaitConfig", "WALK_PROMPTS", "gait_statistics", "run_gait_probe", "gait_markdown"]
+__all__ = ["GaitConfig", "WALK_PROMPTS", "gait_statistics", "plant_ratio", "run_gait_probe", "gait_markdown"]
 
 # Captions of the corpus's locomotion contents (data/corpus/captions.py), one per clip.
 WALK_PROMPTS = ("a person walks forward.", "a person walks in a circle.", "a person jogs forward.",
@@ -50,11 +53,28 @@ def gait_statistics(joints: np.ndarray, fps: float = FPS) -> dict[str, float]:
     stance = stance[np.isfinite(stance)]
     return {"fsr": foot_skating_ratio(j.astype(np.float32), fps), "root_speed": float(root.mean()),
             "stance_speed": float(np.median(stance)) if stance.size else float("nan"),
-            "toe_height_p95": float(np.percentile(toes[:, :, 1], 95))}
+            "toe_height_p95": float(np.percentile(toes[:, :, 1], 95)), "plant_ratio": plant_ratio(j, fps)}
+
+
+def plant_ratio(joints: np.ndarray, fps: float = FPS, min_speed: float = 0.2) -> float:
+    """Median, over frames where a toe is below the contact height and the pelvis moves faster than
+    ``min_speed`` m/s, of the toe's backward speed relative to the pelvis along the pelvis's direction of
+    travel divided by the pelvis's speed; NaN without such a frame."""
+    j = np.asarray(joints, dtype=np.float64)
+    root = j[:, 0, [0, 2]]
+    vel = np.gradient(root, axis=0) * fps
+    speed = np.linalg.norm(vel, axis=1)
+    heading = vel / np.maximum(speed[:, None], 1e-9)
+    along = ((j[:, list(_TOES)][:, :, [0, 2]] - root[:, None]) * heading[:, None]).sum(-1)  # [T, 2]
+    backward = -np.gradient(along, axis=0) * fps
+    use = (j[:, list(_TOES), 1] < _CONTACT) & (speed[:, None] > min_speed)
+    if not use.any():
+        return float("nan")
+    return float(np.median((backward / np.maximum(speed[:, None], 1e-9))[use]))
 
 
 def _summary(per_clip: Sequence[dict[str, float]]) -> dict:
-    keys = ("fsr", "root_speed", "stance_speed", "toe_height_p95")
+    keys = ("fsr", "root_speed", "stance_speed", "toe_height_p95", "plant_ratio")
     out = {f"{k}_median": float(np.nanmedian([c[k] for c in per_clip])) for k in keys}
     out["fsr_mean"] = float(np.mean([c["fsr"] for c in per_clip]))
     out["clips"] = [{k: round(float(c[k]), 4) for k in keys} for c in per_clip]
@@ -74,7 +94,8 @@ def run_gait_probe(bundle, cfg: GaitConfig = GaitConfig(), real_walks: Sequence[
         row = _summary([gait_statistics(j) for j in res.joints])
         report["rows"][f"w_text {w:g}"] = row
         log(f"gait, w_text {w:g}: FSR {row['fsr_mean']:.3f}, root speed {row['root_speed_median']:.2f} m/s, "
-            f"stance foot {row['stance_speed_median']:.2f} m/s, toe height p95 {row['toe_height_p95_median']:.3f} m")
+            f"stance foot {row['stance_speed_median']:.2f} m/s, toe height p95 {row['toe_height_p95_median']:.3f} m, "
+            f"plant ratio {row['plant_ratio_median']:.2f}")
     if len(real_walks):
         report["rows"]["real walks"] = _summary([gait_statistics(j) for j in real_walks])
     return report
@@ -83,9 +104,9 @@ def run_gait_probe(bundle, cfg: GaitConfig = GaitConfig(), real_walks: Sequence[
 def gait_markdown(report: dict) -> str:
     lines = [f"Gait probe: {len(report['prompts'])} locomotion prompts, {report['frames']} frames, "
              f"{report['steps']} DDIM steps, unstylized (medians over clips; FSR also as the mean).", "",
-             "| row | FSR mean | FSR median | root speed (m/s) | stance-foot speed (m/s) | toe height p95 (m) |",
-             "|---|---|---|---|---|---|"]
+             "| row | FSR mean | FSR median | root speed (m/s) | stance-foot speed (m/s) | toe height p95 (m) | plant ratio |",
+             "|---|---|---|---|---|---|---|"]
     for name, r in report["rows"].items():
         lines.append(f"| {name} | {r['fsr_mean']:.3f} | {r['fsr_median']:.3f} | {r['root_speed_median']:.2f} | "
-                     f"{r['stance_speed_median']:.2f} | {r['toe_height_p95_median']:.3f} |")
+                     f"{r['stance_speed_median']:.2f} | {r['toe_height_p95_median']:.3f} | {r['plant_ratio_median']:.2f} |")
     return "\n".join(lines) + "\n"

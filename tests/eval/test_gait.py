@@ -26,13 +26,16 @@ def test_toes_sliding_on_the_floor_skate_at_the_body_speed():
     s = gait_statistics(_translating(40, 1.0, 0.02, toes_move=True))
     assert s["fsr"] == 1.0 and s["root_speed"] == pytest.approx(1.0) and s["stance_speed"] == pytest.approx(1.0)
     assert s["toe_height_p95"] == pytest.approx(0.02)
+    assert s["plant_ratio"] == pytest.approx(0.0, abs=1e-9)  # carried along with the body
 
 
 def test_planted_toes_do_not_skate_and_lifted_toes_have_no_stance_speed():
     planted = gait_statistics(_translating(40, 1.0, 0.0, toes_move=False))
     assert planted["fsr"] == 0.0 and planted["stance_speed"] == 0.0 and planted["root_speed"] == pytest.approx(1.0)
+    assert planted["plant_ratio"] == pytest.approx(1.0)  # the body passes over the foot at its own speed
     lifted = gait_statistics(_translating(40, 1.0, 0.2, toes_move=True))
     assert lifted["fsr"] == 0.0 and np.isnan(lifted["stance_speed"]) and lifted["toe_height_p95"] == pytest.approx(0.2)
+    assert np.isnan(lifted["plant_ratio"])
 
 
 def test_the_probe_reports_each_cfg_weight_and_the_real_walks(tiny_corpus):
@@ -49,5 +52,6 @@ def test_the_probe_reports_each_cfg_weight_and_the_real_walks(tiny_corpus):
     for row in report["rows"].values():
         assert row["fsr_mean"] == pytest.approx(np.mean([c["fsr"] for c in row["clips"]]), abs=1e-4)
     assert report["rows"]["real walks"]["fsr_mean"] == 0.0  # the corpus's walks plant their feet
+    assert report["rows"]["real walks"]["plant_ratio_median"] == pytest.approx(1.0, abs=0.15)
     md = gait_markdown(report)
     assert "| w_text 3 |" in md and "| real walks | 0.000 |" in md
