@@ -243,13 +243,17 @@ def test_r_precision_accepts_a_batch_of_one_and_top_k_from_1_to_the_batch():
 
 
 def test_distance_ties_go_to_the_lower_index_in_batches_past_sixteen():
-    """numpy's default sort is not stable past 16 elements: with 21 tied motions, text i's own motion (index i)
-    ranks i-th, so exactly the first k texts hit at k."""
-    text, motion = np.zeros((21, 2)), np.zeros((21, 2))
-    np.testing.assert_allclose(M.r_precision(text, motion, batch_size=21, top_k=3), [1 / 21, 2 / 21, 3 / 21])
-    scores = np.zeros((21, 21))
-    labels = np.arange(21)
-    assert M.topk_accuracy(scores, labels, ks=(1, 2)) == {"top1": 1 / 21, "top2": 2 / 21}
+    """numpy's default sort is not stable past 16 elements: one smaller value among 20 ties (here at index 10)
+    comes first either way, but the ties after it come back as 0, 2, 1, ... instead of 0, 1, 2, ..."""
+    motion = np.zeros((21, 1))
+    motion[10] = 1.0
+    text = np.zeros((21, 1))
+    text[1] = 1.0  # text 1's row: motion 10 at distance 0, every other one tied at 1, its own third
+    # k=1: text 0; k=2: still text 0 only; k=3: texts 0, 1 (stable: 10, 0, 1) and 2 (its row: 0, 1, 2)
+    np.testing.assert_allclose(M.r_precision(text, motion, batch_size=21, top_k=3), [1 / 21, 1 / 21, 3 / 21])
+    scores = np.zeros((4, 21))
+    scores[:, 10] = 1.0
+    assert M.topk_accuracy(scores, np.ones(4, dtype=int), ks=(2, 3)) == {"top2": 0.0, "top3": 1.0}
 
 
 @pytest.mark.filterwarnings("ignore:Matrix is singular")
