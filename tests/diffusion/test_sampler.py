@@ -275,3 +275,56 @@ def test_a_guided_step_is_the_documented_arithmetic(tiny, rule):
     unguided = _run(_sampler(tiny, **{**cfg, "style_guidance": False}), tiny, lengths, seeds, tok, mask, style=style)
     assert torch.allclose(out.z0, by_hand, atol=1e-5), (out.z0 - by_hand).abs().max()
     assert not torch.allclose(out.z0, unguided.z0, atol=1e-3)  # the move is not negligible here
+
+
+def _refusal_cases():
+    """(what to change in a valid 2-row call, the start of the message it must raise)."""
+    return [
+        ("mask", "StylizedSampler: latent_mask (2, 3) does not match z_T (2, 4, "),
+        ("has_style", "StylizedSampler: has_style must be [2], found (3,)"),
+        ("style_rows", "StylizedSampler: style has 1 rows, expected 2"),
+        ("film_steps", "StylizedSampler: film must be [B=2, K=2, F, 2W], found (2, 3, "),
+        ("film_rows", "StylizedSampler: film must be [B=2, K=2, F, 2W], found (1, 2, "),
+        ("neither", "StylizedSampler: rows have a style but neither style embeddings nor FiLM tables"),
+        ("text_rows", "StylizedSampler: text has 3 rows, expected 2"),
+        ("uncond_rows", "StylizedSampler: uncond_text has 2 rows, expected 1 or 3"),
+        ("constraint_rows", "StylizedSampler: constraints are for 3 rows, expected 2"),
+        ("constraints", "StylizedSampler: constraints need a constraint_guide (VAE + mean/std)"),
+    ]
+
+
+@pytest.mark.parametrize(("case", "message"), _refusal_cases())
+def test_each_inconsistent_input_is_refused_with_what_was_expected_and_found(tiny, case, message):
+    from hyperlora_core.diffusion.constraints import MotionConstraints
+
+    sampler = _sampler(tiny, steps=2, style_guidance=False)
+    lengths = [4, 3]
+    z = initial_noise([1, 2], lengths, tiny.J, tiny.D)
+    lm = lengths_to_mask(torch.tensor(lengths))
+    tok, mask = random_text(2, 3)
+    ut, um = uncond_text()
+    style = random_styles(2, tiny.S, 4)
+    kw: dict = {"style": style}
+    if case == "mask":
+        lm = lm[:, :3]
+    elif case == "has_style":
+        kw["has_style"] = torch.tensor([True, False, True])
+    elif case == "style_rows":
+        kw["style"] = style[:1]
+    elif case in ("film_steps", "film_rows"):
+        tables = _sampler(tiny, steps=3 if case == "film_steps" else 2).film_tables(style)
+        kw = {"film": tables if case == "film_steps" else tables[:1]}
+    elif case == "neither":
+        kw = {"has_style": torch.tensor([True, False])}
+    elif case == "text_rows":
+        tok, mask = random_text(3, 3)
+    elif case == "uncond_rows":
+        ut, um = random_text(2, 5)
+        z, lm = initial_noise([1, 2, 3], [4, 3, 2], tiny.J, tiny.D), lengths_to_mask(torch.tensor([4, 3, 2]))
+        tok, mask = random_text(3, 3)
+        kw = {}
+    elif case in ("constraint_rows", "constraints"):
+        kw["constraints"] = MotionConstraints(root_xz=torch.zeros(3 if case == "constraint_rows" else 2, 16, 2))
+    with pytest.raises(ValueError) as err:
+        sampler.sample(z, lm, tok, mask, ut, um, **kw)
+    assert str(err.value).startswith(message), str(err.value)
