@@ -6,8 +6,13 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from hypothesis import settings
 
 os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")
+# No per-example time limit: hypothesis's default 200 ms deadline failed test_mirror under mutation testing
+# on this 2-core machine when another job held the cores (288 ms); what these tests check is values, not speed.
+settings.register_profile("hyperlora", deadline=None)
+settings.load_profile("hyperlora")
 
 REPO = Path(__file__).resolve().parents[1]
 FIXTURES = REPO.parent / "shared" / "fixtures"

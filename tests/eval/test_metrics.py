@@ -214,8 +214,8 @@ def test_bad_inputs_name_the_argument():
     (lambda: M.activation_stats(np.zeros(3)), "emb: embeddings must be a 2-D numeric array"),
     (lambda: M.diversity(np.zeros(3)), "emb: embeddings must be a 2-D numeric array"),
     (lambda: M.topk_accuracy(np.zeros(3), np.array([0])), "logits_or_probs: embeddings must be a 2-D numeric array"),
-    (lambda: M.euclidean_distance_matrix(np.array([[0.0, np.nan]]), np.zeros((1, 2))),
-     "a: embeddings contain NaN or inf; found 1 values"),
+    (lambda: M.euclidean_distance_matrix(np.array([[np.inf, np.nan, 0.0]]), np.zeros((1, 3))),
+     "a: embeddings contain NaN or inf; found 2 values"),
     (lambda: M.fid(np.zeros(2), np.eye(2), np.zeros(3), np.eye(2)), "mu2: Gaussian statistics of different sizes; "
      "expected shape (2,); found shape (3,)"),
     (lambda: M.fid(np.zeros(2), np.eye(3), np.zeros(2), np.eye(2)), "cov1: Gaussian statistics of different sizes; "
