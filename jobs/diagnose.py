@@ -30,7 +30,6 @@ from hyperlora_core.judges.classifier import CLASSIFIER_NAME
 from hyperlora_core.judges.scorer import resolve_scorers
 from hyperlora_core.eval.gait import GaitConfig, gait_markdown, run_gait_probe
 from hyperlora_core.eval.ladder import LadderConfig, corpus_style_clips, ladder_markdown, run_ladder
-from hyperlora_core.motion.recover import features_to_joints
 from hyperlora_core.models.bundle import ModelBundle
 from hyperlora_core.pipeline.sources import ensure_corpus
 from hyperlora_core.weights import EMBEDDED_DIR
@@ -57,8 +56,7 @@ def main(argv: list[str] | None = None) -> int:
     bundle = ModelBundle.load(args.weights)
     if args.gait:
         _, neutral = corpus_style_clips(ensure_corpus(args.corpus, "100style"), [])
-        real = [features_to_joints(f) for f in neutral.clips]
-        report = run_gait_probe(bundle, GaitConfig(steps=args.steps), real, log=lambda m: print(m, flush=True))
+        report = run_gait_probe(bundle, GaitConfig(steps=args.steps), neutral.clips, log=lambda m: print(m, flush=True))
         report.update(weights=str(args.weights), model_hash=bundle.content_hash(),
                       seconds=round(time.perf_counter() - started, 1))
         write_text(args.out / "gait.json", json.dumps(report, indent=1))

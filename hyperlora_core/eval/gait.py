@@ -7,7 +7,9 @@ slower foot's planar speed on frame steps where it is below the contact height),
 lift, and the plant ratio: while a toe is on the ground, how fast it moves backwards relative to the
 pelvis along the direction of travel, as a fraction of the pelvis's speed (1 = planted: the body passes
 over the foot; 0 = the foot is carried along with the body). The corpus's own walks of the same contents
-are measured alongside, as the reference.
+are measured alongside, as the reference, and so are the same walks decoded from their VAE latents averaged
+with the latents ``phase_shift`` latent frames later (about half a gait cycle): what a denoiser that averages
+over the gait phase would produce.
 """
 from __future__ import annotations
 
@@ -16,8 +18,12 @@ from dataclasses import dataclass, field
 from typing import Callable, Sequence
 
 import numpy as np
+import torch
 
 from ..diffusion import SamplerConfig, generate
+from ..diffusion.constraints import decode_latents
+from ..diffusion.generate import encode_motion
+from ..motion.recover import features_to_joints
 from ..motion.metrics import foot_skating_ratio
 from ..motion.skeleton import FPS
 
@@ -39,6 +45,7 @@ class GaitConfig:
     w_texts: tuple[float, ...] = (3.0, 1.0)  # the shipped CFG weight, and none
     seed: int = 0
     sampler: SamplerConfig = field(default_factory=SamplerConfig)
+    phase_shift: int = 2  # latent frames (4 feature frames each) for the phase-averaged reference row
 
 
 def gait_statistics(joints: np.ndarray, fps: float = FPS) -> dict[str, float]:
@@ -81,11 +88,22 @@ def _summary(per_clip: Sequence[dict[str, float]]) -> dict:
     return out
 
 
+@torch.no_grad()
+def phase_averaged(bundle, walks: Sequence[np.ndarray], shift: int) -> list[np.ndarray]:
+    """Joints of each walk (denormalised (T, 263) features) decoded from the mean of its VAE latent and the
+    same latent ``shift`` frames later; the first ``shift`` latent frames, which wrap around, are cut."""
+    z, lat_len = encode_motion(bundle, walks, what="walk")
+    mixed = 0.5 * (z + torch.roll(z, shift, dims=1))
+    feats = bundle.denormalize(decode_latents(bundle.vae, mixed, lat_len))
+    return [features_to_joints(f[4 * shift: 4 * int(n)].cpu().numpy()) for f, n in zip(feats, lat_len)]
+
+
 def run_gait_probe(bundle, cfg: GaitConfig = GaitConfig(), real_walks: Sequence[np.ndarray] = (),
                    log: Callable[[str], None] = print) -> dict:
     """Sample every prompt once per CFG weight (seeds ``seed..seed+n-1``) and measure the gait.
 
-    ``real_walks`` are joint arrays (T, 22, 3) of corpus walks, measured as the reference."""
+    ``real_walks`` are denormalised (T, 263) feature arrays of corpus walks, measured as the reference, and
+    phase-averaged through the bundle's VAE."""
     n = len(cfg.prompts)
     report: dict = {"prompts": list(cfg.prompts), "frames": cfg.frames, "steps": cfg.steps, "rows": {}}
     for w in cfg.w_texts:
@@ -97,7 +115,9 @@ def run_gait_probe(bundle, cfg: GaitConfig = GaitConfig(), real_walks: Sequence[
             f"stance foot {row['stance_speed_median']:.2f} m/s, toe height p95 {row['toe_height_p95_median']:.3f} m, "
             f"plant ratio {row['plant_ratio_median']:.2f}")
     if len(real_walks):
-        report["rows"]["real walks"] = _summary([gait_statistics(j) for j in real_walks])
+        report["rows"]["real walks"] = _summary([gait_statistics(features_to_joints(f)) for f in real_walks])
+        report["rows"][f"real walks, phase-averaged latents (shift {cfg.phase_shift})"] = _summary(
+            [gait_statistics(j) for j in phase_averaged(bundle, real_walks, cfg.phase_shift)])
     return report
 
 

@@ -117,7 +117,13 @@ EMBEDDED_LATNORM = dataclasses.replace(
     EMBEDDED, name="embedded-latnorm", standardise_latents=True,
     denoiser=dataclasses.replace(EMBEDDED.denoiser, loop=LoopConfig(steps=2000, lr=5e-4, log_every=100, save_every=250,
                                                                     decay_start=0.5)))
-RECIPES = {"embedded": EMBEDDED, "embedded-latnorm": EMBEDDED_LATNORM, "embedded-foot": EMBEDDED_FOOT, "embedded-nosupcon": EMBEDDED_NO_SUPCON, "embedded-v4": EMBEDDED_V4, "embedded-v3": EMBEDDED_V3,
+# Tried, not shipped (docs/fidelity.md, "Width"): the same 2,000-step denoiser at width 96 (ff 288), twice the
+# shipped width: its v-loss ends at 0.48 against width 48's 0.71, but walking FSR is 0.815 at w_text 3 (0.733)
+# and 0.671 without CFG (0.715), the plant ratio 0.10 / 0.20 (0.08 / 0.16): capacity is not what skates.
+EMBEDDED_WIDE = dataclasses.replace(
+    EMBEDDED_LATNORM, name="embedded-wide", standardise_latents=False,
+    model=ModelConfig.embedded().replace(denoiser=ModelConfig.embedded().denoiser.replace(width=96, ff_dim=288)))
+RECIPES = {"embedded": EMBEDDED, "embedded-latnorm": EMBEDDED_LATNORM, "embedded-wide": EMBEDDED_WIDE, "embedded-foot": EMBEDDED_FOOT, "embedded-nosupcon": EMBEDDED_NO_SUPCON, "embedded-v4": EMBEDDED_V4, "embedded-v3": EMBEDDED_V3,
            "embedded-v2": EMBEDDED_V2}
 
 

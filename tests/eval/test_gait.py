@@ -7,7 +7,6 @@ import pytest
 from hyperlora_core.eval.gait import GaitConfig, gait_markdown, gait_statistics, run_gait_probe
 from hyperlora_core.models.bundle import ModelBundle
 from hyperlora_core.models.config import ModelConfig
-from hyperlora_core.motion.recover import features_to_joints
 
 
 def _translating(frames: int, speed: float, toe_height: float, toes_move: bool) -> np.ndarray:
@@ -42,16 +41,24 @@ def test_the_probe_reports_each_cfg_weight_and_the_real_walks(tiny_corpus):
     from hyperlora_core.eval.ladder import corpus_style_clips
 
     _, neutral = corpus_style_clips(tiny_corpus / "100style", [], ("FW", "BW", "SW", "FR", "BR", "SR", "ID", "TR1"))
-    real = [features_to_joints(f) for f in neutral.clips]
+    real = list(neutral.clips)
     bundle = ModelBundle.create(ModelConfig.embedded(), seed=0).eval()
     cfg = GaitConfig(prompts=("a person walks forward.", "a person runs forward."), frames=40, steps=2,
                      w_texts=(3.0, 1.0))
     report = run_gait_probe(bundle, cfg, real, log=lambda m: None)
-    assert list(report["rows"]) == ["w_text 3", "w_text 1", "real walks"]
-    assert [len(r["clips"]) for r in report["rows"].values()] == [2, 2, len(real)]
+    assert list(report["rows"]) == ["w_text 3", "w_text 1", "real walks", "real walks, phase-averaged latents (shift 2)"]
+    assert [len(r["clips"]) for r in report["rows"].values()] == [2, 2, len(real), len(real)]
     for row in report["rows"].values():
         assert row["fsr_mean"] == pytest.approx(np.mean([c["fsr"] for c in row["clips"]]), abs=1e-4)
     assert report["rows"]["real walks"]["fsr_mean"] == 0.0  # the corpus's walks plant their feet
     assert report["rows"]["real walks"]["plant_ratio_median"] == pytest.approx(1.0, abs=0.15)
+    # the averaged row drops the wrapped-around latent frames; with no shift nothing is averaged or dropped
+    from hyperlora_core.eval.gait import phase_averaged
+
+    shifted, same = phase_averaged(bundle, real[:2], 2), phase_averaged(bundle, real[:2], 0)
+    assert [j.shape[0] for j in shifted] == [(len(f) // 4 - 2) * 4 for f in real[:2]]
+    assert [j.shape[0] for j in same] == [len(f) // 4 * 4 for f in real[:2]]
+    assert not np.allclose(shifted[0], same[0][8:])
     md = gait_markdown(report)
+    assert "| real walks, phase-averaged latents (shift 2) |" in md
     assert "| w_text 3 |" in md and "| real walks | 0.000 |" in md
