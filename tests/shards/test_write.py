@@ -34,8 +34,21 @@ def test_shard_names_are_zero_padded_and_joined_with_slashes():
     assert shard_url("memory://bucket/run/", 5) == "memory://bucket/run/shards/shard-000005.parquet"
     assert errors_url("s3://b/run", 7) == "s3://b/run/errors/shard-000007.parquet"
     assert shard_url("/data/run", 0) == "/data/run/shards/shard-000000.parquet"
-    with pytest.raises(InputError, match="bad shard index"):
-        shard_name(-1)
+    for bad in (-1, True, 1.5, "3"):
+        with pytest.raises(InputError) as err:
+            shard_name(bad)
+        assert str(err.value) == f"shard index: bad shard index; expected an integer >= 0; found {bad!r}"
+    assert shard_name(np.int64(7)) == "shard-000007.parquet" and shard_name(0) == "shard-000000.parquet"
+
+
+def test_a_list_column_of_2_to_the_31_values_is_refused_before_anything_is_copied():
+    """Arrow's list offsets are int32: the guard counts sizes first (stand-ins here: no 8 GB array is made)."""
+    from types import SimpleNamespace
+
+    with pytest.raises(InputError) as err:
+        S._list_array([SimpleNamespace(size=2**31 - 1), SimpleNamespace(size=1)])
+    assert str(err.value) == ("shard: shard too large; expected fewer than 2**31 values per list column; "
+                              "found 2147483648; write smaller shards")
 
 
 # ---- build rejects bad rows -------------------------------------------------------------------------
@@ -62,6 +75,13 @@ def test_shard_names_are_zero_padded_and_joined_with_slashes():
     (lambda r: r.update(style_pred_label=3), r"wrong type; field style_pred_label; expected a string"),
     (lambda r: r.update(style_embedding=np.zeros(32, np.float32)),
      r"row 1 \(clip 'clip_001'\): inconsistent embedding sizes; field style_embedding; expected 64 values like row 0"),
+    # full messages: where, problem, field, expected, found
+    (lambda r: r.update(fps="20"), r"^row 1 \(clip 'clip_001'\): wrong type; field fps; expected a number; found str '20'$"),
+    (lambda r: r.update(fps=True), r"^row 1 \(clip 'clip_001'\): wrong type; field fps; expected a number; found bool True$"),
+    (lambda r: r.update(joints=[[0.0, 1.0], [0.0]]),
+     r"^row 1 \(clip 'clip_001'\): wrong shape; field joints; expected a numeric array; found .*inhomogeneous"),
+    (lambda r: r.update(joints=np.array(["a"] * (FRAMES * 66))),
+     r"^row 1 \(clip 'clip_001'\): wrong dtype; field joints; expected real numbers; found <U1$"),
 ])
 def test_build_names_the_clip_and_field_of_a_bad_row(change, message):
     rows = [make_row(0), make_row(1)]
