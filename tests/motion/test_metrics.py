@@ -50,6 +50,41 @@ def test_slow_sliding_or_a_lifted_foot_is_not_skating():
     assert foot_skating_ratio(_slide(_standing(height=0.2), 10, speed=2.0)) == 0.0
 
 
+def test_a_step_counts_as_contact_only_when_the_foot_is_low_in_both_frames():
+    sliding = _slide(_standing(frames=10), 10, speed=1.0)
+    sliding[5, 10, 1] = 0.2  # lifted in frame 5: steps 4->5 and 5->6 are not on the floor
+    assert foot_skating_ratio(sliding) == pytest.approx(7 / 9)
+
+
+def test_the_thresholds_are_strict_at_5_cm_and_half_a_metre_per_second():
+    # fps 8 and 1/16 m per frame: exactly 0.5 m/s (dyadic, so no rounding)
+    at_speed = _standing(frames=10)
+    at_speed[:, 10, 0] = np.arange(10) / 16.0
+    assert foot_skating_ratio(at_speed, fps=8.0) == 0.0
+    # just above it: the 5 middle steps of 9 (the zero-padded mean of the 2 at each end stays below 0.5)
+    assert foot_skating_ratio(at_speed, fps=8.0 * 1.01) == pytest.approx(5 / 9)
+    at_height = _slide(_standing(frames=10, height=0.05), 10, speed=1.0)
+    assert foot_skating_ratio(at_height) == 0.0  # 0.05 m is not below 5 cm
+    assert foot_skating_ratio(_slide(_standing(frames=10, height=0.0499), 10, speed=1.0)) == 1.0
+
+
+def test_the_speed_is_planar_per_foot():
+    joints = _standing(frames=10)
+    joints[:, 10, 0] = joints[:, 10, 2] = np.arange(10) * 0.4 / 20.0  # 0.4 m/s in x and in z: 0.57 m/s planar
+    assert foot_skating_ratio(joints) == pytest.approx(5 / 9)  # the middle steps (see above)
+    joints[:, 10, 1] += np.arange(10) * 10.0  # vertical speed alone is not skating (and lifts the foot)
+    assert foot_skating_ratio(joints) == 0.0
+
+
+def test_the_5_frame_mean_is_zero_padded_at_the_ends():
+    """Two steps of 0.7 m/s at the start: their 5-frame means with zero padding are 0.28 and 0.28, so no
+    skating (mirrored padding would read 0.56 and count the first step)."""
+    joints = _standing(frames=10)
+    joints[1:, 10, 0] += 0.7 / 20.0
+    joints[2:, 10, 0] += 0.7 / 20.0
+    assert foot_skating_ratio(joints) == 0.0
+
+
 def test_contact_and_penetration():
     joints = _standing(10)
     assert foot_contact_ratio(joints) == 1.0
