@@ -85,6 +85,26 @@ def test_the_5_frame_mean_is_zero_padded_at_the_ends():
     assert foot_skating_ratio(joints) == 0.0
 
 
+def test_mean_jerk_is_the_third_difference_in_m_per_s3_averaged_over_joints_and_frames():
+    t = np.arange(6) / 20.0
+    joints = np.zeros((6, 22, 3))
+    joints[:, 0, 0] = t**3  # a cubic: its third derivative is exactly 6 m/s^3, and so is its third difference
+    assert mean_jerk(joints) == pytest.approx(6.0 / 22)  # one joint of 22 moves
+    joints[:, :, 0] = t[:, None] ** 3
+    assert mean_jerk(joints) == pytest.approx(6.0)
+    assert mean_jerk(joints[:4]) == pytest.approx(6.0)  # four frames are enough for one third difference
+    with pytest.raises(ValueError, match="at least 4 frames"):
+        mean_jerk(joints[:3])
+
+
+def test_clip_metrics_pass_the_frame_rate_to_every_rate_metric_and_leave_jerk_empty_below_4_frames():
+    j = _slide(_standing(frames=10), 10, speed=0.8)
+    at10 = clip_metrics(j, fps=10.0)
+    assert at10["foot_skating_ratio"] == foot_skating_ratio(j, 10.0) != foot_skating_ratio(j)
+    assert at10["mean_speed"] == mean_speed(j, 10.0) and at10["mean_jerk"] == mean_jerk(j, 10.0)
+    assert clip_metrics(j[:4])["mean_jerk"] == mean_jerk(j[:4]) and np.isnan(clip_metrics(j[:3])["mean_jerk"])
+
+
 def test_contact_and_penetration():
     joints = _standing(10)
     assert foot_contact_ratio(joints) == 1.0

@@ -65,3 +65,32 @@ def test_every_defining_statistic_exists_and_bad_shapes_are_named():
     assert set(STYLE_STATISTIC.values()) <= set(STATISTICS)
     with pytest.raises(ValueError, match=r"\[T >= 2, 22, 3\]"):
         style_statistics(np.zeros((10, 21, 3)))
+
+
+def _feet(h: list[float]) -> np.ndarray:
+    """Joints whose left-minus-right foot height is ``h`` per frame (everything else at 0)."""
+    j = np.zeros((len(h), 22, 3))
+    j[:, J["L_foot"], 1] = h
+    return j
+
+
+def test_cadence_counts_sign_changes_around_the_clips_own_median_and_divides_by_its_duration():
+    # a limp-like offset (0.125 m) around which the feet alternate; the first half-step goes down
+    wave = [0.125 - 0.05] * 10 + [0.125 + 0.05] * 10 + [0.125 - 0.05] * 10 + [0.125 + 0.05] * 10
+    assert cadence(_feet(wave)) == pytest.approx(3 / 2.0)  # 3 changes in 40 frames = 2 s
+    assert cadence(_feet(wave), fps=40.0) == pytest.approx(3 / 1.0)
+
+
+def test_cadence_hysteresis_is_strict_and_applies_after_the_3_frame_smoothing():
+    exact = [0.0625] * 10 + [-0.0625] * 10 + [0.0625] * 10 + [-0.0625] * 10  # dyadic: smoothing keeps the plateaus
+    assert cadence(_feet(exact), hysteresis=0.0625) == 0.0  # at the threshold is not past it
+    small = [0.012] * 10 + [-0.012] * 10 + [0.012] * 10 + [-0.012] * 10
+    assert cadence(_feet(small)) == pytest.approx(1.5)  # plateaus of 0.012 clear 0.01 after a mean of 3
+    # in 3 frames the smoothing (zero padded) flattens +, -, + below the threshold
+    assert cadence(_feet([0.05, -0.05, 0.05])) == 0.0
+
+
+def test_a_foot_that_only_returns_to_the_middle_takes_no_step():
+    """Inside the hysteresis band is no side: up, middle, up is one state, not two steps."""
+    assert cadence(_feet([0.05] * 5 + [0.0] * 30 + [0.05] * 5)) == 0.0  # median 0: +, middle, +
+    assert cadence(_feet([-0.05] * 5 + [0.0] * 30 + [-0.05] * 5)) == 0.0
