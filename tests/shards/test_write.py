@@ -82,12 +82,29 @@ def test_a_list_column_of_2_to_the_31_values_is_refused_before_anything_is_copie
      r"^row 1 \(clip 'clip_001'\): wrong shape; field joints; expected a numeric array; found .*inhomogeneous"),
     (lambda r: r.update(joints=np.array(["a"] * (FRAMES * 66))),
      r"^row 1 \(clip 'clip_001'\): wrong dtype; field joints; expected real numbers; found <U1$"),
+    (lambda r: r.update(sampler={"w_text": object()}),
+     r"^row 1 \(clip 'clip_001'\): wrong type; field sampler; expected JSON-serialisable settings; found Object of "),
+    (lambda r: r.update(sampler=None),
+     r"^row 1 \(clip 'clip_001'\): missing field; field sampler; expected a JSON object \(string or dict\); "
+     r"found NoneType None$"),
+    (lambda r: r.update(sampler=3),
+     r"^row 1 \(clip 'clip_001'\): wrong type; field sampler; expected a JSON object \(string or dict\); found int 3$"),
+    (lambda r: r.update(sampler="{"), r"^row 1 \(clip 'clip_001'\): bad JSON; field sampler; expected a JSON object; found "),
+    (lambda r: r.update(sampler="[1, 2]"), r"^row 1 \(clip 'clip_001'\): bad JSON; field sampler; expected a JSON object; found list$"),
 ])
 def test_build_names_the_clip_and_field_of_a_bad_row(change, message):
     rows = [make_row(0), make_row(1)]
     change(rows[1])
     with pytest.raises(InputError, match=message):
         build_shard_table(rows)
+
+
+def test_sampler_settings_given_as_a_dict_are_stored_as_sorted_json_and_a_string_as_given():
+    rows = [make_row(0), make_row(1)]
+    rows[0]["sampler"] = {"w_text": 3.0, "steps": 20}
+    rows[1]["sampler"] = '{"w_text": 3.0,   "steps": 20}'
+    table = build_shard_table(rows)
+    assert table.column("sampler").to_pylist() == ['{"steps": 20, "w_text": 3.0}', '{"w_text": 3.0,   "steps": 20}']
 
 
 def test_error_tables_round_trip_and_refuse_unknown_stages(tmp_path):
