@@ -53,3 +53,13 @@ def test_6d_sign_pattern_is_the_mirrored_rotation(q):
     m = Q.quat_to_matrix(Q.qnormalize(q))
     flip = np.diag([-1.0, 1.0, 1.0])
     np.testing.assert_allclose(Q.matrix_to_cont6d(m) * _ROT6D_SIGNS, Q.matrix_to_cont6d(flip @ m @ flip), atol=1e-12)
+
+
+def test_a_batch_of_clips_mirrors_clip_by_clip(synthetic_joints):
+    clips = [joints_to_features(synthetic_joints(s, 20)) for s in (1, 2)]
+    batch = mirror_features(np.stack(clips))
+    assert batch.shape == (2,) + clips[0].shape
+    for b, c in enumerate(clips):
+        np.testing.assert_array_equal(batch[b], mirror_features(c))
+    with pytest.raises(ValueError, match=r"^features: expected last dim 263, found \(19, 262\)$"):
+        mirror_features(clips[0][:, :262])

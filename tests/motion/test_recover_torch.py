@@ -30,3 +30,17 @@ def test_gradients_reach_every_feature_that_positions_depend_on(synthetic_joints
     grad = feats.grad.abs().sum(0)
     assert (grad[:67] > 0).all()  # root channels and ric
     assert (grad[67:] == 0).all()  # rotations, velocities, contacts are not used by recovery
+
+
+def test_an_unbatched_clip_recovers_as_row_0_of_a_batch(synthetic_joints):
+    feats = torch.from_numpy(joints_to_features(synthetic_joints(5, 24)).astype(np.float32))
+    one = features_to_joints_torch(feats)
+    assert one.shape == (feats.shape[0], 22, 3)
+    torch.testing.assert_close(one, features_to_joints_torch(feats[None])[0])
+
+
+def test_a_frame_that_is_not_263_wide_is_refused_naming_the_shape():
+    import pytest
+
+    with pytest.raises(ValueError, match=r"^features: expected last dim 263, found \(2, 8, 262\)$"):
+        features_to_joints_torch(torch.zeros(2, 8, 262))
