@@ -68,6 +68,19 @@ def test_the_thresholds_are_strict_at_5_cm_and_half_a_metre_per_second():
     assert foot_skating_ratio(_slide(_standing(frames=10, height=0.0499), 10, speed=1.0)) == 1.0
 
 
+def test_each_threshold_is_strict_on_its_own():
+    """Cases where exactly one comparison sits on its threshold (fps 8 and dyadic steps, so every number is exact)."""
+    joints = _standing(frames=6)
+    joints[1:, 10, 0] = np.cumsum([1 / 8, 1 / 8, 1 / 16, 1 / 8, 1 / 8])  # speeds 1, 1, 0.5, 1, 1 m/s
+    # zero-padded 5-step means: 0.5, 0.7, 0.9, 0.7, 0.5; only steps 1 and 3 have both above 0.5 m/s
+    assert foot_skating_ratio(joints, fps=8.0) == pytest.approx(2 / 5)
+    # a foot exactly at 5 cm in every other frame: no step has both of its frames below 5 cm
+    alternating = _slide(_standing(frames=10), 10, speed=2.0)
+    alternating[::2, 10, 1] = 0.05
+    alternating[1::2, 10, 1] = 0.0
+    assert foot_skating_ratio(alternating) == 0.0
+
+
 def test_the_speed_is_planar_per_foot():
     joints = _standing(frames=10)
     joints[:, 10, 0] = joints[:, 10, 2] = np.arange(10) * 0.4 / 20.0  # 0.4 m/s in x and in z: 0.57 m/s planar
