@@ -2,7 +2,6 @@
 from __future__ import annotations
 
 import dataclasses
-import json
 from pathlib import Path
 
 import numpy as np
@@ -12,38 +11,23 @@ import torch
 from hyperlora_core.diffusion.config import SamplerConfig
 from hyperlora_core.errors import InputError
 from hyperlora_core.pipeline.cache import STYLE
-from hyperlora_core.pipeline.config import AugmentConfig, TransferConfig
+from hyperlora_core.pipeline.config import TransferConfig
 from hyperlora_core.pipeline.job import prepare
 from hyperlora_core.pipeline.precompute import UNCOND_KEY_TEXTS, style_task, text_chunks, text_task
 from hyperlora_core.shards.read import read_shard
 from hyperlora_core.shards.write import errors_url, shard_url
-from hyperlora_core.pipeline.worker import ShardWorker, WorkerSettings
+from hyperlora_core.pipeline.worker import ShardWorker
+
+from .conftest import augment_config, precomputed_settings
 
 pytestmark = pytest.mark.filterwarnings("ignore::DeprecationWarning")
-
-
-def _config(tmp_path, corpus, **kw):
-    base = dict(out=str(tmp_path / "out"), corpus=str(corpus), prompts=2, styles=2, variants=2, steps=3,
-                batch_size=4, shard_size=5)
-    base.update(kw)
-    return AugmentConfig(**base)
-
-
-def _precomputed(job, chunk=256):
-    sampler = job.cfg.sampler_config()
-    chunks = [t for _, t in text_chunks(job.plan.texts(), chunk)] + [list(UNCOND_KEY_TEXTS)]
-    text_task(job.cfg.weights, job.model_hash, chunks, job.cache)
-    style_task(job.cfg.weights, job.model_hash, [(s.id, s.features) for s in job.styles], sampler, job.cache)
-    return WorkerSettings(out=job.cfg.out, cache=job.cache, weights=job.cfg.weights, sampler=sampler,
-                          batch_size=job.cfg.batch_size, write_features=job.cfg.write_features, text_chunk=chunk,
-                          scorers=job.cfg.scorers)
 
 
 @pytest.fixture(scope="module")
 def augment_run(tmp_path_factory, tiny_corpus):
     tmp = tmp_path_factory.mktemp("aug")
-    job = prepare(_config(tmp, tiny_corpus), log=lambda _: None)
-    settings = _precomputed(job)
+    job = prepare(augment_config(tmp, tiny_corpus), log=lambda _: None)
+    settings = precomputed_settings(job)
     worker = ShardWorker(job.plan, settings)
     summaries = [worker.run_shard(k) for k in job.pending]
     return job, settings, worker, summaries
@@ -86,16 +70,16 @@ def test_every_clip_is_scored_by_the_shipped_style_classifier_and_text_evaluator
 def test_scorers_none_leaves_the_columns_null_and_a_bad_scorer_directory_fails_before_work(tmp_path, tiny_corpus):
     from hyperlora_core.errors import InputError
 
-    job = prepare(_config(tmp_path / "s", tiny_corpus, prompts=1, styles=1, variants=1, scorers="none"),
+    job = prepare(augment_config(tmp_path / "s", tiny_corpus, prompts=1, styles=1, variants=1, scorers="none"),
                   log=lambda _: None)
     assert job.scorer_hash is None
-    settings = _precomputed(job)
+    settings = precomputed_settings(job)
     ShardWorker(job.plan, settings).run_shard(0)
     arrays = read_shard(shard_url(settings.out, 0))
     assert arrays.style_pred_labels == [None] * len(arrays) and arrays.scorer_hash == [None] * len(arrays)
     assert np.isnan(arrays.scores["text_match_distance"]).all()
     with pytest.raises(InputError, match="not a scorer directory"):
-        prepare(_config(tmp_path / "bad", tiny_corpus, scorers=str(tmp_path)), log=lambda _: None)
+        prepare(augment_config(tmp_path / "bad", tiny_corpus, scorers=str(tmp_path)), log=lambda _: None)
     with pytest.raises(InputError, match="scorer_hash"):  # a rerun with other judges is another run
         prepare(dataclasses.replace(job.cfg, scorers="embedded"), log=lambda _: None)
 
@@ -198,7 +182,7 @@ def test_transfer_restyles_source_clips(tmp_path, tiny_corpus):
     cfg = TransferConfig(out=str(tmp_path / "tr"), corpus=str(tiny_corpus), sources=2, styles=2, steps=3,
                          batch_size=4, shard_size=4)
     job = prepare(cfg, log=lambda _: None)
-    settings = _precomputed(job)
+    settings = precomputed_settings(job)
     summary = ShardWorker(job.plan, settings).run_shard(0)
     assert summary["rows"] == 4 and summary["errors"] == 0
     arrays = read_shard(shard_url(settings.out, 0))
@@ -211,16 +195,16 @@ def test_style_selection_unseen_styles_and_text_only(tmp_path, tiny_corpus):
     from hyperlora_core.data import Style100
 
     unseen = set(Style100(tiny_corpus / "100style").unseen_styles())
-    job = prepare(_config(tmp_path / "u", tiny_corpus, styles=None, style_labels="unseen", pairing="random"),
+    job = prepare(augment_config(tmp_path / "u", tiny_corpus, styles=None, style_labels="unseen", pairing="random"),
                   log=lambda _: None)
     assert {s.label for s in job.styles} == unseen and len(job.plan) == 2 * 2
-    named = prepare(_config(tmp_path / "n", tiny_corpus, styles=None, style_labels="Zombie, Robot"),
+    named = prepare(augment_config(tmp_path / "n", tiny_corpus, styles=None, style_labels="Zombie, Robot"),
                     log=lambda _: None)
     assert sorted(s.label for s in named.styles) == ["Robot", "Zombie"]
-    text_only = prepare(_config(tmp_path / "t", tiny_corpus, style_source="none"), log=lambda _: None)
+    text_only = prepare(augment_config(tmp_path / "t", tiny_corpus, style_source="none"), log=lambda _: None)
     assert text_only.styles == [] and len(text_only.plan) == 2 * 2
     assert {t.style_id for t in text_only.plan.tasks()} == {None}
-    settings = _precomputed(text_only)
+    settings = precomputed_settings(text_only)
     summary = ShardWorker(text_only.plan, settings).run_shard(0)
     assert summary["errors"] == 0 and summary["rows"] == 4
     arrays = read_shard(shard_url(settings.out, 0))
@@ -282,7 +266,7 @@ def test_retry_errors_reruns_only_the_shards_with_failed_clips_and_replaces_thei
 ])
 def test_sampler_values_the_schedule_cannot_take_are_refused_before_anything_is_planned(
         tmp_path, tiny_corpus, changes, field, bound):
-    cfg = _config(tmp_path, tiny_corpus, **changes)
+    cfg = augment_config(tmp_path, tiny_corpus, **changes)
     with pytest.raises(InputError) as err:
         prepare(cfg, log=lambda _: None)
     assert err.value.source == field and bound in str(err.value)
@@ -319,92 +303,3 @@ def test_an_actor_asked_for_cuda_without_one_says_so_and_records_the_device_that
     manifest = write_manifest(run, [{k: v[0] for k, v in summary.items()}], {"sample_s": 1.0},
                               {"device": "cuda", "actors": 1})
     assert manifest["cluster"]["device"] == "cpu" and manifest["cluster"]["device_requested"] == "cuda"
-
-
-def _written_run(tmp_path, tiny_corpus):
-    """A small augment run prepared, precomputed and written in full: (config, worker settings)."""
-    cfg = _config(tmp_path, tiny_corpus)
-    job = prepare(cfg, log=lambda _: None)
-    settings = _precomputed(job)
-    worker = ShardWorker(job.plan, settings)
-    for k in job.pending:
-        worker.run_shard(k)
-    return cfg, settings
-
-
-def test_a_resume_redoes_a_damaged_shard_and_trusts_only_shards_that_add_up(tmp_path, tiny_corpus):
-    cfg, settings = _written_run(tmp_path, tiny_corpus)
-    shard0, shard1 = Path(shard_url(cfg.out, 0)), Path(shard_url(cfg.out, 1))
-    good = shard0.read_bytes()
-    shard0.write_bytes(good[: len(good) // 2])  # truncated: the name exists, the content does not
-    lines: list[str] = []
-    again = prepare(cfg, log=lines.append)
-    assert again.pending == [0] and again.finished == {1}
-    assert any("redoing 1 damaged shards" in line and "0: unreadable shard file" in line for line in lines)
-    assert not shard0.exists()  # removed before the rerun, so a killed rerun cannot leave it trusted
-    ShardWorker(again.plan, settings).run_shard(0)
-    assert shard0.read_bytes() == good
-    # a readable shard whose rows do not add up to the plan is redone too
-    from hyperlora_core.shards.write import build_shard_table, write_table_atomic
-
-    rows = read_shard(str(shard1))
-    assert len(rows) == 3
-    write_table_atomic(build_shard_table([]), str(shard1))
-    lines.clear()
-    assert prepare(cfg, log=lines.append).pending == [1]
-    assert any("1: 0 rows + 0 error rows, 3 planned" in line for line in lines)
-    # the right number of rows, but not the plan's clips: redone as well
-    ShardWorker(again.plan, settings).run_shard(1)
-    other = read_shard(str(shard1))
-    table = build_shard_table([{**_row_dict(other, i), "clip_id": 7 + i} for i in range(len(other))])
-    write_table_atomic(table, str(shard1))
-    lines.clear()
-    assert prepare(cfg, log=lines.append).pending == [1]
-    assert any("1: clip ids differ from the plan (e.g. 7 is not planned in shard 1)" in line for line in lines)
-
-
-def _row_dict(arrays, i: int) -> dict:
-    """Row ``i`` of read-back shard arrays as the writer's row mapping (to write a tampered copy)."""
-    row = {"clip_id": int(arrays.clip_id[i]), "name": arrays.names[i], "job": arrays.jobs[i],
-           "prompt_id": arrays.prompt_ids[i], "prompt": arrays.prompts[i], "style_id": arrays.style_ids[i],
-           "style_label": arrays.style_labels[i], "source_id": arrays.source_ids[i], "variant": int(arrays.variants[i]),
-           "seed": int(arrays.seeds[i]), "length": int(arrays.lengths[i]), "fps": float(arrays.fps[i]),
-           "style_embedding": arrays.style_embedding[i], "generated_style_embedding": arrays.generated_style_embedding[i],
-           "joints": arrays.joints[i], "features": arrays.features[i], "sampler": json.dumps(arrays.sampler[i]),
-           "model_hash": arrays.model_hash[i]}
-    row.update({m: float(v[i]) for m, v in arrays.metrics.items()})
-    return row
-
-
-def test_a_deleted_plan_is_rebuilt_only_when_the_shards_are_this_runs(tmp_path, tiny_corpus):
-    cfg, settings = _written_run(tmp_path, tiny_corpus)
-    plan_file = Path(cfg.out) / "plan.json"
-    plan_file.unlink()
-    with pytest.raises(InputError) as err:
-        prepare(dataclasses.replace(cfg, steps=4), log=lambda _: None)  # shards were sampled with 3 steps
-    assert "shards of a different run and no plan.json" in str(err.value) and '"steps": 3' in str(err.value)
-    with pytest.raises(InputError, match="seed of clip"):
-        prepare(dataclasses.replace(cfg, seed=cfg.seed + 1), log=lambda _: None)
-    with pytest.raises(InputError, match="clip ids this plan does not"):
-        prepare(dataclasses.replace(cfg, styles=1), log=lambda _: None)
-    assert not plan_file.exists()
-    lines: list[str] = []
-    again = prepare(cfg, log=lines.append)
-    assert again.pending == [] and plan_file.exists()
-    assert any("was missing: rebuilt after checking" in line for line in lines)
-
-
-def test_a_resume_is_refused_when_the_inputs_content_changed_under_the_same_names(tmp_path, tiny_corpus):
-    prompts = tmp_path / "prompts.txt"
-    prompts.write_text("a person walks forward\na person waves\n")
-    cfg = _config(tmp_path, tiny_corpus, prompt_source=str(prompts), prompts=None)
-    first = prepare(cfg, log=lambda _: None)
-    assert first.record["inputs"]["planned"] == len(first.plan) == 8
-    assert prepare(cfg, log=lambda _: None).record["inputs"] == first.record["inputs"]  # unchanged: resumes
-    prompts.write_text("a person walks forward\na person jumps\n")  # same file, same count, other text
-    with pytest.raises(InputError) as err:
-        prepare(cfg, log=lambda _: None)
-    assert "prompts content (sha256)" in str(err.value) and "planned clips" not in str(err.value)
-    prompts.write_text("a person walks forward\na person waves\na person sits\n")
-    with pytest.raises(InputError, match="planned clips: 8 -> 12"):
-        prepare(cfg, log=lambda _: None)
