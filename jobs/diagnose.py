@@ -55,7 +55,7 @@ def main(argv: list[str] | None = None) -> int:
     started = time.perf_counter()
     bundle = ModelBundle.load(args.weights)
     if args.gait:
-        _, neutral = corpus_style_clips(ensure_corpus(args.corpus, "100style"), [])
+        _, neutral = corpus_style_clips(ensure_corpus(args.corpus, "100style"), ["Neutral"])
         report = run_gait_probe(bundle, GaitConfig(steps=args.steps), neutral.clips, log=lambda m: print(m, flush=True))
         report.update(weights=str(args.weights), model_hash=bundle.content_hash(),
                       seconds=round(time.perf_counter() - started, 1))

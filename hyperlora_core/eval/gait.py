@@ -24,8 +24,8 @@ from ..diffusion import SamplerConfig, generate
 from ..diffusion.constraints import decode_latents
 from ..diffusion.generate import encode_motion
 from ..motion.recover import features_to_joints
-from ..motion.metrics import foot_skating_ratio
-from ..motion.skeleton import FPS
+from ..motion.metrics import SKATE_HEIGHT, foot_skating_ratio
+from ..motion.skeleton import FEET, FPS
 
 __all__ = ["GaitConfig", "WALK_PROMPTS", "gait_statistics", "plant_ratio", "run_gait_probe", "gait_markdown"]
 
@@ -33,8 +33,8 @@ __all__ = ["GaitConfig", "WALK_PROMPTS", "gait_statistics", "plant_ratio", "run_
 WALK_PROMPTS = ("a person walks forward.", "a person walks in a circle.", "a person jogs forward.",
                 "a person walks backwards.", "a person runs forward.", "a person sidesteps to the left.",
                 "a person walks forward slowly.", "a person walks forward and turns around.")
-_TOES = (10, 11)
-_CONTACT = 0.05  # m, as the skating ratio's contact height
+_TOES = list(FEET)  # the joints the skating ratio watches (the toes)
+_CONTACT = SKATE_HEIGHT
 
 
 @dataclass(frozen=True)
@@ -50,15 +50,15 @@ class GaitConfig:
 
 def gait_statistics(joints: np.ndarray, fps: float = FPS) -> dict[str, float]:
     """Per clip (T, 22, 3): skating ratio, mean root planar speed (m/s), median stance-foot speed (m/s; NaN
-    without a grounded frame step) and the 95th percentile of toe height (m)."""
+    without a grounded frame step), the 95th percentile of toe height (m) and the plant ratio."""
     j = np.asarray(joints, dtype=np.float64)
     root = np.linalg.norm(np.diff(j[:, 0, [0, 2]], axis=0), axis=1) * fps
-    toes = j[:, list(_TOES)]
+    toes = j[:, _TOES]
     speed = np.linalg.norm(np.diff(toes[:, :, [0, 2]], axis=0), axis=2) * fps  # [T-1, 2]
     grounded = (toes[1:, :, 1] < _CONTACT) & (toes[:-1, :, 1] < _CONTACT)
     stance = np.where(grounded, speed, np.inf).min(axis=1)
     stance = stance[np.isfinite(stance)]
-    return {"fsr": foot_skating_ratio(j.astype(np.float32), fps), "root_speed": float(root.mean()),
+    return {"fsr": foot_skating_ratio(j, fps), "root_speed": float(root.mean()),
             "stance_speed": float(np.median(stance)) if stance.size else float("nan"),
             "toe_height_p95": float(np.percentile(toes[:, :, 1], 95)), "plant_ratio": plant_ratio(j, fps)}
 
@@ -72,9 +72,9 @@ def plant_ratio(joints: np.ndarray, fps: float = FPS, min_speed: float = 0.2) ->
     vel = np.gradient(root, axis=0) * fps
     speed = np.linalg.norm(vel, axis=1)
     heading = vel / np.maximum(speed[:, None], 1e-9)
-    along = ((j[:, list(_TOES)][:, :, [0, 2]] - root[:, None]) * heading[:, None]).sum(-1)  # [T, 2]
+    along = ((j[:, _TOES][:, :, [0, 2]] - root[:, None]) * heading[:, None]).sum(-1)  # [T, 2]
     backward = -np.gradient(along, axis=0) * fps
-    use = (j[:, list(_TOES), 1] < _CONTACT) & (speed[:, None] > min_speed)
+    use = (j[:, _TOES, 1] < _CONTACT) & (speed[:, None] > min_speed)
     if not use.any():
         return float("nan")
     return float(np.median((backward / np.maximum(speed[:, None], 1e-9))[use]))

@@ -110,21 +110,23 @@ EMBEDDED_FOOT = dataclasses.replace(
     EMBEDDED, name="embedded-foot",
     denoiser=dataclasses.replace(EMBEDDED.denoiser, foot_weight=4.0, foot_from_step=6000,
                                  loop=dataclasses.replace(EMBEDDED.denoiser.loop, steps=9000, cycles=3)))
-# Tried, not shipped (docs/fidelity.md, "Latent standardisation"): a fresh denoiser (2,000 steps) on per-channel
-# standardised latents of the embedded VAE, against the same run on raw latents (channel std 0.28-3.16, |mean|
-# up to 4.2): walking FSR 0.733 -> 0.629 at w_text 3, 0.715 -> 0.693 at w_text 1, root speed 1.26 -> 1.61 m/s.
-EMBEDDED_LATNORM = dataclasses.replace(
-    EMBEDDED, name="embedded-latnorm", standardise_latents=True,
-    denoiser=dataclasses.replace(EMBEDDED.denoiser, loop=LoopConfig(steps=2000, lr=5e-4, log_every=100, save_every=250,
-                                                                    decay_start=0.5)))
-# Tried, not shipped (docs/fidelity.md, "Width"): the same 2,000-step denoiser at width 96 (ff 288), twice the
-# shipped width: its v-loss ends at 0.48 against width 48's 0.71, but walking FSR is 0.815 at w_text 3 (0.733)
-# and 0.671 without CFG (0.715), the plant ratio 0.10 / 0.20 (0.08 / 0.16): capacity is not what skates.
+# The denoiser stage of the two experiments below: a fresh 2,000-step run, lr held then cosine-decayed over its
+# second half, compared against the same run on the shipped VAE's raw latents at width 48.
+_DENOISER_2000 = dataclasses.replace(EMBEDDED.denoiser, loop=LoopConfig(steps=2000, lr=5e-4, log_every=100,
+                                                                        save_every=250, decay_start=0.5))
+# Tried, not shipped (docs/fidelity.md, "Latent standardisation"): per-channel standardised latents of the
+# embedded VAE (channel std 0.28-3.16, |mean| up to 4.2): walking FSR 0.733 -> 0.629 at w_text 3, 0.715 -> 0.693
+# at w_text 1, root speed 1.26 -> 1.61 m/s.
+EMBEDDED_LATNORM = dataclasses.replace(EMBEDDED, name="embedded-latnorm", standardise_latents=True,
+                                       denoiser=_DENOISER_2000)
+# Tried, not shipped (docs/fidelity.md, "Width"): the same denoiser at width 96 (ff 288), twice the shipped
+# width: its v-loss ends at 0.48 against width 48's 0.71, but walking FSR is 0.815 at w_text 3 (0.733) and 0.671
+# without CFG (0.715), the plant ratio 0.10 / 0.20 (0.08 / 0.16): capacity is not what skates.
 EMBEDDED_WIDE = dataclasses.replace(
-    EMBEDDED_LATNORM, name="embedded-wide", standardise_latents=False,
+    EMBEDDED, name="embedded-wide", denoiser=_DENOISER_2000,
     model=ModelConfig.embedded().replace(denoiser=ModelConfig.embedded().denoiser.replace(width=96, ff_dim=288)))
-RECIPES = {"embedded": EMBEDDED, "embedded-latnorm": EMBEDDED_LATNORM, "embedded-wide": EMBEDDED_WIDE, "embedded-foot": EMBEDDED_FOOT, "embedded-nosupcon": EMBEDDED_NO_SUPCON, "embedded-v4": EMBEDDED_V4, "embedded-v3": EMBEDDED_V3,
-           "embedded-v2": EMBEDDED_V2}
+RECIPES = {r.name: r for r in (EMBEDDED, EMBEDDED_LATNORM, EMBEDDED_WIDE, EMBEDDED_FOOT, EMBEDDED_NO_SUPCON,
+                               EMBEDDED_V4, EMBEDDED_V3, EMBEDDED_V2)}
 
 
 def run_recipe(recipe: Recipe, corpus_dir: str | Path, run_dir: str | Path,

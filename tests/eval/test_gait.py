@@ -40,7 +40,7 @@ def test_planted_toes_do_not_skate_and_lifted_toes_have_no_stance_speed():
 def test_the_probe_reports_each_cfg_weight_and_the_real_walks(tiny_corpus):
     from hyperlora_core.eval.ladder import corpus_style_clips
 
-    _, neutral = corpus_style_clips(tiny_corpus / "100style", [], ("FW", "BW", "SW", "FR", "BR", "SR", "ID", "TR1"))
+    _, neutral = corpus_style_clips(tiny_corpus / "100style", ["Neutral"], ("FW", "BW", "SW", "FR", "BR", "SR", "ID", "TR1"))
     real = list(neutral.clips)
     bundle = ModelBundle.create(ModelConfig.embedded(), seed=0).eval()
     cfg = GaitConfig(prompts=("a person walks forward.", "a person runs forward."), frames=40, steps=2,
