@@ -10,7 +10,9 @@ Neutral on real clips, VAE reconstructions, teacher-forced x̂0 with and without
 samples without CFG, with CFG and with style guidance, beside the style classifier's recognition.
 Writes OUT/ladder.json and OUT/ladder.md. ``--gait`` runs the gait probe instead: unstylized samples of 8
 locomotion prompts at w_text 3 and 1 beside the corpus's Neutral walks, measured for foot skating, root
-speed, stance-foot speed and toe lift (OUT/gait.json, OUT/gait.md).
+speed, stance-foot speed, toe lift, plant ratio and the latents' power in the gait band; and the Neutral walks
+renoised to several sampler steps and denoised back, which says at which noise level the gait is lost
+(OUT/gait.json, OUT/gait.md).
 """
 from __future__ import annotations
 
@@ -31,6 +33,7 @@ from hyperlora_core.judges.scorer import resolve_scorers
 from hyperlora_core.eval.gait import GaitConfig, gait_markdown, run_gait_probe
 from hyperlora_core.eval.ladder import LadderConfig, corpus_style_clips, ladder_markdown, run_ladder
 from hyperlora_core.models.bundle import ModelBundle
+from hyperlora_core.training.data import CONTENT_CAPTIONS
 from hyperlora_core.pipeline.sources import ensure_corpus
 from hyperlora_core.weights import EMBEDDED_DIR
 
@@ -56,7 +59,9 @@ def main(argv: list[str] | None = None) -> int:
     bundle = ModelBundle.load(args.weights)
     if args.gait:
         _, neutral = corpus_style_clips(ensure_corpus(args.corpus, "100style"), ["Neutral"])
-        report = run_gait_probe(bundle, GaitConfig(steps=args.steps), neutral.clips, log=lambda m: print(m, flush=True))
+        captions = [CONTENT_CAPTIONS[c][0] for c in neutral.contents]
+        report = run_gait_probe(bundle, GaitConfig(steps=args.steps), neutral.clips, captions,
+                                log=lambda m: print(m, flush=True))
         report.update(weights=str(args.weights), model_hash=bundle.content_hash(),
                       seconds=round(time.perf_counter() - started, 1))
         write_text(args.out / "gait.json", json.dumps(report, indent=1))

@@ -162,7 +162,8 @@ def make_sampler(bundle, cfg: SamplerConfig = SamplerConfig()) -> StylizedSample
                            constraint_guide=guide)
 
 
-def _encode_texts(bundle, texts: Sequence[str]) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
+def encode_texts(bundle, texts: Sequence[str]) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
+    """(tokens, mask) of ``texts`` and of "" (the unconditional prompt), as the sampler takes them."""
     texts = [str(t) for t in texts]
     tok, mask = bundle.text_encoder.encode(texts)
     u_tok, u_mask = bundle.text_encoder.encode([""])
@@ -273,7 +274,7 @@ def run_from_noise(bundle, sampler: StylizedSampler, z_T: torch.Tensor, latent_l
     if len(texts) != B:
         raise ValueError(f"texts: {len(texts)} prompts for {B} clips")
     if text_features is None:
-        tok, mask, u_tok, u_mask = _encode_texts(bundle, texts)
+        tok, mask, u_tok, u_mask = encode_texts(bundle, texts)
     else:
         tok, mask, u_tok, u_mask = (torch.as_tensor(t) for t in text_features)
         if tok.shape[0] != B:

@@ -19,7 +19,7 @@ import torch
 
 from .config import SamplerConfig
 from .constraints import MotionConstraints
-from .generate import GenerationResult, _checked_sampler, _encode_texts, encode_motion, run_from_noise
+from .generate import GenerationResult, _checked_sampler, encode_texts, encode_motion, run_from_noise
 from .guidance import latent_frame_mask
 from .sampler import lengths_to_mask
 from .schedule import DDIMSchedule
@@ -53,7 +53,8 @@ def ddim_invert(denoiser, schedule: DDIMSchedule, z0: torch.Tensor, latent_mask:
         raise ValueError(f"ddim_invert: start must be 'reference' or 'clean', found {start!r}")
     for t_prev, t in pairs:
         label = schedule.model_timestep(t_prev)
-        v = denoiser(z, torch.full((B,), label, dtype=torch.long, device=dev), tok, tmask, lm) * m
+        out = denoiser(z, torch.full((B,), label, dtype=torch.long, device=dev), tok, tmask, lm)
+        v = schedule.output_to_v(z, out, label) * m
         z = schedule.inversion_step(z, v, t_prev, t) * m
         if traj is not None:
             traj.append(z.clone())
@@ -81,11 +82,11 @@ def transfer(bundle, sources: Sequence[np.ndarray], texts: Sequence[str], style_
     if cfg.inversion_condition == "text":
         if source_texts is None or len(source_texts) != B:
             raise ValueError("transfer: inversion_condition='text' needs one source text per source")
-        tok, mask, _, _ = _encode_texts(bundle, source_texts)
+        tok, mask, _, _ = encode_texts(bundle, source_texts)
     elif text_features is not None:
         tok, mask = torch.as_tensor(text_features[2]).float(), torch.as_tensor(text_features[3]).bool()
     else:
-        _, _, tok, mask = _encode_texts(bundle, [""])
+        _, _, tok, mask = encode_texts(bundle, [""])
     z_T = ddim_invert(bundle.denoiser, sampler.schedule, z0, lm, tok, mask, cfg.steps, start=cfg.inversion_start)
     return run_from_noise(bundle, sampler, z_T, lat_len, list(texts), style_refs, [-1] * B,
                           style_embeddings=style_embeddings, film_tables=film_tables, style_mask=style_mask,

@@ -144,19 +144,24 @@ class StylizedSampler:
     def sample(self, z_T: torch.Tensor, latent_mask: torch.Tensor, text: torch.Tensor, text_mask: torch.Tensor,
                uncond_text: torch.Tensor, uncond_mask: torch.Tensor, *, style: torch.Tensor | None = None,
                has_style: torch.Tensor | None = None, film: torch.Tensor | None = None,
-               constraints: MotionConstraints | None = None, return_trajectory: bool = False) -> SampleOutput:
+               constraints: MotionConstraints | None = None, return_trajectory: bool = False,
+               start_step: int = 0) -> SampleOutput:
         """Run the reverse process from ``z_T`` [B, T', J, D].
 
         latent_mask [B, T'] bool (True = real frame, a prefix per row); text/text_mask [B, L, E] / [B, L];
         uncond_text/uncond_mask [1 or B, L', E] (the encoding of ""); style [B, S] reference embeddings;
         has_style [B] bool (default: every row when ``style`` or ``film`` is given); film [B, K, F, 2W]
         precomputed tables (rows without a style are ignored) -- when absent they are computed once
-        here from ``style`` for the style rows; constraints: per-row ``MotionConstraints``.
+        here from ``style`` for the style rows; constraints: per-row ``MotionConstraints``. ``start_step`` k > 0
+        runs only steps k..K−1 from a ``z_T`` at level ``timesteps[k]`` (SDEdit, Meng et al. 2022: a clip noised
+        part of the way and denoised back).
         """
         cfg, sch, net = self.cfg, self.schedule, self.denoiser
         dev = self.device
         B = z_T.shape[0]
         K = cfg.steps
+        if isinstance(start_step, bool) or not isinstance(start_step, int) or not 0 <= start_step < K:
+            raise ValueError(f"StylizedSampler: start_step must be an int in [0, {K}), found {start_step!r}")
         z = z_T.to(dev, self.dtype)
         lm = latent_mask.to(dev, torch.bool)
         if tuple(lm.shape) != tuple(z.shape[:2]):
@@ -232,6 +237,8 @@ class StylizedSampler:
         out = SampleOutput(z0=z, trajectory=[] if return_trajectory else None)
         nan = torch.full((B,), float("nan"))
         for k, (t, t_prev) in enumerate(zip(self.timesteps.tolist(), self.prev_timesteps.tolist())):
+            if k < start_step:
+                continue
             if out.trajectory is not None:
                 out.trajectory.append(z.detach().clone())
             with torch.no_grad():
@@ -240,8 +247,8 @@ class StylizedSampler:
                 if Bs:
                     films.append(film_s[:, k])
                 z_in = torch.cat([z, z, z.index_select(0, sidx_d)])
-                v_all = net(z_in, torch.full((N,), t, dtype=torch.long, device=dev), tok_in, tmask_in, lm_in,
-                            film=torch.cat(films))
+                v_all = sch.output_to_v(z_in, net(z_in, torch.full((N,), t, dtype=torch.long, device=dev), tok_in,
+                                                  tmask_in, lm_in, film=torch.cat(films)), t)
                 v_u, v_t = v_all[:B], v_all[B:2 * B]
                 v = cfg_combine(v_u, v_t, cfg.w_text)
                 if Bs:  # the style rows get the paper's 3-way guidance (docs/design.md §4 "Sampling") in place of text CFG

@@ -23,6 +23,11 @@ Conventions (chosen, and fixed here so every caller agrees):
 * **Zero terminal SNR** (optional, ``zero_terminal_snr=True``): the betas are rescaled so that
   √ᾱ keeps its first value and reaches exactly 0 at t = N − 1 (Lin et al. 2024, Alg. 1). v-prediction
   stays well defined there (v = −x0).
+* **What the network predicts** (``prediction_type``): "v_prediction" (SALAD's, the default) or "sample"
+  (the network outputs x0̂ itself, as MDM's denoiser does). Every caller turns the network's raw output
+  into v with :meth:`DDIMSchedule.output_to_v` and trains it against :meth:`DDIMSchedule.training_target`,
+  so the sampler, guidance and inversion do all their algebra in v whatever the network predicts. For a
+  fixed z_t the map x0̂ -> v is affine, so classifier-free guidance mixes the same way in either.
 * **Final alpha = 1**: the level below the last timestep is the clean sample (ᾱ = 1, σ = 0; the
   diffusers ``set_alpha_to_one=True`` convention), so the last DDIM step returns x0̂ itself. Any
   t < 0 means that clean level. At the clean level v = ε, so ``inversion_step`` from t_prev < 0
@@ -35,6 +40,7 @@ from __future__ import annotations
 import torch
 
 TensorOrInt = "torch.Tensor | int"
+PREDICTION_TYPES = ("v_prediction", "sample")
 
 
 class DDIMSchedule:
@@ -45,11 +51,14 @@ class DDIMSchedule:
     """
 
     def __init__(self, num_train_steps: int = 1000, beta_start: float = 0.00085, beta_end: float = 0.012,
-                 steps_offset: int = 0, zero_terminal_snr: bool = False):
+                 steps_offset: int = 0, zero_terminal_snr: bool = False, prediction_type: str = "v_prediction"):
         if num_train_steps < 2:
             raise ValueError(f"DDIMSchedule: expected num_train_steps >= 2, found {num_train_steps}")
         if not 0.0 < beta_start <= beta_end < 1.0:
             raise ValueError(f"DDIMSchedule: expected 0 < beta_start <= beta_end < 1, found {beta_start}, {beta_end}")
+        if prediction_type not in PREDICTION_TYPES:
+            raise ValueError(f"DDIMSchedule: prediction_type must be one of {PREDICTION_TYPES}, found {prediction_type!r}")
+        self.prediction_type = prediction_type
         self.num_train_steps = int(num_train_steps)
         self.beta_start = float(beta_start)
         self.beta_end = float(beta_end)
@@ -67,7 +76,7 @@ class DDIMSchedule:
     def from_config(cls, cfg, steps_offset: int = 0) -> "DDIMSchedule":
         """The schedule a model was trained on (``models.config.DiffusionConfig``), with the sampler's offset."""
         return cls(cfg.num_train_steps, cfg.beta_start, cfg.beta_end, steps_offset=steps_offset,
-                   zero_terminal_snr=cfg.zero_terminal_snr)
+                   zero_terminal_snr=cfg.zero_terminal_snr, prediction_type=cfg.prediction_type)
 
     @staticmethod
     def _rescaled_zero_snr(alphas_cumprod: torch.Tensor) -> torch.Tensor:
@@ -146,6 +155,19 @@ class DDIMSchedule:
     def predict_eps(self, z_t: torch.Tensor, v: torch.Tensor, t: TensorOrInt) -> torch.Tensor:
         a, s = self._coeffs(t, z_t)
         return s * z_t + a * v
+
+    # ------------------------------------------------------------------ the network's parameterisation
+    def output_to_v(self, z_t: torch.Tensor, output: torch.Tensor, t: TensorOrInt) -> torch.Tensor:
+        """The network's raw output at ``(z_t, t)`` as v: itself under "v_prediction"; from x0̂ under
+        "sample", v = (α_t z_t − x0̂) / σ_t (``t`` is a network label, so σ_t > 0)."""
+        if self.prediction_type == "v_prediction":
+            return output
+        a, s = self._coeffs(t, z_t)
+        return (a * z_t - output) / s
+
+    def training_target(self, x0: torch.Tensor, noise: torch.Tensor, t: TensorOrInt) -> torch.Tensor:
+        """What the network is trained to output for ``z_t = add_noise(x0, noise, t)``: v, or x0 itself."""
+        return self.v_target(x0, noise, t) if self.prediction_type == "v_prediction" else x0
 
     # ------------------------------------------------------------------ DDIM moves
     def move(self, z: torch.Tensor, v: torch.Tensor, t_from: TensorOrInt, t_to: TensorOrInt) -> torch.Tensor:

@@ -10,6 +10,13 @@ over the foot; 0 = the foot is carried along with the body). The corpus's own wa
 are measured alongside, as the reference, and so are the same walks decoded from their VAE latents averaged
 with the latents ``phase_shift`` latent frames later (about half a gait cycle): what a denoiser that averages
 over the gait phase would produce.
+
+Two more measurements locate where in the reverse process a gait is lost (docs/fidelity.md, "Where the gait
+is lost"): the **latent spectrum** (power per temporal frequency of the latents, summed over joints and
+channels; a real walk's sits in the gait band, a sequence that keeps its initial noise is flat), and
+**renoising** (SDEdit): the real walks' latents noised to the level of sampler step k and denoised back under
+their captions, for several k. A denoiser that keeps the gait from step k but not from step k − 3 loses it
+between those noise levels.
 """
 from __future__ import annotations
 
@@ -22,17 +29,21 @@ import torch
 
 from ..diffusion import SamplerConfig, generate
 from ..diffusion.constraints import decode_latents
-from ..diffusion.generate import encode_motion
+from ..diffusion.generate import encode_texts, encode_motion, make_sampler
 from ..motion.recover import features_to_joints
 from ..motion.metrics import SKATE_HEIGHT, foot_skating_ratio
 from ..motion.skeleton import FEET, FPS
 
-__all__ = ["GaitConfig", "WALK_PROMPTS", "gait_statistics", "plant_ratio", "run_gait_probe", "gait_markdown"]
+__all__ = ["GaitConfig", "WALK_PROMPTS", "GAIT_BAND", "gait_statistics", "plant_ratio", "latent_spectrum",
+           "band_powers", "renoised", "run_gait_probe", "gait_markdown"]
 
 # Captions of the corpus's locomotion contents (data/corpus/captions.py), one per clip.
 WALK_PROMPTS = ("a person walks forward.", "a person walks in a circle.", "a person jogs forward.",
                 "a person walks backwards.", "a person runs forward.", "a person sidesteps to the left.",
                 "a person walks forward slowly.", "a person walks forward and turns around.")
+# Temporal frequencies in cycles per latent frame (4 frames, 0.2 s at 20 fps): 0.1-0.3 is 0.5-1.5 gait cycles
+# per second, where the corpus's walks and runs put their power (walks peak at ~0.175); above it, the "high" band.
+GAIT_BAND = (0.1, 0.3)
 _TOES = list(FEET)  # the joints the skating ratio watches (the toes)
 _CONTACT = SKATE_HEIGHT
 
@@ -46,6 +57,7 @@ class GaitConfig:
     seed: int = 0
     sampler: SamplerConfig = field(default_factory=SamplerConfig)
     phase_shift: int = 2  # latent frames (4 feature frames each) for the phase-averaged reference row
+    renoise_steps: tuple[int, ...] = (0, 3, 6, 9, 12, 15)  # sampler steps the real walks are renoised to
 
 
 def gait_statistics(joints: np.ndarray, fps: float = FPS) -> dict[str, float]:
@@ -80,10 +92,49 @@ def plant_ratio(joints: np.ndarray, fps: float = FPS, min_speed: float = 0.2) ->
     return float(np.median((backward / np.maximum(speed[:, None], 1e-9))[use]))
 
 
-def _summary(per_clip: Sequence[dict[str, float]]) -> dict:
+def latent_spectrum(latents: torch.Tensor) -> np.ndarray:
+    """Mean over clips of the power per temporal frequency (``rfft`` bin k = k / T' cycles per latent frame) of
+    latents ``[N, T', J, D]`` of one length, each channel's temporal mean removed, summed over joints and channels."""
+    z = torch.as_tensor(latents, dtype=torch.float64)
+    z = z - z.mean(1, keepdim=True)
+    return (torch.fft.rfft(z, dim=1).abs() ** 2).sum((2, 3)).mean(0).numpy()
+
+
+def band_powers(spectrum: np.ndarray, latent_frames: int) -> dict[str, float]:
+    """Total power in :data:`GAIT_BAND` and the mean power per bin above it (where real walks have almost none)."""
+    freq = np.arange(len(spectrum)) / latent_frames
+    lo, hi = GAIT_BAND
+    gait = (freq >= lo) & (freq <= hi)
+    return {"gait_band_power": float(spectrum[gait].sum()), "high_band_power_per_bin": float(spectrum[freq > hi].mean())}
+
+
+@torch.no_grad()
+def renoised(bundle, walks: Sequence[np.ndarray], captions: Sequence[str], start_step: int,
+             sampler_cfg: SamplerConfig, seed: int = 0) -> tuple[list[np.ndarray], torch.Tensor]:
+    """SDEdit of real walks: each walk's VAE latent noised to the level of sampler step ``start_step`` (noise
+    seeded by ``seed + i``), denoised back by the sampler from that step under ``captions``, unstylized.
+    Returns the joints and the final latents; walks must share one length (a multiple of 4 frames)."""
+    if len(captions) != len(walks):
+        raise ValueError(f"renoised: {len(captions)} captions for {len(walks)} walks")
+    z0, lat_len = encode_motion(bundle, walks, what="walk")
+    sampler = make_sampler(bundle, sampler_cfg)
+    t = int(sampler.timesteps[start_step])
+    noise = torch.stack([torch.randn(z0.shape[1:], generator=torch.Generator().manual_seed(seed + i))
+                         for i in range(len(walks))]).to(z0)
+    z_t = sampler.schedule.add_noise(z0, noise, t)
+    tok, tmask, u_tok, u_mask = encode_texts(bundle, list(captions))
+    mask = torch.ones(z0.shape[:2], dtype=torch.bool)
+    z = sampler.sample(z_t, mask, tok, tmask, u_tok, u_mask, start_step=start_step).z0
+    feats = bundle.denormalize(decode_latents(bundle.vae, z, lat_len))
+    return [features_to_joints(f.cpu().numpy()) for f in feats], z
+
+
+def _summary(per_clip: Sequence[dict[str, float]], latents: torch.Tensor | None = None) -> dict:
     keys = ("fsr", "root_speed", "stance_speed", "toe_height_p95", "plant_ratio")
     out = {f"{k}_median": float(np.nanmedian([c[k] for c in per_clip])) for k in keys}
     out["fsr_mean"] = float(np.mean([c["fsr"] for c in per_clip]))
+    if latents is not None:
+        out.update(band_powers(latent_spectrum(latents), latents.shape[1]))
     out["clips"] = [{k: round(float(c[k]), 4) for k in keys} for c in per_clip]
     return out
 
@@ -99,34 +150,63 @@ def phase_averaged(bundle, walks: Sequence[np.ndarray], shift: int) -> list[np.n
 
 
 def run_gait_probe(bundle, cfg: GaitConfig = GaitConfig(), real_walks: Sequence[np.ndarray] = (),
-                   log: Callable[[str], None] = print) -> dict:
+                   real_captions: Sequence[str] = (), log: Callable[[str], None] = print) -> dict:
     """Sample every prompt once per CFG weight (seeds ``seed..seed+n-1``) and measure the gait.
 
     ``real_walks`` are denormalised (T, 263) feature arrays of corpus walks, measured as the reference, and
-    phase-averaged through the bundle's VAE."""
+    phase-averaged through the bundle's VAE; with ``real_captions`` (one per walk) the walks at least
+    ``cfg.frames`` long are also renoised to each of ``cfg.renoise_steps`` and denoised back without CFG."""
     n = len(cfg.prompts)
-    report: dict = {"prompts": list(cfg.prompts), "frames": cfg.frames, "steps": cfg.steps, "rows": {}}
+    report: dict = {"prompts": list(cfg.prompts), "frames": cfg.frames, "steps": cfg.steps, "gait_band": list(GAIT_BAND),
+                    "rows": {}}
+
+    def record(name: str, row: dict) -> None:
+        report["rows"][name] = row
+        log(f"gait, {name}: FSR {row['fsr_mean']:.3f}, root speed {row['root_speed_median']:.2f} m/s, "
+            f"stance foot {row['stance_speed_median']:.2f} m/s, toe height p95 {row['toe_height_p95_median']:.3f} m, "
+            f"plant ratio {row['plant_ratio_median']:.2f}"
+            + (f", gait-band power {row['gait_band_power']:.0f}" if "gait_band_power" in row else ""))
+
     for w in cfg.w_texts:
         sampler = dataclasses.replace(cfg.sampler, steps=cfg.steps, w_text=float(w))
         res = generate(bundle, list(cfg.prompts), None, [cfg.frames] * n, list(range(cfg.seed, cfg.seed + n)), sampler)
-        row = _summary([gait_statistics(j) for j in res.joints])
-        report["rows"][f"w_text {w:g}"] = row
-        log(f"gait, w_text {w:g}: FSR {row['fsr_mean']:.3f}, root speed {row['root_speed_median']:.2f} m/s, "
-            f"stance foot {row['stance_speed_median']:.2f} m/s, toe height p95 {row['toe_height_p95_median']:.3f} m, "
-            f"plant ratio {row['plant_ratio_median']:.2f}")
-    if len(real_walks):
-        report["rows"]["real walks"] = _summary([gait_statistics(features_to_joints(f)) for f in real_walks])
-        report["rows"][f"real walks, phase-averaged latents (shift {cfg.phase_shift})"] = _summary(
-            [gait_statistics(j) for j in phase_averaged(bundle, real_walks, cfg.phase_shift)])
+        record(f"w_text {w:g}", _summary([gait_statistics(j) for j in res.joints], torch.from_numpy(np.stack(res.latents))))
+    if not len(real_walks):
+        return report
+    long = [i for i, f in enumerate(real_walks) if len(f) >= cfg.frames]
+    cut = [np.asarray(real_walks[i])[: cfg.frames] for i in long]
+    z_real = encode_motion(bundle, cut, what="walk")[0] if cut else None
+    record("real walks", _summary([gait_statistics(features_to_joints(f)) for f in real_walks]))
+    if z_real is not None:
+        report["rows"]["real walks"].update(band_powers(latent_spectrum(z_real), z_real.shape[1]))
+    record(f"real walks, phase-averaged latents (shift {cfg.phase_shift})",
+           _summary([gait_statistics(j) for j in phase_averaged(bundle, real_walks, cfg.phase_shift)]))
+    if len(real_captions) and cut:
+        if len(real_captions) != len(real_walks):
+            raise ValueError(f"run_gait_probe: {len(real_captions)} captions for {len(real_walks)} walks")
+        plain = dataclasses.replace(cfg.sampler, steps=cfg.steps, w_text=1.0)
+        for k in cfg.renoise_steps:
+            joints, z = renoised(bundle, cut, [real_captions[i] for i in long], k, plain, cfg.seed)
+            t = int(make_sampler(bundle, plain).timesteps[k])
+            record(f"real walks renoised to step {k} (t = {t}), no CFG", _summary([gait_statistics(j) for j in joints], z))
     return report
 
 
 def gait_markdown(report: dict) -> str:
     lines = [f"Gait probe: {len(report['prompts'])} locomotion prompts, {report['frames']} frames, "
              f"{report['steps']} DDIM steps, unstylized (medians over clips; FSR also as the mean).", "",
-             "| row | FSR mean | FSR median | root speed (m/s) | stance-foot speed (m/s) | toe height p95 (m) | plant ratio |",
-             "|---|---|---|---|---|---|---|"]
+             "| row | FSR mean | FSR median | root speed (m/s) | stance-foot speed (m/s) | toe height p95 (m) | plant ratio "
+             "| gait-band power | high-band power per bin |",
+             "|---|---|---|---|---|---|---|---|---|"]
+
+    def power(r: dict, key: str) -> str:
+        return f"{r[key]:.0f}" if key in r else "—"
+
     for name, r in report["rows"].items():
         lines.append(f"| {name} | {r['fsr_mean']:.3f} | {r['fsr_median']:.3f} | {r['root_speed_median']:.2f} | "
-                     f"{r['stance_speed_median']:.2f} | {r['toe_height_p95_median']:.3f} | {r['plant_ratio_median']:.2f} |")
+                     f"{r['stance_speed_median']:.2f} | {r['toe_height_p95_median']:.3f} | {r['plant_ratio_median']:.2f} "
+                     f"| {power(r, 'gait_band_power')} | {power(r, 'high_band_power_per_bin')} |")
+    lo, hi = report.get("gait_band", GAIT_BAND)
+    lines += ["", f"Latent power (summed over joints and channels, mean over clips of {report['frames']} frames): "
+              f"the gait band is {lo}-{hi} cycles per latent frame (4 frames), the high band above it."]
     return "\n".join(lines) + "\n"

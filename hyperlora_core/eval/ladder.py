@@ -116,7 +116,7 @@ def _x0(bundle, schedule, z_t, t: int, texts, lmask, style=None) -> torch.Tensor
     tt = torch.full((z_t.shape[0],), t, dtype=torch.long)
     tokens, tmask = bundle.text_encoder.encode(list(texts))
     film = None if style is None else bundle.hyperlora.stylized_film(style, tt, bundle.denoiser)
-    v = bundle.denoiser(z_t, tt, tokens, tmask, lmask, film=film)
+    v = schedule.output_to_v(z_t, bundle.denoiser(z_t, tt, tokens, tmask, lmask, film=film), tt)
     return schedule.predict_x0(z_t, v, tt) * lmask[:, :, None, None]
 
 

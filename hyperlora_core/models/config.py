@@ -149,13 +149,27 @@ class DiffusionConfig(TypedConfig):
     beta_start: float = 0.00085
     beta_end: float = 0.012
     zero_terminal_snr: bool = False
+    # What the denoiser outputs: SALAD's v ("v_prediction") or x0 itself ("sample"). The embedded bundle predicts
+    # x0: under v-prediction its small denoiser could not copy the input noise into its output precisely
+    # enough, and what it left over was white in time, so sampled walks lost their gait (docs/fidelity.md).
+    prediction_type: str = "v_prediction"
 
     def __post_init__(self) -> None:
         _positive_int(self, "num_train_steps")
+        _check(self.prediction_type in ("v_prediction", "sample"), "DiffusionConfig", "prediction_type",
+               "'v_prediction' or 'sample'", self.prediction_type)
         _check(0.0 < self.beta_start <= self.beta_end < 1.0, "DiffusionConfig", "beta_start/beta_end",
                "0 < beta_start <= beta_end < 1", (self.beta_start, self.beta_end))
         _check(isinstance(self.zero_terminal_snr, bool), "DiffusionConfig", "zero_terminal_snr", "a bool",
                self.zero_terminal_snr)
+
+    def to_dict(self) -> dict:
+        """As every config, but ``prediction_type`` only when it is not SALAD's: bundles and imported checkpoints
+        written before the field existed keep their config, and so their content hash."""
+        d = super().to_dict()
+        if d["prediction_type"] == "v_prediction":
+            del d["prediction_type"]
+        return d
 
 
 @dataclass(frozen=True)
@@ -180,6 +194,11 @@ class ModelConfig(TypedConfig):
         tdim = self.text_encoder.dim
         _check(tdim is None or tdim == self.denoiser.text_dim, "ModelConfig", "text_encoder.dim",
                f"None or the denoiser's text_dim {self.denoiser.text_dim}", tdim)
+
+    def to_dict(self) -> dict:
+        d = super().to_dict()
+        d["diffusion"] = self.diffusion.to_dict()  # its own rule for prediction_type
+        return d
 
     @property
     def num_films(self) -> int:

@@ -3,7 +3,8 @@
 The backbone (VAE + denoiser) is what the paper takes from SALAD; here it is trained on the embedded
 corpus so the project runs with no download. The adapter stage is the paper's (Sec. 3.3 Training):
 backbone frozen, ``L_vel + λ_supcon · L_supcon``, where L_vel is the v-prediction diffusion loss of the
-stylized denoiser on a target clip whose style reference is another clip of the same style.
+stylized denoiser on a target clip whose style reference is another clip of the same style (on x0
+instead of v when the backbone predicts x0, see ``train_adapter``).
 """
 from __future__ import annotations
 
@@ -55,6 +56,22 @@ class VAETrainConfig(TypedConfig):
 
 
 @dataclass(frozen=True)
+class TimestepSampling(TypedConfig):
+    """Which noise levels a diffusion training step draws: "uniform" over the train steps (DDPM's and SALAD's),
+    or "logit_normal", t / (N − 1) = sigmoid(logit_mean + logit_std · n), n ~ N(0, 1) (Esser et al. 2024)."""
+
+    kind: str = "uniform"
+    logit_mean: float = 0.0
+    logit_std: float = 1.0
+
+    def __post_init__(self) -> None:
+        if self.kind not in ("uniform", "logit_normal"):
+            raise ValueError(f"TimestepSampling.kind: expected 'uniform' or 'logit_normal', found {self.kind!r}")
+        if not self.logit_std > 0:
+            raise ValueError(f"TimestepSampling.logit_std: expected > 0, found {self.logit_std!r}")
+
+
+@dataclass(frozen=True)
 class DenoiserTrainConfig(TypedConfig):
     loop: LoopConfig = field(default_factory=lambda: LoopConfig(steps=3000, lr=2e-4))
     batch_size: int = 32
@@ -72,6 +89,7 @@ class DenoiserTrainConfig(TypedConfig):
     # teaches "walk slower": 400 steps of it cut walking FSR 0.80 -> 0.58 but the root speed 1.02 -> 0.37
     # m/s (8 walking prompts, docs/fidelity.md). "uniform" is MDM's unweighted form.
     foot_weighting: str = "alpha_bar"
+    timesteps: TimestepSampling = field(default_factory=TimestepSampling)
 
     def __post_init__(self) -> None:
         if self.foot_weighting not in ("alpha_bar", "uniform"):
@@ -209,11 +227,19 @@ def latent_statistics(vae, content: ContentSet, batches: int = 40, batch_size: i
     return z.mean(0), z.std(0)
 
 
-def _diffusion_inputs(schedule: DDIMSchedule, z0: torch.Tensor, rng: np.random.Generator):
+def diffusion_inputs(schedule: DDIMSchedule, z0: torch.Tensor, rng: np.random.Generator,
+                     sampling: "TimestepSampling | None" = None) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """One training draw for clean latents ``z0``: (t [B] from ``sampling``, uniform over the train steps by
+    default; z_t; the network's target at (z_t, t): v, or z0 itself for a "sample" schedule)."""
     b = z0.shape[0]
-    t = torch.from_numpy(rng.integers(0, schedule.num_train_steps, size=b)).long()
+    n = schedule.num_train_steps
+    if sampling is None or sampling.kind == "uniform":
+        t = torch.from_numpy(rng.integers(0, n, size=b)).long()
+    else:  # logit-normal over t / (N - 1) (Esser et al. 2024, Sec. 3.1): more draws at the middle noise levels
+        u = 1.0 / (1.0 + np.exp(-(sampling.logit_mean + sampling.logit_std * rng.standard_normal(b))))
+        t = torch.from_numpy(np.clip(np.rint(u * (n - 1)), 0, n - 1).astype(np.int64))
     noise = torch.from_numpy(rng.standard_normal(z0.shape).astype(np.float32))
-    return t, schedule.add_noise(z0, noise, t), schedule.v_target(z0, noise, t)
+    return t, schedule.add_noise(z0, noise, t), schedule.training_target(z0, noise, t)
 
 
 _CONTACT_JOINTS = list(FOOT_LEFT + FOOT_RIGHT)  # the order of HumanML3D's four contact channels
@@ -240,8 +266,9 @@ def contact_foot_speed(features: torch.Tensor, target: torch.Tensor, mask: torch
 def train_denoiser(denoiser, vae, text_encoder, content: ContentSet, styles: StyleSet | None,
                    cfg: DenoiserTrainConfig, run_dir: Path, schedule: DDIMSchedule | None = None,
                    log: Callable[[str], None] = print):
-    """v-prediction loss on VAE latents with text dropout for classifier-free guidance, plus the optional
-    foot-contact term on the decoded x̂0."""
+    """Diffusion loss on VAE latents (MSE to the schedule's ``training_target``: v, or x0 for a "sample"
+    denoiser) with text dropout for classifier-free guidance, plus the optional foot-contact term on the
+    decoded x̂0."""
     schedule = schedule or DDIMSchedule()
     _freeze(vae)
     mean, std = content.mean, content.std
@@ -251,13 +278,13 @@ def train_denoiser(denoiser, vae, text_encoder, content: ContentSet, styles: Sty
         x, mask = _tensor(batch)
         z0, lmask = encode_latents(vae, x, mask)
         tokens, tmask = text_encoder.encode(batch.texts)
-        t, z_t, v = _diffusion_inputs(schedule, z0, rng)
+        t, z_t, target = diffusion_inputs(schedule, z0, rng, cfg.timesteps)
         pred = denoiser(z_t, t, tokens, tmask, lmask)
-        l_v = masked_mse(pred, v, lmask)
+        l_v = masked_mse(pred, target, lmask)
         if not cfg.foot_weight or index < cfg.foot_from_step:
             return {"loss": l_v}
         # The whole padded batch is decoded at once; frames past a clip's end are masked out of the term.
-        recon = vae.decode(schedule.predict_x0(z_t, pred, t))[:, : x.shape[1]]
+        recon = vae.decode(schedule.predict_x0(z_t, schedule.output_to_v(z_t, pred, t), t))[:, : x.shape[1]]
         weights = schedule.alpha_bar(t) if cfg.foot_weighting == "alpha_bar" else None
         foot = contact_foot_speed(recon, x, mask, mean, std, weights)
         return {"loss": l_v + cfg.foot_weight * foot, "l_v": l_v, "foot_m2s2": foot}
@@ -267,7 +294,10 @@ def train_denoiser(denoiser, vae, text_encoder, content: ContentSet, styles: Sty
 
 def train_adapter(style_encoder, hyperlora, denoiser, vae, text_encoder, styles: StyleSet, cfg: AdapterTrainConfig,
                   run_dir: Path, schedule: DDIMSchedule | None = None, log: Callable[[str], None] = print):
-    """HyperLoRA + style encoder with the backbone frozen: L_vel + λ·SupCon on the reference embeddings."""
+    """HyperLoRA + style encoder with the backbone frozen: L_vel + λ·SupCon on the reference embeddings.
+
+    L_vel is the paper's v-prediction loss for a v backbone; for an x0 ("sample") backbone it is the same MSE
+    on the backbone's own target, x0 (a v-loss would weight x0 errors by 1/σ_t², 1,176x at t = 0)."""
     schedule = schedule or DDIMSchedule()
     _freeze(vae, denoiser)
 
@@ -279,10 +309,10 @@ def train_adapter(style_encoder, hyperlora, denoiser, vae, text_encoder, styles:
         zr, rlmask = encode_latents(vae, rx, rmask)
         s = style_encoder(zr, rlmask)
         tokens, tmask = text_encoder.encode(batch.texts)
-        t, z_t, v = _diffusion_inputs(schedule, z0, rng)
+        t, z_t, target = diffusion_inputs(schedule, z0, rng)
         film = hyperlora.stylized_film(s, t, denoiser)
         pred = denoiser(z_t, t, tokens, tmask, lmask, film=film)
-        l_vel = masked_mse(pred, v, lmask)
+        l_vel = masked_mse(pred, target, lmask)
         out = {"l_vel": l_vel}
         loss = l_vel
         if cfg.supcon:

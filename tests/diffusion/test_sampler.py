@@ -185,6 +185,55 @@ def test_rows_without_style_are_plain_text_cfg(tiny):
     assert not torch.allclose(mixed[0], plain[0], atol=1e-3)  # the styled rows did change
 
 
+def test_a_sample_predicting_denoiser_is_sampled_as_the_x0_it_outputs(tiny):
+    """Under a "sample" schedule every network output is x0̂: the text-CFG reverse process written with x0̂
+    mixing and an ε̂ derived from it (no v anywhere) gives the sampler's z0."""
+    from hyperlora_core.diffusion.schedule import DDIMSchedule
+
+    sch = DDIMSchedule(zero_terminal_snr=True, prediction_type="sample")
+    sampler = StylizedSampler(tiny.denoiser, cfg=SamplerConfig(steps=4, w_text=2.5), schedule=sch)
+    lengths, seeds = [6, 4], [41, 42]
+    tok, mask = random_text(2, 8)
+    got = _run(sampler, tiny, lengths, seeds, tok, mask).z0
+    z, lm, _, _ = _inputs(tiny, lengths, seeds)
+    ut, um = uncond_text()
+    frame = lm[:, :, None, None].float()
+    z = z * frame
+    with torch.no_grad():
+        for t, tp in sch.step_pairs(4):
+            tt = torch.full((2,), t)
+            x_u = tiny.denoiser(z, tt, ut.expand(2, -1, -1), um.expand(2, -1), lm)
+            x_t = tiny.denoiser(z, tt, tok, mask, lm)
+            x0 = x_u + 2.5 * (x_t - x_u)
+            ab, ab_prev = float(sch.alpha_bar(t)), float(sch.alpha_bar(tp))
+            eps = (z - ab ** 0.5 * x0) / (1 - ab) ** 0.5
+            z = (ab_prev ** 0.5 * x0 + (1 - ab_prev) ** 0.5 * eps) * frame
+    assert torch.allclose(got, z, atol=ATOL)
+    as_v = StylizedSampler(tiny.denoiser, cfg=SamplerConfig(steps=4, w_text=2.5),
+                           schedule=DDIMSchedule(zero_terminal_snr=True))
+    assert not torch.allclose(_run(as_v, tiny, lengths, seeds, tok, mask).z0, got, atol=1e-2)
+
+
+def test_starting_at_step_k_runs_exactly_the_rest_of_the_reverse_process(tiny):
+    """SDEdit: the full run's latent entering step k, sampled from k, ends where the full run ends; style rows too."""
+    sampler = _sampler(tiny, steps=5)
+    lengths, seeds = [6, 4], [51, 52]
+    tok, mask = random_text(2, 9)
+    styles = random_styles(2, tiny.S, 9)
+    ut, um = uncond_text()
+    lm = lengths_to_mask(torch.tensor(lengths))
+    full = _run(sampler, tiny, lengths, seeds, tok, mask, style=styles, return_trajectory=True)
+    for k in (1, 4):
+        part = sampler.sample(full.trajectory[k], lm, tok, mask, ut, um, style=styles, start_step=k,
+                              return_trajectory=True)
+        assert torch.allclose(part.z0, full.z0, atol=1e-5)
+        assert len(part.trajectory) == 5 - k + 1
+        assert [k_ for k_, _ in part.style_losses] == list(range(k, 5))  # guided from step k on, step indices kept
+    for bad in (5, -1, True, 1.0):
+        with pytest.raises(ValueError, match=rf"start_step must be an int in \[0, 5\), found {bad!r}"):
+            sampler.sample(full.trajectory[0], lm, tok, mask, ut, um, start_step=bad)
+
+
 def test_style_guidance_lowers_style_loss(tiny):
     lengths, seeds = [8, 8, 6, 7], [31, 32, 33, 34]
     tok, mask = random_text(4, 7)

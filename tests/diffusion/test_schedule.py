@@ -215,3 +215,44 @@ def test_schedule_from_model_config():
     assert sch.zero_terminal_snr and sch.steps_offset == 1 and float(sch.alpha_bar(999)) == 0.0
     assert not DDIMSchedule.from_config(ModelConfig.salad().diffusion).zero_terminal_snr
     assert ModelConfig.embedded().diffusion.zero_terminal_snr
+
+
+@pytest.mark.parametrize("zero_snr", [False, True])
+def test_a_sample_predicting_network_is_read_as_the_v_it_implies(zero_snr):
+    """Under "sample" the network's output is x0̂; output_to_v turns it into the v whose x0 is that x0̂, at
+    every network label (t = 0 .. 999, zero terminal SNR included), and the training target is x0 itself."""
+    v_sch = DDIMSchedule(zero_terminal_snr=zero_snr)
+    x_sch = DDIMSchedule(zero_terminal_snr=zero_snr, prediction_type="sample")
+    g = torch.Generator().manual_seed(3)
+    x0, noise = torch.randn(4, 6, generator=g, dtype=torch.float64), torch.randn(4, 6, generator=g, dtype=torch.float64)
+    t = torch.tensor([0, 1, 500, 999])
+    z = x_sch.add_noise(x0, noise, t)
+    assert torch.equal(x_sch.training_target(x0, noise, t), x0)
+    assert torch.equal(v_sch.training_target(x0, noise, t), v_sch.v_target(x0, noise, t))
+    v = x_sch.output_to_v(z, x0, t)
+    assert torch.allclose(v, v_sch.v_target(x0, noise, t), atol=1e-9)
+    assert torch.allclose(x_sch.predict_x0(z, v, t), x0, atol=1e-12)
+    assert torch.equal(v_sch.output_to_v(z, v, t), v)  # v_prediction: the output is v already
+    guess = torch.randn(4, 6, generator=g, dtype=torch.float64)  # not the truth: still its own x0̂
+    assert torch.allclose(x_sch.predict_x0(z, x_sch.output_to_v(z, guess, t), t), guess, atol=1e-12)
+
+
+def test_a_perfect_sample_predictor_samples_and_inverts_like_a_perfect_v_predictor():
+    """The same data point reached by DDIM from either parameterisation's perfect network."""
+    sch = DDIMSchedule(zero_terminal_snr=True, prediction_type="sample")
+    x0 = torch.randn(3, 5, generator=torch.Generator().manual_seed(4), dtype=torch.float64)
+    v_oracle = KnownX0Oracle(DDIMSchedule(zero_terminal_snr=True), x0)
+    x_oracle = lambda z, t: sch.output_to_v(z, x0, sch.model_timestep(t))  # noqa: E731
+    z_T = torch.randn(3, 5, generator=torch.Generator().manual_seed(5), dtype=torch.float64)
+    assert torch.allclose(_reverse(sch, x_oracle, z_T, 20), x0, atol=1e-9)
+    assert torch.allclose(_invert(sch, x_oracle, x0, 20), _invert(sch, v_oracle, x0, 20), atol=1e-6)
+
+
+def test_prediction_type_is_checked_and_travels_from_the_model_config():
+    from hyperlora_core.models.config import DiffusionConfig
+
+    with pytest.raises(ValueError, match="prediction_type must be one of .*found 'epsilon'"):
+        DDIMSchedule(prediction_type="epsilon")
+    assert DDIMSchedule().prediction_type == "v_prediction"
+    sch = DDIMSchedule.from_config(DiffusionConfig(prediction_type="sample"))
+    assert sch.prediction_type == "sample"

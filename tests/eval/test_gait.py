@@ -3,8 +3,10 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+import torch
 
-from hyperlora_core.eval.gait import GaitConfig, gait_markdown, gait_statistics, run_gait_probe
+from hyperlora_core.eval.gait import (GAIT_BAND, GaitConfig, band_powers, gait_markdown, gait_statistics, latent_spectrum,
+                                      renoised, run_gait_probe)
 from hyperlora_core.models.bundle import ModelBundle
 from hyperlora_core.models.config import ModelConfig
 
@@ -41,13 +43,22 @@ def test_the_probe_reports_each_cfg_weight_and_the_real_walks(tiny_corpus):
     from hyperlora_core.eval.ladder import corpus_style_clips
 
     _, neutral = corpus_style_clips(tiny_corpus / "100style", ["Neutral"], ("FW", "BW", "SW", "FR", "BR", "SR", "ID", "TR1"))
-    real = list(neutral.clips)
+    real = list(neutral.clips) + [np.asarray(neutral.clips[0])[:24]]  # one walk shorter than the probe's clips
     bundle = ModelBundle.create(ModelConfig.embedded(), seed=0).eval()
     cfg = GaitConfig(prompts=("a person walks forward.", "a person runs forward."), frames=40, steps=2,
-                     w_texts=(3.0, 1.0))
-    report = run_gait_probe(bundle, cfg, real, log=lambda m: None)
-    assert list(report["rows"]) == ["w_text 3", "w_text 1", "real walks", "real walks, phase-averaged latents (shift 2)"]
-    assert [len(r["clips"]) for r in report["rows"].values()] == [2, 2, len(real), len(real)]
+                     w_texts=(3.0, 1.0), renoise_steps=(0, 1))
+    long = [f for f in real if len(f) >= 40]
+    assert 0 < len(long) < len(real)  # the renoised rows take only the walks as long as the probe's clips
+    report = run_gait_probe(bundle, cfg, real, ["a person walks forward."] * len(real), log=lambda m: None)
+    assert list(report["rows"]) == ["w_text 3", "w_text 1", "real walks", "real walks, phase-averaged latents (shift 2)",
+                                    "real walks renoised to step 0 (t = 500), no CFG",
+                                    "real walks renoised to step 1 (t = 0), no CFG"]
+    assert [len(r["clips"]) for r in report["rows"].values()] == [2, 2, len(real), len(real), len(long), len(long)]
+    for name in ("w_text 3", "real walks", "real walks renoised to step 1 (t = 0), no CFG"):
+        assert report["rows"][name]["gait_band_power"] > 0 and report["rows"][name]["high_band_power_per_bin"] > 0
+    assert "gait_band_power" not in report["rows"]["real walks, phase-averaged latents (shift 2)"]
+    with pytest.raises(ValueError, match="1 captions for"):
+        run_gait_probe(bundle, cfg, real, ["a person walks forward."], log=lambda m: None)
     for row in report["rows"].values():
         assert row["fsr_mean"] == pytest.approx(np.mean([c["fsr"] for c in row["clips"]]), abs=1e-4)
     assert report["rows"]["real walks"]["fsr_mean"] == 0.0  # the corpus's walks plant their feet
@@ -62,3 +73,48 @@ def test_the_probe_reports_each_cfg_weight_and_the_real_walks(tiny_corpus):
     md = gait_markdown(report)
     assert "| real walks, phase-averaged latents (shift 2) |" in md
     assert "| w_text 3 |" in md and "| real walks | 0.000 |" in md
+    assert f"the gait band is {GAIT_BAND[0]}-{GAIT_BAND[1]} cycles per latent frame" in md
+
+
+def test_the_latent_spectrum_puts_a_sinusoid_in_its_own_bin_and_ignores_the_mean():
+    T = 40
+    z = np.zeros((2, T, 7, 16))
+    z[:, :, 3, 5] = 2.0 + 1.5 * np.cos(2 * np.pi * 7 * np.arange(T) / T)  # 7 cycles: 0.175 per latent frame, a walk
+    z[1, :, 0, 0] = 4.0  # a constant: no power
+    spec = latent_spectrum(torch.from_numpy(z))
+    assert spec.shape == (T // 2 + 1,)
+    assert spec[7] == pytest.approx((1.5 * T / 2) ** 2) and np.delete(spec, 7).max() < 1e-9
+    powers = band_powers(spec, T)
+    assert powers == pytest.approx({"gait_band_power": (1.5 * T / 2) ** 2, "high_band_power_per_bin": 0.0}, abs=1e-9)
+    spec[15] = 80.0  # 0.375 cycles per latent frame: above the band; 8 such bins (13..20)
+    assert band_powers(spec, T)["high_band_power_per_bin"] == pytest.approx(10.0)
+    spec[4] = 5.0  # 0.1: the band's lower edge counts
+    assert band_powers(spec, T)["gait_band_power"] == pytest.approx((1.5 * T / 2) ** 2 + 5.0)
+
+
+def test_a_walk_renoised_to_the_last_step_comes_back_as_itself_and_from_the_first_as_something_else(tiny_corpus):
+    from hyperlora_core.diffusion import SamplerConfig
+    from hyperlora_core.diffusion.generate import encode_motion
+    from hyperlora_core.diffusion.constraints import decode_latents
+    from hyperlora_core.eval.ladder import corpus_style_clips
+    from hyperlora_core.motion.recover import features_to_joints
+
+    _, neutral = corpus_style_clips(tiny_corpus / "100style", ["Neutral"])
+    walks = [np.asarray(f)[:40] for f in neutral.clips if len(f) >= 40][:2]
+    texts = ["a person walks forward."] * len(walks)
+    bundle = ModelBundle.create(ModelConfig.embedded(), seed=0).eval()
+    z0, lat_len = encode_motion(bundle, walks)
+    with torch.no_grad():
+        recon = [features_to_joints(f.numpy()) for f in bundle.denormalize(decode_latents(bundle.vae, z0, lat_len))]
+    cfg = SamplerConfig(steps=4, w_text=1.0)
+    last, z_last = renoised(bundle, walks, texts, 3, cfg)  # t = 0: ᾱ = 0.99915
+    first, z_first = renoised(bundle, walks, texts, 0, cfg)
+    err = lambda js: max(float(np.abs(j - r).max()) for j, r in zip(js, recon))  # noqa: E731
+    assert float((z_last - z0).abs().max()) < 0.3 < float((z_first - z0).abs().max())
+    assert err(last) < err(first)
+    again, _ = renoised(bundle, walks, texts, 0, cfg)
+    assert all(np.array_equal(a, b) for a, b in zip(again, first))  # seeded noise: the same clips
+    other, _ = renoised(bundle, walks, texts, 0, cfg, seed=5)
+    assert not np.allclose(other[0], first[0])
+    with pytest.raises(ValueError, match="2 captions for 1 walks"):
+        renoised(bundle, walks[:1], ["a", "b"], 0, cfg)

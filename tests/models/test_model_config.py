@@ -8,6 +8,7 @@ import pytest
 from hyperlora_core.errors import InputError
 from hyperlora_core.models.config import (
     DenoiserConfig,
+    DiffusionConfig,
     HyperLoRAConfig,
     ModelConfig,
     StyleEncoderConfig,
@@ -75,3 +76,16 @@ def test_inconsistent_widths_are_rejected():
 def test_invalid_values_are_rejected(make):
     with pytest.raises(InputError):
         make()
+
+
+def test_prediction_type_is_written_only_when_it_is_not_salads():
+    """Configs written before the field existed (every SALAD import, bundles up to 2c3fa779) must keep their
+    JSON and so their content hash; an x0 ("sample") denoiser must say so and read back the same."""
+    plain = ModelConfig.embedded()
+    assert "prediction_type" not in plain.to_dict()["diffusion"]
+    assert ModelConfig.from_dict(plain.to_dict()) == plain
+    x0 = plain.replace(diffusion=plain.diffusion.replace(prediction_type="sample"))
+    assert x0.to_dict()["diffusion"]["prediction_type"] == "sample"
+    assert ModelConfig.from_dict(x0.to_dict()) == x0
+    with pytest.raises(InputError, match="prediction_type.*'v_prediction' or 'sample'.*'eps'"):
+        DiffusionConfig(prediction_type="eps")

@@ -13,7 +13,8 @@ from hyperlora_core.training.data import ContentSet, StyleSet
 from hyperlora_core.training.loop import LoopConfig
 from hyperlora_core.training.recipe import EMBEDDED, Recipe, run_recipe
 from hyperlora_core.training.stages import (AdapterTrainConfig, DenoiserTrainConfig, VAETrainConfig, latent_statistics,
-                                            train_adapter, train_denoiser, train_vae)
+                                            TimestepSampling, diffusion_inputs, train_adapter, train_denoiser,
+                                            train_vae)
 
 TINY = ModelConfig(
     vae=VAEConfig(latent_dim=8, dropout=0.0),
@@ -61,6 +62,48 @@ def test_denoiser_stage_trains_only_the_denoiser(data, bundle, tmp_path):
                    DenoiserTrainConfig(loop=_loop(3), batch_size=6), tmp_path / "den", log=lambda _: None)
     assert all(torch.equal(v, bundle.vae.state_dict()[k]) for k, v in vae_before.items())
     assert any(not torch.equal(v, bundle.denoiser.state_dict()[k]) for k, v in den_before.items())
+
+
+def test_a_training_draw_targets_what_the_schedule_says_the_network_predicts():
+    """Same rng, same t and z_t; the target is v for SALAD's parameterisation and the clean latent for
+    "sample", and each is the other's under the schedule's conversion."""
+    import numpy as np
+
+    from hyperlora_core.diffusion.schedule import DDIMSchedule
+
+    z0 = torch.randn(5, 6, 7, 8, generator=torch.Generator().manual_seed(0))
+    v_sch, x_sch = DDIMSchedule(zero_terminal_snr=True), DDIMSchedule(zero_terminal_snr=True, prediction_type="sample")
+    t, z_t, v = diffusion_inputs(v_sch, z0, np.random.default_rng(3))
+    t2, z_t2, x = diffusion_inputs(x_sch, z0, np.random.default_rng(3))
+    assert torch.equal(t, t2) and torch.equal(z_t, z_t2) and torch.equal(x, z0)
+    assert len(set(t.tolist())) > 1 and 0 <= int(t.min()) and int(t.max()) < 1000
+    assert torch.allclose(x_sch.output_to_v(z_t, x, t), v, atol=1e-4)
+    noise = (z_t - v_sch.alpha_bar(t).sqrt().float()[:, None, None, None] * z0) / (
+        1 - v_sch.alpha_bar(t)).sqrt().float()[:, None, None, None]
+    assert torch.allclose(v, v_sch.v_target(z0, noise, t), atol=1e-4)
+
+
+def test_logit_normal_timesteps_crowd_the_middle_noise_levels_and_shift_with_their_mean():
+    import numpy as np
+
+    from hyperlora_core.diffusion.schedule import DDIMSchedule
+
+    sch, z0 = DDIMSchedule(), torch.zeros(4000, 1, 1, 1)
+
+    def draw(sampling):
+        return diffusion_inputs(sch, z0, np.random.default_rng(0), sampling)[0].numpy()
+
+    uniform, middle = draw(None), draw(TimestepSampling(kind="logit_normal"))
+    assert np.array_equal(uniform, draw(TimestepSampling()))  # "uniform" is the default draw, unchanged
+    inside = lambda t: float(((t >= 269) & (t <= 730)).mean())  # noqa: E731  (sigmoid(±1) of 999)
+    assert inside(uniform) == pytest.approx(0.46, abs=0.03) and inside(middle) == pytest.approx(0.683, abs=0.03)
+    assert 0 <= middle.min() and middle.max() <= 999
+    high = draw(TimestepSampling(kind="logit_normal", logit_mean=1.0))
+    assert np.median(high) == pytest.approx(999 / (1 + np.exp(-1.0)), abs=15)
+    with pytest.raises(ValueError, match="expected 'uniform' or 'logit_normal', found 'cosine'"):
+        TimestepSampling(kind="cosine")
+    with pytest.raises(ValueError, match="logit_std: expected > 0, found 0.0"):
+        TimestepSampling(kind="logit_normal", logit_std=0.0)
 
 
 @pytest.mark.parametrize("supcon", [True, False])
