@@ -34,16 +34,18 @@ from ..motion.recover import features_to_joints
 from ..motion.metrics import SKATE_HEIGHT, foot_skating_ratio
 from ..motion.skeleton import FEET, FPS
 
-__all__ = ["GaitConfig", "WALK_PROMPTS", "GAIT_BAND", "gait_statistics", "plant_ratio", "latent_spectrum",
-           "band_powers", "renoised", "run_gait_probe", "gait_markdown"]
+__all__ = ["GaitConfig", "WALK_PROMPTS", "HIGH_BAND", "PEAK_BINS", "gait_statistics", "plant_ratio", "latent_spectrum",
+           "spectrum_statistics", "renoised", "run_gait_probe", "gait_markdown"]
 
 # Captions of the corpus's locomotion contents (data/corpus/captions.py), one per clip.
 WALK_PROMPTS = ("a person walks forward.", "a person walks in a circle.", "a person jogs forward.",
                 "a person walks backwards.", "a person runs forward.", "a person sidesteps to the left.",
                 "a person walks forward slowly.", "a person walks forward and turns around.")
-# Temporal frequencies in cycles per latent frame (4 frames, 0.2 s at 20 fps): 0.1-0.3 is 0.5-1.5 gait cycles
-# per second, where the corpus's walks and runs put their power (walks peak at ~0.175); above it, the "high" band.
-GAIT_BAND = (0.1, 0.3)
+# Temporal frequencies in cycles per latent frame (4 frames, 0.2 s at 20 fps). The corpus's walks and runs put their
+# power below 0.3 (1.5 gait cycles per second; walks peak at ~0.175), in a few bins: a clip's strongest PEAK_BINS
+# hold most of it. Latents that keep their initial noise spread it evenly, also above HIGH_BAND.
+HIGH_BAND = 0.3
+PEAK_BINS = 3
 _TOES = list(FEET)  # the joints the skating ratio watches (the toes)
 _CONTACT = SKATE_HEIGHT
 
@@ -93,19 +95,23 @@ def plant_ratio(joints: np.ndarray, fps: float = FPS, min_speed: float = 0.2) ->
 
 
 def latent_spectrum(latents: torch.Tensor) -> np.ndarray:
-    """Mean over clips of the power per temporal frequency (``rfft`` bin k = k / T' cycles per latent frame) of
-    latents ``[N, T', J, D]`` of one length, each channel's temporal mean removed, summed over joints and channels."""
+    """Per clip, the power per temporal frequency (``rfft`` bin k = k / T' cycles per latent frame) of latents
+    ``[N, T', J, D]`` of one length, each channel's temporal mean removed, summed over joints and channels:
+    ``[N, T' // 2 + 1]``."""
     z = torch.as_tensor(latents, dtype=torch.float64)
     z = z - z.mean(1, keepdim=True)
-    return (torch.fft.rfft(z, dim=1).abs() ** 2).sum((2, 3)).mean(0).numpy()
+    return (torch.fft.rfft(z, dim=1).abs() ** 2).sum((2, 3)).numpy()
 
 
-def band_powers(spectrum: np.ndarray, latent_frames: int) -> dict[str, float]:
-    """Total power in :data:`GAIT_BAND` and the mean power per bin above it (where real walks have almost none)."""
-    freq = np.arange(len(spectrum)) / latent_frames
-    lo, hi = GAIT_BAND
-    gait = (freq >= lo) & (freq <= hi)
-    return {"gait_band_power": float(spectrum[gait].sum()), "high_band_power_per_bin": float(spectrum[freq > hi].mean())}
+def spectrum_statistics(spectra: np.ndarray, latent_frames: int) -> dict[str, float]:
+    """Medians over clips (``spectra [N, F]``) of the share of the non-constant power held by the clip's
+    :data:`PEAK_BINS` strongest bins (a walk's rhythm: near 1; white noise: about PEAK_BINS / F) and of the mean
+    power per bin above :data:`HIGH_BAND`."""
+    spectra = np.asarray(spectra, dtype=np.float64)
+    freq = np.arange(spectra.shape[1]) / latent_frames
+    ac = spectra[:, 1:]
+    peak = np.sort(ac, axis=1)[:, -PEAK_BINS:].sum(1) / np.maximum(ac.sum(1), 1e-12)
+    return {"peak_share": float(np.median(peak)), "high_band_power_per_bin": float(np.median(spectra[:, freq > HIGH_BAND].mean(1)))}
 
 
 @torch.no_grad()
@@ -134,7 +140,7 @@ def _summary(per_clip: Sequence[dict[str, float]], latents: torch.Tensor | None 
     out = {f"{k}_median": float(np.nanmedian([c[k] for c in per_clip])) for k in keys}
     out["fsr_mean"] = float(np.mean([c["fsr"] for c in per_clip]))
     if latents is not None:
-        out.update(band_powers(latent_spectrum(latents), latents.shape[1]))
+        out.update(spectrum_statistics(latent_spectrum(latents), latents.shape[1]))
     out["clips"] = [{k: round(float(c[k]), 4) for k in keys} for c in per_clip]
     return out
 
@@ -157,7 +163,7 @@ def run_gait_probe(bundle, cfg: GaitConfig = GaitConfig(), real_walks: Sequence[
     phase-averaged through the bundle's VAE; with ``real_captions`` (one per walk) the walks at least
     ``cfg.frames`` long are also renoised to each of ``cfg.renoise_steps`` and denoised back without CFG."""
     n = len(cfg.prompts)
-    report: dict = {"prompts": list(cfg.prompts), "frames": cfg.frames, "steps": cfg.steps, "gait_band": list(GAIT_BAND),
+    report: dict = {"prompts": list(cfg.prompts), "frames": cfg.frames, "steps": cfg.steps,
                     "rows": {}}
 
     def record(name: str, row: dict) -> None:
@@ -165,7 +171,7 @@ def run_gait_probe(bundle, cfg: GaitConfig = GaitConfig(), real_walks: Sequence[
         log(f"gait, {name}: FSR {row['fsr_mean']:.3f}, root speed {row['root_speed_median']:.2f} m/s, "
             f"stance foot {row['stance_speed_median']:.2f} m/s, toe height p95 {row['toe_height_p95_median']:.3f} m, "
             f"plant ratio {row['plant_ratio_median']:.2f}"
-            + (f", gait-band power {row['gait_band_power']:.0f}" if "gait_band_power" in row else ""))
+            + (f", spectral peak share {row['peak_share']:.2f}" if "peak_share" in row else ""))
 
     for w in cfg.w_texts:
         sampler = dataclasses.replace(cfg.sampler, steps=cfg.steps, w_text=float(w))
@@ -178,7 +184,7 @@ def run_gait_probe(bundle, cfg: GaitConfig = GaitConfig(), real_walks: Sequence[
     z_real = encode_motion(bundle, cut, what="walk")[0] if cut else None
     record("real walks", _summary([gait_statistics(features_to_joints(f)) for f in real_walks]))
     if z_real is not None:
-        report["rows"]["real walks"].update(band_powers(latent_spectrum(z_real), z_real.shape[1]))
+        report["rows"]["real walks"].update(spectrum_statistics(latent_spectrum(z_real), z_real.shape[1]))
     record(f"real walks, phase-averaged latents (shift {cfg.phase_shift})",
            _summary([gait_statistics(j) for j in phase_averaged(bundle, real_walks, cfg.phase_shift)]))
     if len(real_captions) and cut:
@@ -196,17 +202,17 @@ def gait_markdown(report: dict) -> str:
     lines = [f"Gait probe: {len(report['prompts'])} locomotion prompts, {report['frames']} frames, "
              f"{report['steps']} DDIM steps, unstylized (medians over clips; FSR also as the mean).", "",
              "| row | FSR mean | FSR median | root speed (m/s) | stance-foot speed (m/s) | toe height p95 (m) | plant ratio "
-             "| gait-band power | high-band power per bin |",
+             "| spectral peak share | high-band power per bin |",
              "|---|---|---|---|---|---|---|---|---|"]
 
-    def power(r: dict, key: str) -> str:
-        return f"{r[key]:.0f}" if key in r else "—"
+    def cell(r: dict, key: str, fmt: str) -> str:
+        return format(r[key], fmt) if key in r else "—"
 
     for name, r in report["rows"].items():
         lines.append(f"| {name} | {r['fsr_mean']:.3f} | {r['fsr_median']:.3f} | {r['root_speed_median']:.2f} | "
                      f"{r['stance_speed_median']:.2f} | {r['toe_height_p95_median']:.3f} | {r['plant_ratio_median']:.2f} "
-                     f"| {power(r, 'gait_band_power')} | {power(r, 'high_band_power_per_bin')} |")
-    lo, hi = report.get("gait_band", GAIT_BAND)
-    lines += ["", f"Latent power (summed over joints and channels, mean over clips of {report['frames']} frames): "
-              f"the gait band is {lo}-{hi} cycles per latent frame (4 frames), the high band above it."]
+                     f"| {cell(r, 'peak_share', '.2f')} | {cell(r, 'high_band_power_per_bin', '.0f')} |")
+    lines += ["", f"Latent spectra per clip of {report['frames']} frames, summed over joints and channels (medians over "
+              f"clips): the share of the power in the clip's {PEAK_BINS} strongest temporal frequencies, and the mean "
+              f"power per frequency above {HIGH_BAND} cycles per latent frame (4 frames)."]
     return "\n".join(lines) + "\n"

@@ -5,8 +5,8 @@ import numpy as np
 import pytest
 import torch
 
-from hyperlora_core.eval.gait import (GAIT_BAND, GaitConfig, band_powers, gait_markdown, gait_statistics, latent_spectrum,
-                                      renoised, run_gait_probe)
+from hyperlora_core.eval.gait import (HIGH_BAND, PEAK_BINS, GaitConfig, gait_markdown, gait_statistics, latent_spectrum,
+                                      renoised, run_gait_probe, spectrum_statistics)
 from hyperlora_core.models.bundle import ModelBundle
 from hyperlora_core.models.config import ModelConfig
 
@@ -55,8 +55,8 @@ def test_the_probe_reports_each_cfg_weight_and_the_real_walks(tiny_corpus):
                                     "real walks renoised to step 1 (t = 0), no CFG"]
     assert [len(r["clips"]) for r in report["rows"].values()] == [2, 2, len(real), len(real), len(long), len(long)]
     for name in ("w_text 3", "real walks", "real walks renoised to step 1 (t = 0), no CFG"):
-        assert report["rows"][name]["gait_band_power"] > 0 and report["rows"][name]["high_band_power_per_bin"] > 0
-    assert "gait_band_power" not in report["rows"]["real walks, phase-averaged latents (shift 2)"]
+        assert 0 < report["rows"][name]["peak_share"] <= 1 and report["rows"][name]["high_band_power_per_bin"] > 0
+    assert "peak_share" not in report["rows"]["real walks, phase-averaged latents (shift 2)"]
     with pytest.raises(ValueError, match="1 captions for"):
         run_gait_probe(bundle, cfg, real, ["a person walks forward."], log=lambda m: None)
     for row in report["rows"].values():
@@ -73,7 +73,7 @@ def test_the_probe_reports_each_cfg_weight_and_the_real_walks(tiny_corpus):
     md = gait_markdown(report)
     assert "| real walks, phase-averaged latents (shift 2) |" in md
     assert "| w_text 3 |" in md and "| real walks | 0.000 |" in md
-    assert f"the gait band is {GAIT_BAND[0]}-{GAIT_BAND[1]} cycles per latent frame" in md
+    assert f"power per frequency above {HIGH_BAND} cycles per latent frame" in md
 
 
 def test_the_latent_spectrum_puts_a_sinusoid_in_its_own_bin_and_ignores_the_mean():
@@ -82,14 +82,21 @@ def test_the_latent_spectrum_puts_a_sinusoid_in_its_own_bin_and_ignores_the_mean
     z[:, :, 3, 5] = 2.0 + 1.5 * np.cos(2 * np.pi * 7 * np.arange(T) / T)  # 7 cycles: 0.175 per latent frame, a walk
     z[1, :, 0, 0] = 4.0  # a constant: no power
     spec = latent_spectrum(torch.from_numpy(z))
-    assert spec.shape == (T // 2 + 1,)
-    assert spec[7] == pytest.approx((1.5 * T / 2) ** 2) and np.delete(spec, 7).max() < 1e-9
-    powers = band_powers(spec, T)
-    assert powers == pytest.approx({"gait_band_power": (1.5 * T / 2) ** 2, "high_band_power_per_bin": 0.0}, abs=1e-9)
-    spec[15] = 80.0  # 0.375 cycles per latent frame: above the band; 8 such bins (13..20)
-    assert band_powers(spec, T)["high_band_power_per_bin"] == pytest.approx(10.0)
-    spec[4] = 5.0  # 0.1: the band's lower edge counts
-    assert band_powers(spec, T)["gait_band_power"] == pytest.approx((1.5 * T / 2) ** 2 + 5.0)
+    assert spec.shape == (2, T // 2 + 1)
+    assert np.allclose(spec[:, 7], (1.5 * T / 2) ** 2) and np.delete(spec, 7, axis=1).max() < 1e-9
+
+
+def test_a_rhythm_concentrates_the_spectrum_and_noise_spreads_it():
+    T, F = 40, 21
+    rhythm = np.zeros((3, F))
+    rhythm[:, 7], rhythm[:, 8], rhythm[:, 14] = 90.0, 6.0, 4.0  # a walk: 3 bins hold everything
+    assert spectrum_statistics(rhythm, T) == pytest.approx({"peak_share": 1.0, "high_band_power_per_bin": 4.0 / 8})
+    flat = np.ones((3, F))  # white: every bin alike; bins 13..20 lie above 0.3 cycles per latent frame
+    assert spectrum_statistics(flat, T) == pytest.approx({"peak_share": PEAK_BINS / (F - 1), "high_band_power_per_bin": 1.0})
+    flat[:, 0] = 1e6  # the constant bin never counts as a peak
+    assert spectrum_statistics(flat, T)["peak_share"] == pytest.approx(PEAK_BINS / (F - 1))
+    mixed = np.stack([rhythm[0], flat[0], flat[0]])  # medians over clips
+    assert spectrum_statistics(mixed, T)["peak_share"] == pytest.approx(PEAK_BINS / (F - 1))
 
 
 def test_a_walk_renoised_to_the_last_step_comes_back_as_itself_and_from_the_first_as_something_else(tiny_corpus):
