@@ -3,6 +3,7 @@
     python jobs/train.py --recipe embedded            # reproduces the shipped embedded weights
     python jobs/train.py --recipe embedded --scale 0.05 --out /tmp/quick   # a quick smoke run
     python jobs/train.py --recipe embedded-nosupcon --backbone-runs out/train/embedded   # adapter ablation
+    python jobs/train.py --recipe embedded --vae-from hyperlora_core/weights/embedded      # keep a bundle's VAE
 
 Runs in this process (the stages are sequential and small); each stage resumes from its last checkpoint
 under ``--runs``. The corpus is written first when ``--corpus`` has none.
@@ -16,6 +17,7 @@ from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
 
+from hyperlora_core.models.bundle import ModelBundle
 from hyperlora_core.training.recipe import RECIPES
 from hyperlora_core.training.run import train_and_report
 
@@ -29,6 +31,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--scale", type=float, default=1.0, help="multiply every stage's step count")
     p.add_argument("--backbone-runs", type=Path, default=None,
                    help="reuse the finished VAE and denoiser checkpoints of another run (ablations of the adapter)")
+    p.add_argument("--vae-from", type=Path, default=None,
+                   help="a bundle directory whose trained VAE replaces the VAE stage (same VAE config and corpus)")
     args = p.parse_args(argv)
 
     recipe = RECIPES[args.recipe]
@@ -42,8 +46,9 @@ def main(argv: list[str] | None = None) -> int:
                 p.error(f"--backbone-runs: {src / 'last'} does not exist (train that backbone first)")
             if not dst.exists():
                 shutil.copytree(src, dst)
+    vae_from = ModelBundle.load(args.vae_from) if args.vae_from is not None else None
     report = train_and_report(recipe, args.corpus, runs, args.out or runs / "bundle",
-                              log=lambda line: print(line, flush=True))
+                              log=lambda line: print(line, flush=True), vae_from=vae_from)
     print(json.dumps(report, indent=1))
     return 0
 

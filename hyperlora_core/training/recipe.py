@@ -14,15 +14,18 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
 
+import numpy as np
 import torch
 
 from ..data import Style100
 from ..diffusion.schedule import DDIMSchedule
+from ..errors import InputError
 from ..fileio import write_text
 from ..models.bundle import ModelBundle
 from ..models.config import DiffusionConfig, ModelConfig
 from .data import ContentSet, StyleSet
 from .loop import LoopConfig
+from .state import TrainState
 from .stages import (AdapterTrainConfig, DenoiserTrainConfig, VAETrainConfig, latent_statistics, train_adapter,
                      train_denoiser, train_vae)
 
@@ -130,10 +133,13 @@ RECIPES = {r.name: r for r in (EMBEDDED, EMBEDDED_LATNORM, EMBEDDED_WIDE, EMBEDD
 
 
 def run_recipe(recipe: Recipe, corpus_dir: str | Path, run_dir: str | Path,
-               log: Callable[[str], None] = print) -> tuple[ModelBundle, dict]:
+               log: Callable[[str], None] = print, vae_from: ModelBundle | None = None) -> tuple[ModelBundle, dict]:
     """Train the three stages in order on ``corpus_dir`` (HumanML3D + 100STYLE layouts), resuming each.
 
-    Returns the trained bundle (normalisation = the content training split's Mean/Std) and the loss history.
+    ``vae_from`` replaces the VAE stage by that bundle's trained VAE (same VAE config and normalisation
+    required): the denoiser and adapter of a recipe can then be retrained on a VAE already measured.
+    Returns the trained bundle (normalisation = the content training split's Mean/Std) and the loss history
+    (``history["vae_from"]`` = the source bundle's content hash when given).
     """
     torch.set_num_threads(recipe.threads)
     corpus_dir, run_dir = Path(corpus_dir), Path(run_dir)
@@ -148,9 +154,18 @@ def run_recipe(recipe: Recipe, corpus_dir: str | Path, run_dir: str | Path,
     text_encoder = bundle.text_encoder
     schedule = DDIMSchedule.from_config(recipe.model.diffusion)  # the bundle records it; sampling reads it back
     history, times = {}, {}
+    if vae_from is not None:
+        _check_vae_source(vae_from, recipe, content)
+        history["vae_from"] = vae_from.content_hash()
 
     def vae_stage():
-        state = train_vae(vae, content, styles, recipe.vae, run_dir / "vae", log)
+        if vae_from is not None:
+            vae.load_state_dict(vae_from.vae.state_dict())
+            vae.eval()
+            log(f"[vae] taken from bundle {history['vae_from'][:8]}; not trained")
+            state = TrainState()
+        else:
+            state = train_vae(vae, content, styles, recipe.vae, run_dir / "vae", log)
         if recipe.standardise_latents:  # recomputed on every (resumed) run: a function of the VAE and the data
             vae.eval()
             vae.set_latent_stats(*latent_statistics(vae, content))
@@ -172,3 +187,20 @@ def run_recipe(recipe: Recipe, corpus_dir: str | Path, run_dir: str | Path,
     history["seconds"] = times
     write_text(run_dir / "history.json", json.dumps(history, indent=1))
     return bundle.eval(), history
+
+
+def _check_vae_source(source: ModelBundle, recipe: Recipe, content: ContentSet) -> None:
+    """A borrowed VAE must be the recipe's kind and have been trained on the same normalised features."""
+    if source.config.vae != recipe.model.vae:
+        raise InputError("vae_from", "the bundle's VAE is not the recipe's", field="config.vae",
+                         expected=str(recipe.model.vae.to_dict()), found=str(source.config.vae.to_dict()))
+    for name, want in (("mean", content.mean), ("std", content.std)):
+        have = getattr(source, name).numpy()
+        if have.shape != want.shape or not np.allclose(have, want, rtol=1e-5, atol=1e-6):
+            raise InputError("vae_from", "the bundle was trained on other feature statistics than this corpus's",
+                             field=name, expected="the content training split's Mean.npy / Std.npy",
+                             found=f"max difference {float(np.abs(have - want).max()) if have.shape == want.shape else have.shape}")
+    if recipe.standardise_latents or source.vae.standardises_latents:
+        raise InputError("vae_from", "borrowing a VAE with standardised latents is not supported",
+                         field="standardise_latents", expected="False, and a source VAE without latent statistics",
+                         found=f"recipe {recipe.standardise_latents}, source {source.vae.standardises_latents}")

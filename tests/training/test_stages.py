@@ -6,6 +6,7 @@ import dataclasses
 import pytest
 import torch
 
+from hyperlora_core.errors import InputError
 from hyperlora_core.models.bundle import ModelBundle
 from hyperlora_core.models.config import (DenoiserConfig, HyperLoRAConfig, ModelConfig, StyleEncoderConfig,
                                           TextEncoderConfig, VAEConfig)
@@ -136,6 +137,29 @@ def test_a_recipe_run_resumes_and_yields_a_loadable_bundle(tiny_corpus, tmp_path
     assert again.content_hash() == bundle.content_hash()
     bundle.save(tmp_path / "bundle")
     assert ModelBundle.load(tmp_path / "bundle").content_hash() == bundle.content_hash()
+
+
+def test_a_recipe_can_keep_another_bundles_vae_and_refuses_one_trained_for_something_else(tiny_corpus, tmp_path):
+    recipe = dataclasses.replace(
+        EMBEDDED, name="tiny", model=TINY,
+        vae=VAETrainConfig(loop=_loop(2), batch_size=4),
+        denoiser=DenoiserTrainConfig(loop=_loop(2), batch_size=4),
+        adapter=AdapterTrainConfig(loop=_loop(2), n_styles=3, per_style=2),
+    )
+    source, _ = run_recipe(recipe, tiny_corpus, tmp_path / "first", log=lambda _: None)
+    lines = []
+    bundle, history = run_recipe(recipe, tiny_corpus, tmp_path / "second", log=lines.append, vae_from=source)
+    assert history["vae_from"] == source.content_hash() and history["vae"] == []
+    assert not (tmp_path / "second" / "vae").exists()  # the VAE stage never ran
+    assert any(f"taken from bundle {source.content_hash()[:8]}" in line for line in lines)
+    assert all(torch.equal(v, source.vae.state_dict()[k]) for k, v in bundle.vae.state_dict().items())
+    assert history["denoiser"][-1]["step"] == 2
+    other = ModelBundle.create(TINY.replace(vae=TINY.vae.replace(dropout=0.1)), seed=0, mean=source.mean, std=source.std)
+    with pytest.raises(InputError, match="the bundle's VAE is not the recipe's"):
+        run_recipe(recipe, tiny_corpus, tmp_path / "third", log=lambda _: None, vae_from=other)
+    shifted = ModelBundle.create(TINY, seed=0, mean=source.mean + 0.5, std=source.std)
+    with pytest.raises(InputError, match="other feature statistics.*max difference 0.5"):
+        run_recipe(recipe, tiny_corpus, tmp_path / "third", log=lambda _: None, vae_from=shifted)
 
 
 def test_a_recipe_that_standardises_latents_trains_the_denoiser_on_unit_channels_and_ships_the_statistics(
