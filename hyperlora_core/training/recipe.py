@@ -26,8 +26,8 @@ from ..models.config import DiffusionConfig, ModelConfig
 from .data import ContentSet, StyleSet
 from .loop import LoopConfig
 from .state import TrainState
-from .stages import (AdapterTrainConfig, DenoiserTrainConfig, VAETrainConfig, latent_statistics, train_adapter,
-                     train_denoiser, train_vae)
+from .stages import (AdapterTrainConfig, DenoiserTrainConfig, TimestepSampling, VAETrainConfig, latent_statistics,
+                     train_adapter, train_denoiser, train_vae)
 
 
 VAE_STEPS = 3000
@@ -128,8 +128,17 @@ EMBEDDED_LATNORM = dataclasses.replace(EMBEDDED, name="embedded-latnorm", standa
 EMBEDDED_WIDE = dataclasses.replace(
     EMBEDDED, name="embedded-wide", denoiser=_DENOISER_2000,
     model=ModelConfig.embedded().replace(denoiser=ModelConfig.embedded().denoiser.replace(width=96, ff_dim=288)))
-RECIPES = {r.name: r for r in (EMBEDDED, EMBEDDED_LATNORM, EMBEDDED_WIDE, EMBEDDED_FOOT, EMBEDDED_NO_SUPCON,
-                               EMBEDDED_V4, EMBEDDED_V3, EMBEDDED_V2)}
+# Tried, not shipped (docs/fidelity.md, "Where the gait is lost"), each run with ``--vae-from`` the shipped bundle: the
+# same 2,000-step denoiser predicting x0 instead of v (walking FSR 0.733 -> 0.659 at w_text 3, 0.715 -> 0.621 without
+# CFG; the renoised walks keep their rhythm better, the samples have none either way), and that with logit-normal
+# timesteps centred at t ~ 690 (worse: FSR 0.877 / 0.668, the low noise levels undertrained).
+_X0_MODEL = ModelConfig.embedded().replace(diffusion=ModelConfig.embedded().diffusion.replace(prediction_type="sample"))
+EMBEDDED_X0 = dataclasses.replace(EMBEDDED, name="embedded-x0", model=_X0_MODEL, denoiser=_DENOISER_2000)
+EMBEDDED_X0_MIDT = dataclasses.replace(
+    EMBEDDED_X0, name="embedded-x0-midt",
+    denoiser=dataclasses.replace(_DENOISER_2000, timesteps=TimestepSampling(kind="logit_normal", logit_mean=0.8)))
+RECIPES = {r.name: r for r in (EMBEDDED, EMBEDDED_LATNORM, EMBEDDED_WIDE, EMBEDDED_X0, EMBEDDED_X0_MIDT, EMBEDDED_FOOT,
+                               EMBEDDED_NO_SUPCON, EMBEDDED_V4, EMBEDDED_V3, EMBEDDED_V2)}
 
 
 def run_recipe(recipe: Recipe, corpus_dir: str | Path, run_dir: str | Path,
