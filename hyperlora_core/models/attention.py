@@ -11,7 +11,25 @@ import torch
 import torch.nn as nn
 import torch.nn.functional as F
 
-__all__ = ["MultiheadAttention"]
+__all__ = ["MultiheadAttention", "rotary_tables", "ROPE_BASE"]
+
+# Frequencies base^(-2i/d_head) of the rotary embedding. 100 rather than the usual 10,000: a clip has at most 49
+# latent frames, and with 10,000 and 12-wide heads only 2 of 6 frequency pairs would turn by a radian over them;
+# with 100 the periods run from 6.3 frames (about one gait cycle) to ~300.
+ROPE_BASE = 100.0
+
+
+def rotary_tables(length: int, head_dim: int, device=None, dtype=torch.float32) -> tuple[torch.Tensor, torch.Tensor]:
+    """(cos, sin) ``[length, head_dim / 2]`` of the angles position · ROPE_BASE^(-2i / head_dim)."""
+    freq = ROPE_BASE ** (-torch.arange(0, head_dim, 2, dtype=torch.float64) / head_dim)
+    ang = torch.arange(length, dtype=torch.float64)[:, None] * freq[None]
+    return ang.cos().to(device=device, dtype=dtype), ang.sin().to(device=device, dtype=dtype)
+
+
+def _rotate(x: torch.Tensor, cos: torch.Tensor, sin: torch.Tensor) -> torch.Tensor:
+    """Rotate each (even, odd) channel pair of ``x [N, H, S, d]`` by its position's angle."""
+    even, odd = x[..., 0::2], x[..., 1::2]
+    return torch.stack([even * cos - odd * sin, even * sin + odd * cos], dim=-1).flatten(-2)
 
 
 class MultiheadAttention(nn.Module):
@@ -28,15 +46,20 @@ class MultiheadAttention(nn.Module):
         self.dropout = dropout
 
     def forward(self, query: torch.Tensor, key: torch.Tensor, value: torch.Tensor,
-                key_mask: torch.Tensor | None = None) -> torch.Tensor:
+                key_mask: torch.Tensor | None = None,
+                rotary: tuple[torch.Tensor, torch.Tensor] | None = None) -> torch.Tensor:
         """``query [N, S_q, D]``, ``key``/``value [N, S_k, D]``, ``key_mask [N, S_k]`` bool
-        (True = the key takes part; None = all do) -> ``[N, S_q, D]``."""
+        (True = the key takes part; None = all do) -> ``[N, S_q, D]``. ``rotary`` = :func:`rotary_tables` of
+        the sequence (self-attention, S_q = S_k): queries and keys are rotated by their positions, so a score
+        depends on the offset between them."""
         n, s_q, d = query.shape
         s_k = key.shape[1]
         h, dh = self.n_heads, self.head_dim
         q = self.Wq(query).view(n, s_q, h, dh).transpose(1, 2)
         k = self.Wk(key).view(n, s_k, h, dh).transpose(1, 2)
         v = self.Wv(value).view(n, s_k, h, dh).transpose(1, 2)
+        if rotary is not None:
+            q, k = _rotate(q, *rotary), _rotate(k, *rotary)
         attn_mask = None if key_mask is None else key_mask[:, None, None, :]
         out = F.scaled_dot_product_attention(q, k, v, attn_mask=attn_mask,
                                              dropout_p=self.dropout if self.training else 0.0)

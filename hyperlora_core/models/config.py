@@ -86,9 +86,16 @@ class DenoiserConfig(TypedConfig):
     dropout: float = 0.1
     activation: str = "gelu"
     text_dim: int = 512
+    # Rotary position embedding (Su et al. 2021) on the temporal attention's queries and keys, so attention scores
+    # depend on the frame offset: not SALAD's (its only positions are the input sinusoid), parameter-free, so a
+    # real checkpoint's keys are the same either way. Off for SALAD; see docs/fidelity.md, "Where the gait is lost".
+    temporal_rope: bool = False
 
     def __post_init__(self) -> None:
         _positive_int(self, "latent_dim", "num_joints", "width", "n_heads", "ff_dim", "n_layers", "text_dim")
+        _check(isinstance(self.temporal_rope, bool), "DenoiserConfig", "temporal_rope", "a bool", self.temporal_rope)
+        _check(not self.temporal_rope or (self.width // self.n_heads) % 2 == 0, "DenoiserConfig", "temporal_rope",
+               f"an even head width (width / n_heads = {self.width / self.n_heads:g})", self.temporal_rope)
         _check(self.n_layers % 2 == 1, "DenoiserConfig", "n_layers", "an odd int (skip transformer)",
                self.n_layers)
         _check(self.width % self.n_heads == 0, "DenoiserConfig", "n_heads", f"a divisor of width {self.width}",
@@ -101,6 +108,13 @@ class DenoiserConfig(TypedConfig):
     @property
     def num_films(self) -> int:
         return FILMS_PER_LAYER * self.n_layers
+
+    def to_dict(self) -> dict:
+        """As every config, but ``temporal_rope`` only when on: configs written before it existed keep their JSON."""
+        d = super().to_dict()
+        if not d["temporal_rope"]:
+            del d["temporal_rope"]
+        return d
 
 
 @dataclass(frozen=True)
@@ -197,7 +211,8 @@ class ModelConfig(TypedConfig):
 
     def to_dict(self) -> dict:
         d = super().to_dict()
-        d["diffusion"] = self.diffusion.to_dict()  # its own rule for prediction_type
+        d["denoiser"] = self.denoiser.to_dict()  # their own rules for fields added later
+        d["diffusion"] = self.diffusion.to_dict()
         return d
 
     @property

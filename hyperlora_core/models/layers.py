@@ -23,7 +23,7 @@ import torch
 import torch.nn as nn
 import torch.nn.functional as F
 
-from .attention import MultiheadAttention
+from .attention import MultiheadAttention, rotary_tables
 from .config import FILMS_PER_LAYER, DenoiserConfig
 from .film import DenseFiLM, featurewise_affine
 
@@ -148,6 +148,8 @@ class STTransformerLayer(nn.Module):
         self.temp_film = DenseFiLM(w)
         self.cross_film = DenseFiLM(w)
         self.ffn_film = DenseFiLM(w)
+        self.temporal_rope = cfg.temporal_rope
+        self.head_dim = w // h
 
     def films(self) -> list[DenseFiLM]:
         """This layer's generators in ``FILM_KINDS`` order."""
@@ -161,7 +163,8 @@ class STTransformerLayer(nn.Module):
         film_temp, film_skel, film_cross, film_ffn = films.unbind(dim=1)
 
         h = self.temp_norm(x.transpose(1, 2).reshape(b * j, t, w))
-        h = self.temp_dropout(self.temp_attn(h, h, h, key_mask=temp_mask))
+        rotary = rotary_tables(t, self.head_dim, h.device, h.dtype) if self.temporal_rope else None
+        h = self.temp_dropout(self.temp_attn(h, h, h, key_mask=temp_mask, rotary=rotary))
         x = x + featurewise_affine(h.reshape(b, j, t, w).transpose(1, 2), film_temp)
 
         h = self.skel_norm(x.reshape(b * t, j, w))

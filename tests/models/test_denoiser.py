@@ -81,8 +81,9 @@ def test_each_row_follows_its_own_film_row():
     assert not torch.allclose(both, den(z, t, text, tmask, lmask), atol=1e-3)  # the film matters
 
 
-def test_padded_latent_frames_do_not_change_real_frames():
-    den = make()
+@pytest.mark.parametrize("rope", [False, True])
+def test_padded_latent_frames_do_not_change_real_frames(rope):
+    den = make(cfg=CFG.replace(temporal_rope=rope))
     z, t, text, tmask, _ = inputs(b=2, t=5)
     ref = den(z, t, text, tmask, torch.ones(2, 5, dtype=torch.bool))  # no padding at all
     garbage = torch.randn(2, 3, 7, 8) * 100
@@ -145,3 +146,45 @@ def test_timestep_embedding_is_salads_cosine_first_sinusoid_into_a_256_wide_mlp(
     mlp = den.timestep_emb.mlp
     expected = mlp[2](torch.nn.functional.silu(mlp[0](expected_in)))
     torch.testing.assert_close(den.time_embedding(t), expected, atol=1e-5, rtol=1e-5)
+
+
+def test_rotary_scores_depend_only_on_the_frame_offset_and_keep_lengths():
+    from hyperlora_core.models.attention import ROPE_BASE, _rotate, rotary_tables
+
+    cos, sin = rotary_tables(9, 6)
+    assert cos.shape == (9, 3)
+    assert torch.allclose(torch.atan2(sin[1], cos[1]), torch.tensor([1.0, ROPE_BASE ** (-2 / 6), ROPE_BASE ** (-4 / 6)]))
+    g = torch.Generator().manual_seed(0)
+    q, k = torch.randn(6, generator=g), torch.randn(6, generator=g)
+    qs, ks = _rotate(q.expand(1, 1, 9, 6), cos, sin), _rotate(k.expand(1, 1, 9, 6), cos, sin)
+    assert torch.allclose(qs.norm(dim=-1), q.norm().expand(1, 1, 9), atol=1e-6)  # a rotation
+    scores = (qs[0, 0] @ ks[0, 0].T)  # [9, 9]: the same vectors at every position
+    for offset in range(-8, 9):
+        diag = torch.diagonal(scores, offset)
+        assert torch.allclose(diag, diag[0].expand_as(diag), atol=1e-5)  # Toeplitz: a function of i - j
+    assert not torch.allclose(torch.diagonal(scores, 1)[0], torch.diagonal(scores, 2)[0], atol=1e-3)
+
+
+def test_temporal_rope_changes_only_the_temporal_scores_not_the_keys_and_is_written_only_when_on():
+    from hyperlora_core.errors import InputError
+
+    rope_cfg = CFG.replace(temporal_rope=True)
+    torch.manual_seed(0)
+    plain = Denoiser(CFG).eval()
+    rope = Denoiser(rope_cfg).eval()
+    assert list(rope.state_dict()) == list(plain.state_dict())  # parameter-free: a SALAD checkpoint loads into either
+    rope.load_state_dict(plain.state_dict())
+    g = torch.Generator().manual_seed(1)
+    z, text = torch.randn(2, 6, 7, 8, generator=g), torch.randn(2, 3, 24, generator=g)
+    tmask = torch.ones(2, 3, dtype=torch.bool)
+    t = torch.tensor([10, 700])
+    with torch.no_grad():
+        a, b = plain(z, t, text, tmask), rope(z, t, text, tmask)
+        one_frame = z[:, :1]
+        # one frame: every offset is 0, nothing rotates relative to anything
+        assert torch.allclose(plain(one_frame, t, text, tmask), rope(one_frame, t, text, tmask), atol=1e-5)
+    assert not torch.allclose(a, b, atol=1e-3)
+    assert "temporal_rope" not in CFG.to_dict() and rope_cfg.to_dict()["temporal_rope"] is True
+    assert DenoiserConfig.from_dict(rope_cfg.to_dict()) == rope_cfg
+    with pytest.raises(InputError, match="temporal_rope.*an even head width"):
+        DenoiserConfig(latent_dim=8, width=36, n_heads=4, ff_dim=64, text_dim=24, temporal_rope=True)
