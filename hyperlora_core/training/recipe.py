@@ -137,8 +137,16 @@ EMBEDDED_X0 = dataclasses.replace(EMBEDDED, name="embedded-x0", model=_X0_MODEL,
 EMBEDDED_X0_MIDT = dataclasses.replace(
     EMBEDDED_X0, name="embedded-x0-midt",
     denoiser=dataclasses.replace(_DENOISER_2000, timesteps=TimestepSampling(kind="logit_normal", logit_mean=0.8)))
-RECIPES = {r.name: r for r in (EMBEDDED, EMBEDDED_LATNORM, EMBEDDED_WIDE, EMBEDDED_X0, EMBEDDED_X0_MIDT, EMBEDDED_FOOT,
-                               EMBEDDED_NO_SUPCON, EMBEDDED_V4, EMBEDDED_V3, EMBEDDED_V2)}
+# The cause of the skating (docs/fidelity.md, "The cause"): with SALAD's positions alone (one sinusoid over the
+# flattened token index) the temporal attention cannot weigh frames by their offset, and the samples keep the
+# initial noise's flat spectrum instead of a gait. Rotary embeddings on the temporal attention fix that: a denoiser
+# overfit on 32 walks samples FSR 0.008 with them, 0.780 without. "embedded-x0-rope" is the 2,000-step x0 run with
+# them; "embedded-rope" is the candidate for the next shipped bundle: the shipped recipe's stages on that backbone.
+_ROPE_MODEL = _X0_MODEL.replace(denoiser=_X0_MODEL.denoiser.replace(temporal_rope=True))
+EMBEDDED_X0_ROPE = dataclasses.replace(EMBEDDED_X0, name="embedded-x0-rope", model=_ROPE_MODEL)
+EMBEDDED_ROPE = dataclasses.replace(EMBEDDED, name="embedded-rope", model=_ROPE_MODEL)
+RECIPES = {r.name: r for r in (EMBEDDED, EMBEDDED_ROPE, EMBEDDED_X0_ROPE, EMBEDDED_LATNORM, EMBEDDED_WIDE, EMBEDDED_X0,
+                               EMBEDDED_X0_MIDT, EMBEDDED_FOOT, EMBEDDED_NO_SUPCON, EMBEDDED_V4, EMBEDDED_V3, EMBEDDED_V2)}
 
 
 def run_recipe(recipe: Recipe, corpus_dir: str | Path, run_dir: str | Path,

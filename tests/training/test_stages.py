@@ -246,3 +246,15 @@ def test_the_embedded_recipe_keeps_style_out_of_the_backbone_and_the_noise():
     assert EMBEDDED.model.diffusion.zero_terminal_snr
     assert EMBEDDED.denoiser.style_share == 0.0
     assert EMBEDDED.vae.style_share >= 0.5 and EMBEDDED.vae.root_height_weight > 0 and EMBEDDED.vae.posture_weight > 0
+
+
+def test_the_rope_candidate_is_the_shipped_recipe_on_an_x0_rotary_backbone():
+    from hyperlora_core.training.recipe import RECIPES
+
+    rope = RECIPES["embedded-rope"]
+    assert rope.model.denoiser.temporal_rope and rope.model.diffusion.prediction_type == "sample"
+    assert rope.model.replace(denoiser=EMBEDDED.model.denoiser, diffusion=EMBEDDED.model.diffusion) == EMBEDDED.model
+    assert (rope.vae, rope.denoiser, rope.adapter) == (EMBEDDED.vae, EMBEDDED.denoiser, EMBEDDED.adapter)
+    assert not EMBEDDED.model.denoiser.temporal_rope and EMBEDDED.model.diffusion.prediction_type == "v_prediction"
+    short = RECIPES["embedded-x0-rope"]
+    assert short.model == rope.model and short.denoiser == RECIPES["embedded-x0"].denoiser
