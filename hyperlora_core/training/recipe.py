@@ -141,7 +141,8 @@ EMBEDDED_X0_MIDT = dataclasses.replace(
 # flattened token index) the temporal attention cannot weigh frames by their offset, and the samples keep the
 # initial noise's flat spectrum instead of a gait. Rotary embeddings on the temporal attention fix that: a denoiser
 # overfit on 32 walks samples FSR 0.008 with them, 0.780 without. "embedded-x0-rope" is the 2,000-step x0 run with
-# them; "embedded-rope" is the candidate for the next shipped bundle: the shipped recipe's stages on that backbone.
+# them (on the whole corpus still FSR 0.741 / 0.601 at w_text 3 / 1, peak share 0.45 against 0.33 without);
+# "embedded-rope" is the candidate for the next shipped bundle: the shipped recipe's stages on that backbone.
 _ROPE_MODEL = _X0_MODEL.replace(denoiser=_X0_MODEL.denoiser.replace(temporal_rope=True))
 EMBEDDED_X0_ROPE = dataclasses.replace(EMBEDDED_X0, name="embedded-x0-rope", model=_ROPE_MODEL)
 EMBEDDED_ROPE = dataclasses.replace(EMBEDDED, name="embedded-rope", model=_ROPE_MODEL)
