@@ -28,6 +28,10 @@ __all__ = ["TypedConfig", "check", "positive_ints", "non_negative", "one_of"]
 
 
 def _plain(value: Any) -> Any:
+    if isinstance(value, TypedConfig):
+        return value.to_dict()
+    if dataclasses.is_dataclass(value) and not isinstance(value, type):
+        return {f.name: _plain(getattr(value, f.name)) for f in dataclasses.fields(value)}
     if isinstance(value, dict):
         return {k: _plain(v) for k, v in value.items()}
     if isinstance(value, (list, tuple)):
@@ -36,10 +40,18 @@ def _plain(value: Any) -> Any:
 
 
 class TypedConfig:
-    """Mixin for frozen config dataclasses: ``to_dict`` / ``from_dict`` / ``replace``."""
+    """Mixin for frozen config dataclasses: ``to_dict`` / ``from_dict`` / ``replace``.
+
+    ``WRITTEN_WHEN_SET`` names fields added after configs of the class were published: ``to_dict`` leaves each
+    out while it holds its default, so a file written before the field existed (and the content hash made from
+    it) is what the same config writes now; ``from_dict`` gives the default back for a missing key.
+    """
+
+    WRITTEN_WHEN_SET: tuple[str, ...] = ()
 
     def to_dict(self) -> dict[str, Any]:
-        return _plain(dataclasses.asdict(self))  # type: ignore[arg-type]
+        return {f.name: _plain(getattr(self, f.name)) for f in dataclasses.fields(self)  # type: ignore[arg-type]
+                if not (f.name in self.WRITTEN_WHEN_SET and getattr(self, f.name) == _default(f))}
 
     def replace(self: C, **changes: Any) -> C:
         return dataclasses.replace(self, **changes)  # type: ignore[type-var]

@@ -22,7 +22,7 @@ CONFIGS = [VAEConfig(), DenoiserConfig(), StyleEncoderConfig(), HyperLoRAConfig(
            TextEncoderConfig(), ModelConfig.embedded(), ModelConfig.salad(), SamplerConfig(w_text=3.0),
            StyleClassifierConfig(num_classes=5), EvaluatorConfig(), LoopConfig(steps=6, cycles=2),
            VAETrainConfig(), DenoiserTrainConfig(), AdapterTrainConfig(),
-           RECIPES["embedded"].denoiser]
+           RECIPES["embedded"].denoiser, RECIPES["embedded-rope"].model, RECIPES["embedded-x0-midt"].denoiser]
 
 
 @pytest.mark.parametrize("cfg", CONFIGS, ids=lambda c: type(c).__name__)
@@ -30,6 +30,26 @@ def test_every_config_round_trips_through_json(cfg):
     assert isinstance(cfg, TypedConfig)
     text = json.dumps(cfg.to_dict())
     assert type(cfg).from_dict(json.loads(text)) == cfg
+
+
+@dataclasses.dataclass(frozen=True)
+class Inner(TypedConfig):
+    a: int = 1
+    late: str = "old"
+    WRITTEN_WHEN_SET = ("late",)
+
+
+@dataclasses.dataclass(frozen=True)
+class Outer(TypedConfig):
+    inner: Inner = dataclasses.field(default_factory=Inner)
+    items: tuple = (1, 2)
+
+
+def test_a_field_added_later_is_written_only_when_set_even_inside_another_config():
+    assert Outer().to_dict() == {"inner": {"a": 1}, "items": [1, 2]}
+    changed = Outer(Inner(late="new"))
+    assert changed.to_dict() == {"inner": {"a": 1, "late": "new"}, "items": [1, 2]}
+    assert Outer.from_dict(changed.to_dict()) == changed and Outer.from_dict(Outer().to_dict()) == Outer()
 
 
 def test_nested_configs_name_the_path_of_an_unknown_key():

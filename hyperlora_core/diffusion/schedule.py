@@ -39,8 +39,9 @@ from __future__ import annotations
 
 import torch
 
+from ..models.config import PREDICTION_TYPES
+
 TensorOrInt = "torch.Tensor | int"
-PREDICTION_TYPES = ("v_prediction", "sample")
 
 
 class DDIMSchedule:

@@ -163,8 +163,7 @@ def run_gait_probe(bundle, cfg: GaitConfig = GaitConfig(), real_walks: Sequence[
     phase-averaged through the bundle's VAE; with ``real_captions`` (one per walk) the walks at least
     ``cfg.frames`` long are also renoised to each of ``cfg.renoise_steps`` and denoised back without CFG."""
     n = len(cfg.prompts)
-    report: dict = {"prompts": list(cfg.prompts), "frames": cfg.frames, "steps": cfg.steps,
-                    "rows": {}}
+    report: dict = {"prompts": list(cfg.prompts), "frames": cfg.frames, "steps": cfg.steps, "rows": {}}
 
     def record(name: str, row: dict) -> None:
         report["rows"][name] = row
@@ -191,10 +190,11 @@ def run_gait_probe(bundle, cfg: GaitConfig = GaitConfig(), real_walks: Sequence[
         if len(real_captions) != len(real_walks):
             raise ValueError(f"run_gait_probe: {len(real_captions)} captions for {len(real_walks)} walks")
         plain = dataclasses.replace(cfg.sampler, steps=cfg.steps, w_text=1.0)
+        levels = make_sampler(bundle, plain).timesteps.tolist()
         for k in cfg.renoise_steps:
             joints, z = renoised(bundle, cut, [real_captions[i] for i in long], k, plain, cfg.seed)
-            t = int(make_sampler(bundle, plain).timesteps[k])
-            record(f"real walks renoised to step {k} (t = {t}), no CFG", _summary([gait_statistics(j) for j in joints], z))
+            record(f"real walks renoised to step {k} (t = {levels[k]}), no CFG",
+                   _summary([gait_statistics(j) for j in joints], z))
     return report
 
 

@@ -24,10 +24,11 @@ from hyperlora_core.models.text_config import TextEncoderConfig
 
 __all__ = [
     "VAEConfig", "DenoiserConfig", "StyleEncoderConfig", "HyperLoRAConfig", "TextEncoderConfig",
-    "DiffusionConfig", "ModelConfig", "FILMS_PER_LAYER",
+    "DiffusionConfig", "ModelConfig", "FILMS_PER_LAYER", "PREDICTION_TYPES",
 ]
 
 FILMS_PER_LAYER = 4  # temporal, skeletal, cross-attention and FFN FiLM generators of one layer
+PREDICTION_TYPES = ("v_prediction", "sample")  # what a denoiser may output (DiffusionConfig.prediction_type)
 _ACTIVATIONS = ("gelu", "relu", "silu")
 
 
@@ -88,8 +89,9 @@ class DenoiserConfig(TypedConfig):
     text_dim: int = 512
     # Rotary position embedding (Su et al. 2021) on the temporal attention's queries and keys, so attention scores
     # depend on the frame offset: not SALAD's (its only positions are the input sinusoid), parameter-free, so a
-    # real checkpoint's keys are the same either way. Off for SALAD; see docs/fidelity.md, "Where the gait is lost".
+    # real checkpoint's keys are the same either way. Off for SALAD; see docs/fidelity.md, "The cause".
     temporal_rope: bool = False
+    WRITTEN_WHEN_SET = ("temporal_rope",)
 
     def __post_init__(self) -> None:
         _positive_int(self, "latent_dim", "num_joints", "width", "n_heads", "ff_dim", "n_layers", "text_dim")
@@ -108,13 +110,6 @@ class DenoiserConfig(TypedConfig):
     @property
     def num_films(self) -> int:
         return FILMS_PER_LAYER * self.n_layers
-
-    def to_dict(self) -> dict:
-        """As every config, but ``temporal_rope`` only when on: configs written before it existed keep their JSON."""
-        d = super().to_dict()
-        if not d["temporal_rope"]:
-            del d["temporal_rope"]
-        return d
 
 
 @dataclass(frozen=True)
@@ -163,27 +158,20 @@ class DiffusionConfig(TypedConfig):
     beta_start: float = 0.00085
     beta_end: float = 0.012
     zero_terminal_snr: bool = False
-    # What the denoiser outputs: SALAD's v ("v_prediction") or x0 itself ("sample"). The embedded bundle predicts
-    # x0: under v-prediction its small denoiser could not copy the input noise into its output precisely
-    # enough, and what it left over was white in time, so sampled walks lost their gait (docs/fidelity.md).
+    # What the denoiser outputs: SALAD's v ("v_prediction") or x0 itself ("sample"). Under v-prediction the small
+    # embedded denoiser leaves part of its input noise in x̂0; predicting x0 halves that (docs/fidelity.md, "Where
+    # the gait is lost"). Every shipped bundle so far predicts v.
     prediction_type: str = "v_prediction"
+    WRITTEN_WHEN_SET = ("prediction_type",)
 
     def __post_init__(self) -> None:
         _positive_int(self, "num_train_steps")
-        _check(self.prediction_type in ("v_prediction", "sample"), "DiffusionConfig", "prediction_type",
-               "'v_prediction' or 'sample'", self.prediction_type)
+        _check(self.prediction_type in PREDICTION_TYPES, "DiffusionConfig", "prediction_type",
+               " or ".join(map(repr, PREDICTION_TYPES)), self.prediction_type)
         _check(0.0 < self.beta_start <= self.beta_end < 1.0, "DiffusionConfig", "beta_start/beta_end",
                "0 < beta_start <= beta_end < 1", (self.beta_start, self.beta_end))
         _check(isinstance(self.zero_terminal_snr, bool), "DiffusionConfig", "zero_terminal_snr", "a bool",
                self.zero_terminal_snr)
-
-    def to_dict(self) -> dict:
-        """As every config, but ``prediction_type`` only when it is not SALAD's: bundles and imported checkpoints
-        written before the field existed keep their config, and so their content hash."""
-        d = super().to_dict()
-        if d["prediction_type"] == "v_prediction":
-            del d["prediction_type"]
-        return d
 
 
 @dataclass(frozen=True)
@@ -208,12 +196,6 @@ class ModelConfig(TypedConfig):
         tdim = self.text_encoder.dim
         _check(tdim is None or tdim == self.denoiser.text_dim, "ModelConfig", "text_encoder.dim",
                f"None or the denoiser's text_dim {self.denoiser.text_dim}", tdim)
-
-    def to_dict(self) -> dict:
-        d = super().to_dict()
-        d["denoiser"] = self.denoiser.to_dict()  # their own rules for fields added later
-        d["diffusion"] = self.diffusion.to_dict()
-        return d
 
     @property
     def num_films(self) -> int:

@@ -121,13 +121,18 @@ def test_adapter_stage_keeps_the_backbone_frozen(data, bundle, tmp_path, supcon)
     assert ("supcon" in state.losses[-1]) == supcon
 
 
-def test_a_recipe_run_resumes_and_yields_a_loadable_bundle(tiny_corpus, tmp_path):
-    recipe = dataclasses.replace(
+def _tiny_recipe() -> Recipe:
+    """The embedded recipe at TINY's sizes, two steps per stage."""
+    return dataclasses.replace(
         EMBEDDED, name="tiny", model=TINY,
         vae=VAETrainConfig(loop=_loop(2), batch_size=4),
         denoiser=DenoiserTrainConfig(loop=_loop(2), batch_size=4),
         adapter=AdapterTrainConfig(loop=_loop(2), n_styles=3, per_style=2),
     )
+
+
+def test_a_recipe_run_resumes_and_yields_a_loadable_bundle(tiny_corpus, tmp_path):
+    recipe = _tiny_recipe()
     assert isinstance(recipe, Recipe)
     bundle, history = run_recipe(recipe, tiny_corpus, tmp_path / "runs", log=lambda _: None)
     assert [history[k][-1]["step"] for k in ("vae", "denoiser", "adapter")] == [2, 2, 2]
@@ -140,12 +145,7 @@ def test_a_recipe_run_resumes_and_yields_a_loadable_bundle(tiny_corpus, tmp_path
 
 
 def test_a_recipe_can_keep_another_bundles_vae_and_refuses_one_trained_for_something_else(tiny_corpus, tmp_path):
-    recipe = dataclasses.replace(
-        EMBEDDED, name="tiny", model=TINY,
-        vae=VAETrainConfig(loop=_loop(2), batch_size=4),
-        denoiser=DenoiserTrainConfig(loop=_loop(2), batch_size=4),
-        adapter=AdapterTrainConfig(loop=_loop(2), n_styles=3, per_style=2),
-    )
+    recipe = _tiny_recipe()
     source, _ = run_recipe(recipe, tiny_corpus, tmp_path / "first", log=lambda _: None)
     lines = []
     bundle, history = run_recipe(recipe, tiny_corpus, tmp_path / "second", log=lines.append, vae_from=source)
