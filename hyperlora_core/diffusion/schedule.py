@@ -39,9 +39,9 @@ from __future__ import annotations
 
 import torch
 
-from ..models.config import PREDICTION_TYPES
-
 TensorOrInt = "torch.Tensor | int"
+# The same two names as models.config.PREDICTION_TYPES (diffusion may not import models: sibling layers).
+PREDICTION_TYPES = ("v_prediction", "sample")
 
 
 class DDIMSchedule:
