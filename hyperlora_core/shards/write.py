@@ -318,14 +318,11 @@ def check_writable(out: str) -> None:
     leaves no empty output behind; the first real write creates them for good.
     """
     fs, root = _filesystem(out)
-    missing = []
+    missing = []  # folders the probe will create, deepest first
     folder = root
     while folder and folder != "/" and not fs.exists(folder):
         missing.append(folder)
-        parent = folder.rpartition("/")[0]
-        if parent == folder:
-            break
-        folder = parent
+        folder = folder.rpartition("/")[0]
     probe = f"{root}/.hyperlora-write-probe-{uuid.uuid4().hex}"
     try:
         fs.makedirs(root, exist_ok=True)
@@ -336,12 +333,17 @@ def check_writable(out: str) -> None:
         raise InputError(str(out), "output not writable", expected="a folder or URL this process can write",
                          found=f"{type(exc).__name__}: {exc}") from None
     finally:
-        for made in missing:  # deepest first
-            try:
-                if fs.exists(made) and not fs.ls(made, detail=False):
-                    fs.rmdir(made)
-            except OSError:
-                break  # someone else wrote there meanwhile: leave it
+        _remove_empty_folders(fs, missing)
+
+
+def _remove_empty_folders(fs: Any, folders: list[str]) -> None:
+    """Remove ``folders`` (deepest first) while they exist and are empty."""
+    for made in folders:
+        try:
+            if fs.exists(made) and not fs.ls(made, detail=False):
+                fs.rmdir(made)
+        except OSError:
+            return  # someone else wrote there meanwhile: leave it and the folders above it
 
 
 # ---- listing ------------------------------------------------------------------------------------------

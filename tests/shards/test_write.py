@@ -158,8 +158,11 @@ def test_unwritable_outputs_are_refused_naming_the_url(tmp_path):
     url = str(tmp_path / "file" / "run" / "shards" / "shard-000000.parquet")
     with pytest.raises(InputError, match=rf"{tmp_path / 'file'}/run/shards/shard-000000.parquet: cannot write"):
         write_table_atomic(build_shard_table([make_row(0)]), url)
-    with pytest.raises(InputError, match=rf"{tmp_path / 'file' / 'run'}: output not writable; .*found \w+Error"):
+    with pytest.raises(InputError) as err:
         check_writable(str(tmp_path / "file" / "run"))
+    assert str(err.value) == (f"{tmp_path / 'file' / 'run'}: output not writable; expected a folder or URL this "
+                              f"process can write; found NotADirectoryError: [Errno 20] Not a directory: "
+                              f"'{tmp_path / 'file' / 'run'}'")
     with pytest.raises(InputError, match="unsupported URL"):
         check_writable("nosuchproto://x/y")
 

@@ -71,6 +71,9 @@ def test_a_long_value_is_described_by_its_type_and_first_60_characters():
                                         f"found str {repr(text)[:60]}...")
     exact = "y" * 58  # repr adds two quotes: 60 characters, shown whole
     assert shard_refusal(seed=exact) == f"{W1}: wrong type; field seed; expected an integer; found str {exact!r}"
+    over = "z" * 59  # 61 characters: cut
+    assert shard_refusal(seed=over) == (f"{W1}: wrong type; field seed; expected an integer; "
+                                        f"found str {repr(over)[:60]}...")
 
 
 # ---- scalars: missing, null, strings ------------------------------------------------------------------
