@@ -6,6 +6,8 @@ Rows are synthetic (``conftest.make_row``): no model is needed.
 """
 from __future__ import annotations
 
+import warnings
+
 import numpy as np
 import pytest
 
@@ -190,11 +192,13 @@ def test_non_finite_frames_are_counted_and_located_by_frame():
                                                 f"numbers; found 1 NaN and 0 inf values, first in frame 2")
 
 
-def test_float64_beyond_float32_range_is_refused_as_infinite():
+def test_float64_beyond_float32_range_is_refused_as_infinite_without_a_warning():
     joints = make_row(1)["joints"].astype(np.float64)
     joints[1, 0, 0] = 1e300
-    assert shard_refusal(joints=joints) == (f"{W1}: non-finite values; field joints; expected finite numbers; "
-                                            f"found 0 NaN and 1 inf values, first in frame 1")
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # the refusal is the whole report: no numpy overflow warning beside it
+        assert shard_refusal(joints=joints) == (f"{W1}: non-finite values; field joints; expected finite numbers; "
+                                                f"found 0 NaN and 1 inf values, first in frame 1")
 
 
 def test_embeddings_are_1d_finite_and_located_by_index():
