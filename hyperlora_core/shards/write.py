@@ -87,7 +87,7 @@ def _where(row: Any, i: int) -> str:
 def _integer(value: Any, where: str, name: str) -> int:
     if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)):
         raise InputError(where, "wrong type", field=name, expected="an integer", found=_describe(value))
-    lo, hi = _INT_RANGES.get(name, (-(2**63), 2**63 - 1))
+    lo, hi = _INT_RANGES[name]  # a new integer column must say its range here
     if not lo <= int(value) <= hi:
         raise InputError(where, "out of range", field=name, expected=f"{lo} to {hi}", found=str(value))
     return int(value)

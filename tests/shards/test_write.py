@@ -89,7 +89,8 @@ def test_a_list_column_of_2_to_the_31_values_is_refused_before_anything_is_copie
      r"found NoneType None$"),
     (lambda r: r.update(sampler=3),
      r"^row 1 \(clip 'clip_001'\): wrong type; field sampler; expected a JSON object \(string or dict\); found int 3$"),
-    (lambda r: r.update(sampler="{"), r"^row 1 \(clip 'clip_001'\): bad JSON; field sampler; expected a JSON object; found "),
+    (lambda r: r.update(sampler="{"), r"^row 1 \(clip 'clip_001'\): bad JSON; field sampler; expected a JSON object; found Expecting property name "
+     r"enclosed in double quotes: line 1 column 2 \(char 1\)$"),
     (lambda r: r.update(sampler="[1, 2]"), r"^row 1 \(clip 'clip_001'\): bad JSON; field sampler; expected a JSON object; found list$"),
 ])
 def test_build_names_the_clip_and_field_of_a_bad_row(change, message):

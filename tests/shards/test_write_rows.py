@@ -107,6 +107,7 @@ def test_strings_must_be_strings():
 
 
 def test_numbers_accept_integers_and_numpy_floats_as_floats():
+    assert accepted(fps=0.5).column("fps").to_pylist()[1] == 0.5  # any positive rate, below 1 fps too
     table = accepted(fps=30, mean_jerk=np.float32(0.25))
     assert table.column("fps").to_pylist()[1] == 30.0 and table.column("mean_jerk").to_pylist()[1] == 0.25
     assert shard_refusal(mean_jerk=None) == f"{W1}: null value; field mean_jerk; expected a float value; found None"
