@@ -142,7 +142,8 @@ EMBEDDED_X0_MIDT = dataclasses.replace(
 # initial noise's flat spectrum instead of a gait. Rotary embeddings on the temporal attention fix that: a denoiser
 # overfit on 32 walks samples FSR 0.008 with them, 0.780 without. "embedded-x0-rope" is the 2,000-step x0 run with
 # them (on the whole corpus still FSR 0.741 / 0.601 at w_text 3 / 1, peak share 0.45 against 0.33 without);
-# "embedded-rope" is the candidate for the next shipped bundle: the shipped recipe's stages on that backbone.
+# "embedded-rope" is the shipped recipe's stages on that backbone (bundle 6dc92c90, not shipped: backbone FSR 0.305
+# against 0.462, but stylized rows 0.444 and row 1 SRA top-1 60.9 against 78.1; docs/fidelity.md).
 _ROPE_MODEL = _X0_MODEL.replace(denoiser=_X0_MODEL.denoiser.replace(temporal_rope=True))
 EMBEDDED_X0_ROPE = dataclasses.replace(EMBEDDED_X0, name="embedded-x0-rope", model=_ROPE_MODEL)
 EMBEDDED_ROPE = dataclasses.replace(EMBEDDED, name="embedded-rope", model=_ROPE_MODEL)
