@@ -168,6 +168,13 @@ def test_unwritable_outputs_are_refused_naming_the_url(tmp_path):
         check_writable("nosuchproto://x/y")
 
 
+def test_a_refused_output_leaves_no_folder_the_probe_made(tmp_path):
+    # The parent is made, the 300-character last name is refused: the made parent goes again.
+    with pytest.raises(InputError, match="output not writable; .*found OSError: .*File name too long"):
+        check_writable(str(tmp_path / "new" / ("a" * 300)))
+    assert list(tmp_path.iterdir()) == []
+
+
 def test_check_writable_leaves_nothing_behind(out):
     fs, path = fsspec.core.url_to_fs(out)
     fs.makedirs(path, exist_ok=True)  # an existing output folder stays, empty
