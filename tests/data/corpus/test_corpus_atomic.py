@@ -144,9 +144,10 @@ def test_sigterm_ends_the_writer_and_its_workers(tmp_path):
 
 
 def test_ctrl_c_kills_the_workers_at_once_and_removes_the_temporary_folder(tmp_path):
-    # Clips of 1.5 s each: ending within 1 s means the workers were killed, not waited for.
+    # Clips of 6 s each: ending within 3 s means the workers were killed, not waited for (a margin wide enough
+    # for a loaded machine: with 1.5 s clips and a 1 s limit it failed once beside an apt install).
     out = tmp_path / "corpus"
-    _kill_mid_write(tmp_path, out, signal.SIGINT, delay=1.5, limit=1.0)
+    _kill_mid_write(tmp_path, out, signal.SIGINT, delay=6.0, limit=3.0)
     assert not os.path.lexists(out)
     assert _temporaries(out) == []  # a KeyboardInterrupt: the writer removes its own copy on the way out
 
