@@ -27,6 +27,11 @@ class SamplerConfig(TypedConfig):
     guidance_end     the window, as fractions of the reverse process, where style and constraint
                      guidance are on: step k of K (k = 0 is the noisiest) is guided iff
                      start ≤ k/K < end. (0, 1) means every step.
+    text_guidance_start  the fraction of the reverse process (as ``guidance_start``) before which text CFG is
+                     off (w_text taken as 1, the style term kept): step k of K uses ``w_text`` iff
+                     k/K ≥ text_guidance_start. 0 (the default, the paper's) guides every step. Guidance
+                     limited to an interval (Kynkäänniemi et al. 2024) leaves the noisiest steps, where a
+                     clip's posture is decided, to the text- and style-conditioned prediction.
     eps              the ε in the normalised step
     constraint_lambda  step size of the normalised constraint-guidance step (same scheme, own weight)
     root_weight      weight of the root-trajectory loss inside the constraint loss
@@ -55,6 +60,7 @@ class SamplerConfig(TypedConfig):
     guidance_lambda: float = 0.75
     guidance_start: float = 0.0
     guidance_end: float = 1.0
+    text_guidance_start: float = 0.0
     eps: float = 1e-8
     constraint_lambda: float = 0.75
     root_weight: float = 1.0
@@ -72,6 +78,9 @@ class SamplerConfig(TypedConfig):
             raise ValueError(
                 "SamplerConfig guidance window: expected 0 <= guidance_start <= guidance_end <= 1, "
                 f"found start={self.guidance_start!r} end={self.guidance_end!r}")
+        if not 0.0 <= self.text_guidance_start <= 1.0:
+            raise ValueError(f"SamplerConfig.text_guidance_start: expected 0 <= start <= 1, "
+                             f"found {self.text_guidance_start!r}")
         if self.eps <= 0:
             raise ValueError(f"SamplerConfig.eps: expected > 0, found {self.eps!r}")
         for name in ("guidance_lambda", "constraint_lambda", "root_weight", "keyframe_weight", "foot_lambda"):
@@ -85,6 +94,10 @@ class SamplerConfig(TypedConfig):
         if self.inversion_condition not in _INVERSION_CONDITIONS:
             raise ValueError(f"SamplerConfig.inversion_condition: expected one of {_INVERSION_CONDITIONS}, "
                              f"found {self.inversion_condition!r}")
+
+    def text_weight_at(self, k: int) -> float:
+        """The text CFG weight of step ``k`` (0 = noisiest): ``w_text``, or 1 before ``text_guidance_start``."""
+        return self.w_text if k / self.steps >= self.text_guidance_start else 1.0
 
     def guided_at(self, k: int) -> bool:
         """Whether step ``k`` (0 = noisiest) of ``steps`` lies in the guidance window."""

@@ -250,10 +250,11 @@ class StylizedSampler:
                 v_all = sch.output_to_v(z_in, net(z_in, torch.full((N,), t, dtype=torch.long, device=dev), tok_in,
                                                   tmask_in, lm_in, film=torch.cat(films)), t)
                 v_u, v_t = v_all[:B], v_all[B:2 * B]
-                v = cfg_combine(v_u, v_t, cfg.w_text)
+                w_text = cfg.text_weight_at(k)
+                v = cfg_combine(v_u, v_t, w_text)
                 if Bs:  # the style rows get the paper's 3-way guidance (docs/design.md §4 "Sampling") in place of text CFG
                     v = v.index_copy(0, sidx_d, cfg3_combine(v_u.index_select(0, sidx_d), v_t.index_select(0, sidx_d),
-                                                             v_all[2 * B:], cfg.w_text, cfg.w_style))
+                                                             v_all[2 * B:], w_text, cfg.w_style))
                 v = v * m
 
             if cfg.guided_at(k) and (guide_style or cidx is not None or guide_feet):

@@ -47,6 +47,8 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--w-style", type=float, default=d.sampler.w_style, help="style CFG weight (default: the embedded bundle's)")
     p.add_argument("--foot-lambda", type=float, default=d.sampler.foot_lambda,
                    help="foot-contact guidance step on every row (default 0: off; docs/fidelity.md)")
+    p.add_argument("--text-guidance-start", type=float, default=d.sampler.text_guidance_start,
+                   help="fraction of the reverse process before which text CFG is off (default: the bundle's)")
     p.add_argument("--rows", default="all", help="comma-separated row keys (1,2,3,4,5a..5d,6,7) or 'all'")
     p.add_argument("--sweep", default="0,0.5,1,1.5,2", help="style-guidance step sizes λ to sweep ('' for none)")
     p.add_argument("--classifier-steps", type=int, default=AssetSettings.classifier_steps)
@@ -74,7 +76,8 @@ def main(argv: list[str] | None = None) -> int:
     settings = EvalSettings(out=str(out), corpus=str(corpus), weights=args.weights,
                             weights_nosupcon=args.weights_nosupcon and str(Path(args.weights_nosupcon).resolve()),
                             prompts=args.prompts, steps=args.steps, batch_size=args.batch_size,
-                            sampler=SamplerConfig(w_text=args.w_text, w_style=args.w_style, foot_lambda=args.foot_lambda),
+                            sampler=SamplerConfig(w_text=args.w_text, w_style=args.w_style, foot_lambda=args.foot_lambda,
+                                                  text_guidance_start=args.text_guidance_start),
                             ray_address=args.ray_address)
     from ..pipeline.ray_runner import run  # Ray is imported only once rows really run
 
@@ -122,6 +125,7 @@ def main(argv: list[str] | None = None) -> int:
             results[GROUND_TRUTH] = gt
         context = {"corpus": str(corpus), "prompts": args.prompts, "steps": args.steps, "device": device,
                    "w_text": args.w_text, "w_style": args.w_style, "foot_lambda": args.foot_lambda,
+                   "text_guidance_start": args.text_guidance_start,
                    "classifier": assets.classifier_report, "evaluator": assets.evaluator_report,
                    "classifier_heldout_top1": assets.classifier_report.get("heldout_top1"),
                    "weights": args.weights, "weights_nosupcon": args.weights_nosupcon,

@@ -147,7 +147,13 @@ EMBEDDED_X0_MIDT = dataclasses.replace(
 _ROPE_MODEL = _X0_MODEL.replace(denoiser=_X0_MODEL.denoiser.replace(temporal_rope=True))
 EMBEDDED_X0_ROPE = dataclasses.replace(EMBEDDED_X0, name="embedded-x0-rope", model=_ROPE_MODEL)
 EMBEDDED_ROPE = dataclasses.replace(EMBEDDED, name="embedded-rope", model=_ROPE_MODEL)
-RECIPES = {r.name: r for r in (EMBEDDED, EMBEDDED_ROPE, EMBEDDED_X0_ROPE, EMBEDDED_LATNORM, EMBEDDED_WIDE, EMBEDDED_X0,
+# The adapter on that backbone three times as long (3,000 steps, lr held for half then cosine-decayed): on
+# 6dc92c90 the style halved under text CFG at w_text 3 after 1,000 adapter steps (L_vel 0.34).
+EMBEDDED_ROPE_A3K = dataclasses.replace(
+    EMBEDDED_ROPE, name="embedded-rope-a3k",
+    adapter=dataclasses.replace(EMBEDDED.adapter, loop=dataclasses.replace(EMBEDDED.adapter.loop, steps=3000,
+                                                                           decay_start=0.5)))
+RECIPES = {r.name: r for r in (EMBEDDED, EMBEDDED_ROPE, EMBEDDED_ROPE_A3K, EMBEDDED_X0_ROPE, EMBEDDED_LATNORM, EMBEDDED_WIDE, EMBEDDED_X0,
                                EMBEDDED_X0_MIDT, EMBEDDED_FOOT, EMBEDDED_NO_SUPCON, EMBEDDED_V4, EMBEDDED_V3, EMBEDDED_V2)}
 
 

@@ -153,7 +153,8 @@ def test_same_seed_same_clip_regardless_of_batch(tiny):
 
 
 def _plain_text_cfg(m, steps, z, lm, tok, mask, w_text):
-    """Reference text-CFG DDIM written directly against the schedule and the denoiser (no sampler code)."""
+    """Reference text-CFG DDIM written directly against the schedule and the denoiser (no sampler code);
+    ``w_text`` is one weight or one per step."""
     from hyperlora_core.diffusion.schedule import DDIMSchedule
 
     sch = DDIMSchedule()
@@ -162,12 +163,41 @@ def _plain_text_cfg(m, steps, z, lm, tok, mask, w_text):
     frame = lm[:, :, None, None].float()
     z = z * frame
     with torch.no_grad():
-        for t, tp in sch.step_pairs(steps):
+        weights = list(w_text) if isinstance(w_text, (list, tuple)) else [w_text] * steps
+        for (t, tp), w in zip(sch.step_pairs(steps), weights, strict=True):
             tt = torch.full((B,), t)
             v_u = m.denoiser(z, tt, ut.expand(B, -1, -1), um.expand(B, -1), lm)
             v_t = m.denoiser(z, tt, tok, mask, lm)
-            z = sch.step(z, v_u + w_text * (v_t - v_u), t, tp) * frame
+            z = sch.step(z, v_u + w * (v_t - v_u), t, tp) * frame
     return z
+
+
+def test_text_guidance_starts_at_its_fraction_of_the_reverse_process(tiny):
+    """Before ``text_guidance_start`` text CFG is off (w_text 1) on every row, the style term kept; after, w_text."""
+    lengths, seeds = [6, 5], [31, 32]
+    tok, mask = random_text(2, 7)
+    styles = random_styles(2, tiny.S, 7)
+    has = torch.tensor([True, False])
+    z, lm, _, _ = _inputs(tiny, lengths, seeds)
+    half = _run(_sampler(tiny, w_text=4.0, text_guidance_start=0.5), tiny, lengths, seeds, tok, mask,
+                style=styles, has_style=has).z0
+    ref = _plain_text_cfg(tiny, 4, z, lm, tok, mask, [1.0, 1.0, 4.0, 4.0])
+    assert torch.allclose(half[1], ref[1], atol=ATOL)
+    assert not torch.allclose(half[1], _plain_text_cfg(tiny, 4, z, lm, tok, mask, 4.0)[1], atol=1e-3)
+    # off on every step is exactly w_text 1, for the styled row too
+    never = _run(_sampler(tiny, w_text=4.0, text_guidance_start=1.0), tiny, lengths, seeds, tok, mask,
+                 style=styles, has_style=has).z0
+    one = _run(_sampler(tiny, w_text=1.0), tiny, lengths, seeds, tok, mask, style=styles, has_style=has).z0
+    assert torch.allclose(never, one, atol=1e-6)
+    always = _run(_sampler(tiny, w_text=4.0), tiny, lengths, seeds, tok, mask, style=styles, has_style=has).z0
+    for a, b in ((half, never), (half, always)):
+        assert not torch.allclose(a[0], b[0], atol=1e-3)
+    assert [SamplerConfig(steps=4, w_text=4.0, text_guidance_start=0.3).text_weight_at(k) for k in range(4)] == \
+        [1.0, 1.0, 4.0, 4.0]  # step 1 is at 0.25 < 0.3
+    for bad in (-0.1, 1.5):
+        with pytest.raises(ValueError, match=rf"SamplerConfig.text_guidance_start: expected 0 <= start <= 1, "
+                                             rf"found {bad!r}"):
+            SamplerConfig(text_guidance_start=bad)
 
 
 def test_rows_without_style_are_plain_text_cfg(tiny):

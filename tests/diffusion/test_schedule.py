@@ -177,7 +177,7 @@ def test_inversion_then_reverse_reconstructs_gaussian_data():
 def test_sampler_config_defaults_and_round_trip():
     cfg = SamplerConfig()
     assert (cfg.steps, cfg.w_text, cfg.w_style, cfg.style_guidance, cfg.guidance_lambda) == (50, 7.5, 1.5, True, 0.75)
-    assert (cfg.guidance_start, cfg.guidance_end, cfg.eps) == (0.0, 1.0, 1e-8)
+    assert (cfg.guidance_start, cfg.guidance_end, cfg.eps, cfg.text_guidance_start) == (0.0, 1.0, 1e-8, 0.0)
     assert SamplerConfig.from_dict(cfg.to_dict()) == cfg
     assert all(cfg.guided_at(k) for k in range(cfg.steps))
     half = cfg.replace(steps=10, guidance_start=0.5)
