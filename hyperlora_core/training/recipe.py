@@ -148,7 +148,8 @@ _ROPE_MODEL = _X0_MODEL.replace(denoiser=_X0_MODEL.denoiser.replace(temporal_rop
 EMBEDDED_X0_ROPE = dataclasses.replace(EMBEDDED_X0, name="embedded-x0-rope", model=_ROPE_MODEL)
 EMBEDDED_ROPE = dataclasses.replace(EMBEDDED, name="embedded-rope", model=_ROPE_MODEL)
 # The adapter on that backbone three times as long (3,000 steps, lr held for half then cosine-decayed): on
-# 6dc92c90 the style halved under text CFG at w_text 3 after 1,000 adapter steps (L_vel 0.34).
+# 6dc92c90 the style halved under text CFG at w_text 3 after 1,000 adapter steps (L_vel 0.34). Tried, not shipped
+# (bundle 163ec0c1, docs/fidelity.md): L_vel 0.30, but row 1 SRA top-1 51.6 against 60.9, R-Precision 0.484, FSR 0.397.
 EMBEDDED_ROPE_A3K = dataclasses.replace(
     EMBEDDED_ROPE, name="embedded-rope-a3k",
     adapter=dataclasses.replace(EMBEDDED.adapter, loop=dataclasses.replace(EMBEDDED.adapter.loop, steps=3000,
