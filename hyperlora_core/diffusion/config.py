@@ -53,6 +53,9 @@ class SamplerConfig(TypedConfig):
                      inversion undoes exactly the sampler's last step
     """
 
+    # Written to shards only when set, so outputs made before it existed still resume (their sampler JSON is unchanged).
+    WRITTEN_WHEN_SET = ("text_guidance_start",)
+
     steps: int = 50
     w_text: float = 7.5
     w_style: float = 1.5

@@ -275,7 +275,7 @@ def _unplanned_shards_differ(out: str, plan: Plan, k: int, model_hash: str, samp
         diff.append(f"seed of clip {reseeded[0][0]}: {reseeded[0][1]} -> {planned[reseeded[0][0]]}")
     if set(cols["model_hash"]) - {model_hash}:
         diff.append(f"model_hash: {sorted(set(cols['model_hash']))[0]} -> {model_hash}")
-    want = json.dumps(dataclasses.asdict(sampler), sort_keys=True)
+    want = json.dumps(sampler.to_dict(), sort_keys=True)
     if set(cols["sampler"]) - {want}:
         diff.append(f"sampler: {sorted(set(cols['sampler']))[0]} -> {want}")
     return diff

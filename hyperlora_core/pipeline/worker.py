@@ -68,7 +68,7 @@ class ShardWorker:
         self.model_hash = self.bundle.content_hash()
         self.scorer = self._load_scorer(settings.scorers)
         self.cache = TensorCache(settings.cache)
-        self.sampler_json = json.dumps(dataclasses.asdict(settings.sampler), sort_keys=True)
+        self.sampler_json = json.dumps(settings.sampler.to_dict(), sort_keys=True)
         self.sampler = make_sampler(self.bundle, settings.sampler)  # built once, reused by every batch
         self._texts = plan.texts()
         self._text_lru: OrderedDict[int, tuple[torch.Tensor, torch.Tensor]] = OrderedDict()

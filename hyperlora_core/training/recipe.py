@@ -154,7 +154,11 @@ EMBEDDED_ROPE_A3K = dataclasses.replace(
     EMBEDDED_ROPE, name="embedded-rope-a3k",
     adapter=dataclasses.replace(EMBEDDED.adapter, loop=dataclasses.replace(EMBEDDED.adapter.loop, steps=3000,
                                                                            decay_start=0.5)))
-RECIPES = {r.name: r for r in (EMBEDDED, EMBEDDED_ROPE, EMBEDDED_ROPE_A3K, EMBEDDED_X0_ROPE, EMBEDDED_LATNORM, EMBEDDED_WIDE, EMBEDDED_X0,
+# The shipped recipe with prior preservation in the adapter stage: 16 content clips per step beside the 64 style
+# targets, under the batch's style embeddings, towards their own targets (AdapterTrainConfig.prior_clips).
+EMBEDDED_PRIOR = dataclasses.replace(EMBEDDED, name="embedded-prior",
+                                     adapter=dataclasses.replace(EMBEDDED.adapter, prior_clips=16))
+RECIPES = {r.name: r for r in (EMBEDDED, EMBEDDED_PRIOR, EMBEDDED_ROPE, EMBEDDED_ROPE_A3K, EMBEDDED_X0_ROPE, EMBEDDED_LATNORM, EMBEDDED_WIDE, EMBEDDED_X0,
                                EMBEDDED_X0_MIDT, EMBEDDED_FOOT, EMBEDDED_NO_SUPCON, EMBEDDED_V4, EMBEDDED_V3, EMBEDDED_V2)}
 
 
@@ -204,7 +208,8 @@ def run_recipe(recipe: Recipe, corpus_dir: str | Path, run_dir: str | Path,
         ("denoiser", lambda: train_denoiser(denoiser, vae, text_encoder, content, styles, recipe.denoiser,
                                             run_dir / "denoiser", schedule=schedule, log=log)),
         ("adapter", lambda: train_adapter(style_encoder, hyperlora, denoiser, vae, text_encoder, styles,
-                                          recipe.adapter, run_dir / "adapter", schedule=schedule, log=log)),
+                                          recipe.adapter, run_dir / "adapter", schedule=schedule, log=log,
+                                          content=content)),
     ):
         started = time.perf_counter()
         state = run()

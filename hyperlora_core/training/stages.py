@@ -108,6 +108,12 @@ class AdapterTrainConfig(TypedConfig):
     supcon_weight: float = 1.0
     temperature: float = 0.07
     text_dropout: float = 0.1
+    # Prior preservation (as DreamBooth's, Ruiz et al. 2023): ``prior_clips`` content clips per step, each under the
+    # reference embedding of a random style target of the batch, trained towards their own (unstyled) target with
+    # weight ``prior_weight``. The style clips are all locomotion, so without it a style pulls every prompt towards
+    # walking (stylized R-Precision 0.72x the backbone's, docs/fidelity.md). 0 (the default, the paper's) is off.
+    prior_clips: int = 0
+    prior_weight: float = 1.0
 
 
 def _tensor(batch: Batch) -> tuple[torch.Tensor, torch.Tensor]:
@@ -293,11 +299,17 @@ def train_denoiser(denoiser, vae, text_encoder, content: ContentSet, styles: Sty
 
 
 def train_adapter(style_encoder, hyperlora, denoiser, vae, text_encoder, styles: StyleSet, cfg: AdapterTrainConfig,
-                  run_dir: Path, schedule: DDIMSchedule | None = None, log: Callable[[str], None] = print):
+                  run_dir: Path, schedule: DDIMSchedule | None = None, log: Callable[[str], None] = print,
+                  content: ContentSet | None = None):
     """HyperLoRA + style encoder with the backbone frozen: L_vel + λ·SupCon on the reference embeddings.
 
     L_vel is the paper's v-prediction loss for a v backbone; for an x0 ("sample") backbone it is the same MSE
-    on the backbone's own target, x0 (a v-loss would weight x0 errors by 1/σ_t², 1,176x at t = 0)."""
+    on the backbone's own target, x0 (a v-loss would weight x0 errors by 1/σ_t², 1,176x at t = 0).
+    With ``cfg.prior_clips`` the loss adds ``prior_weight`` × the same MSE on content clips (from ``content``)
+    under the batch's style embeddings."""
+    if cfg.prior_clips and content is None:
+        raise ValueError(f"train_adapter: AdapterTrainConfig.prior_clips={cfg.prior_clips} needs the content clips "
+                         "(content=None)")
     schedule = schedule or DDIMSchedule()
     _freeze(vae, denoiser)
 
@@ -319,6 +331,17 @@ def train_adapter(style_encoder, hyperlora, denoiser, vae, text_encoder, styles:
             l_sup = supcon_loss(s, torch.from_numpy(batch.labels), cfg.temperature)
             loss = loss + cfg.supcon_weight * l_sup
             out["supcon"] = l_sup
+        if cfg.prior_clips:
+            cb = content.sample(rng, cfg.prior_clips, cfg.text_dropout)
+            cx, cmask = _tensor(cb)
+            cz0, clmask = encode_latents(vae, cx, cmask)
+            c_style = s.index_select(0, torch.from_numpy(rng.integers(0, s.shape[0], size=cfg.prior_clips)))
+            ctok, ctmask = text_encoder.encode(cb.texts)
+            ct, cz_t, ctarget = diffusion_inputs(schedule, cz0, rng)
+            cpred = denoiser(cz_t, ct, ctok, ctmask, clmask, film=hyperlora.stylized_film(c_style, ct, denoiser))
+            l_prior = masked_mse(cpred, ctarget, clmask)
+            loss = loss + cfg.prior_weight * l_prior
+            out["prior"] = l_prior
         out["loss"] = loss
         return out
 

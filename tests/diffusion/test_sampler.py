@@ -194,6 +194,10 @@ def test_text_guidance_starts_at_its_fraction_of_the_reverse_process(tiny):
         assert not torch.allclose(a[0], b[0], atol=1e-3)
     assert [SamplerConfig(steps=4, w_text=4.0, text_guidance_start=0.3).text_weight_at(k) for k in range(4)] == \
         [1.0, 1.0, 4.0, 4.0]  # step 1 is at 0.25 < 0.3
+    # shards record the sampler's to_dict(): an output written before the setting existed still resumes
+    assert "text_guidance_start" not in SamplerConfig().to_dict()
+    set_ = SamplerConfig(text_guidance_start=0.25)
+    assert set_.to_dict()["text_guidance_start"] == 0.25 and SamplerConfig.from_dict(set_.to_dict()) == set_
     for bad in (-0.1, 1.5):
         with pytest.raises(ValueError, match=rf"SamplerConfig.text_guidance_start: expected 0 <= start <= 1, "
                                              rf"found {bad!r}"):

@@ -258,3 +258,26 @@ def test_the_rope_candidate_is_the_shipped_recipe_on_an_x0_rotary_backbone():
     assert not EMBEDDED.model.denoiser.temporal_rope and EMBEDDED.model.diffusion.prediction_type == "v_prediction"
     short = RECIPES["embedded-x0-rope"]
     assert short.model == rope.model and short.denoiser == RECIPES["embedded-x0"].denoiser
+
+
+def test_prior_preservation_trains_on_content_clips_and_is_off_by_default(data, bundle, tmp_path):
+    """With prior_clips the adapter's loss adds the content clips' own MSE under the batch's styles (logged as
+    "prior"); the default run draws no content clip, so recipes without it train exactly as before."""
+    content, styles = data
+    args = (bundle.style_encoder, bundle.hyperlora, bundle.denoiser, bundle.vae, bundle.text_encoder, styles)
+    base = AdapterTrainConfig(loop=_loop(2), n_styles=3, per_style=2)
+    with pytest.raises(ValueError, match=r"prior_clips=2 needs the content clips \(content=None\)"):
+        train_adapter(*args, dataclasses.replace(base, prior_clips=2), tmp_path / "refused", log=lambda _: None)
+    start = [{k: v.clone() for k, v in m.state_dict().items()} for m in (bundle.hyperlora, bundle.style_encoder)]
+    runs = {}
+    for name, cfg in (("off", base), ("off_with_content", base), ("on", dataclasses.replace(base, prior_clips=2))):
+        bundle.hyperlora.load_state_dict(start[0])
+        bundle.style_encoder.load_state_dict(start[1])
+        state = train_adapter(*args, cfg, tmp_path / name, log=lambda _: None,
+                              content=None if name == "off" else content)
+        runs[name] = (state.losses[-1], {k: v.clone() for k, v in bundle.hyperlora.state_dict().items()})
+    assert "prior" in runs["on"][0] and runs["on"][0]["prior"] > 0
+    assert "prior" not in runs["off"][0]
+    same = all(torch.equal(v, runs["off_with_content"][1][k]) for k, v in runs["off"][1].items())
+    assert same  # content given but prior off: not one extra draw
+    assert any(not torch.equal(v, runs["on"][1][k]) for k, v in runs["off"][1].items())
