@@ -4,6 +4,13 @@ The bundle is freshly initialised from a seed (not the shipped weights, which ar
 time), so the pin changes only when the model code, the sampler, the plan or the shard writer changes —
 which is exactly when a user's clips would change too. The pin is a fingerprint held to float rounding, not
 the bytes: float32 bytes differ between CPUs. Update it only for a deliberate change, and say so in the commit.
+
+How far rounding moves it was measured by running this test's job under three instruction sets of one AMD EPYC
+host (``ATEN_CPU_CAPABILITY``, ``DNNL_MAX_CPU_ISA``, ``MKL_ENABLE_INSTRUCTIONS`` set to AVX-512, AVX2, SSE4): at
+the paper's CFG (w_text 7.5) a random-weight model amplified it to 4.6e-4 of the fingerprints' scale, more than
+two of its styles differ by; at w_text = w_style = 1.5 with style guidance it stays at 1.2e-5, while two styles'
+clips of one prompt differ by 1.1e-3 to 4.9e-3. So the pinned run samples at 1.5 / 1.5, with the HyperLoRA's B
+heads drawn from a seed (at their zero init every style gives the unstylized FiLM), and the tolerance is 1e-4.
 """
 from __future__ import annotations
 
@@ -24,15 +31,15 @@ pytestmark = pytest.mark.filterwarnings("ignore::DeprecationWarning")
 
 PINNED_CLIP_IDS = [4095669075974607791, 8421117689493061620, 3363187214007176104, 4006712236125890011,
                    1509297242867347117, 2611617006446056601]
-# fingerprint() of each clip's joints, measured on an AMD EPYC host (the earlier sha256 pin of the bytes held on
-# one machine only: the same code wrote other float32 bytes here).
+# fingerprint() of each clip's joints, measured on an AMD EPYC host with AVX-512 (1.2e-5 of the scale from its
+# AVX2 and SSE4 kernels, see the module doc).
 PINNED_FINGERPRINTS = [
-    [33.804770618094835, -318.2526019036927, -945.8186352829307],
-    [26.71712049113887, -331.23988032872876, -944.3661594820685],
-    [4.5941426289296174, -203.04082191259675, -631.2010831232739],
-    [-222.72485165728472, 241.30046216660693, 207.60817979995088],
-    [-222.19237874186084, 241.7583321680769, 207.74668631274906],
-    [61.48864845657866, 111.6048816696499, -121.79514766404333],
+    [81.81036049082223, -77.64573142600278, -12.393234698026404],
+    [82.03820322444881, -77.11655198288585, -12.628090368864036],
+    [143.90844839810086, 256.6470734094321, 205.77434400240776],
+    [-134.2769505306866, 55.2695230247144, -183.34135784568724],
+    [-135.559012947618, 55.26871237935447, -180.94075054842006],
+    [-230.15666698804682, -192.0820288413666, -486.1312978649191],
 ]
 
 
@@ -49,11 +56,16 @@ def test_a_small_run_writes_the_pinned_joints(tmp_path, tiny_corpus):
     corpus_mean = np.zeros(263, np.float32)
     bundle = ModelBundle.create(ModelConfig.embedded(), seed=7, mean=torch.from_numpy(corpus_mean),
                                 std=torch.ones(263))
+    g = torch.Generator().manual_seed(11)
+    with torch.no_grad():  # live B heads: each style moves the FiLM tables
+        for m in bundle.hyperlora.modules():
+            if hasattr(m, "head_B"):
+                m.head_B[-1].weight.copy_(0.02 * torch.randn(m.head_B[-1].weight.shape, generator=g))
     bundle.save(tmp_path / "weights")
     cfg = AugmentConfig(out=str(tmp_path / "out"), corpus=str(tiny_corpus), weights=str(tmp_path / "weights"),
                         prompts=2, styles=2, variants=1, steps=3, batch_size=4, shard_size=8, scorers="none", include_unstylized=True)
     job = prepare(cfg, log=lambda _: None)
-    sampler = cfg.sampler_config()
+    sampler = cfg.sampler_config().replace(w_text=1.5, w_style=1.5)
     chunks = [t for _, t in text_chunks(job.plan.texts(), 256)] + [list(UNCOND_KEY_TEXTS)]
     text_task(cfg.weights, job.model_hash, chunks, job.cache)
     style_task(cfg.weights, job.model_hash, [(s.id, s.features) for s in job.styles], sampler, job.cache)
