@@ -155,7 +155,8 @@ EMBEDDED_ROPE_A3K = dataclasses.replace(
     adapter=dataclasses.replace(EMBEDDED.adapter, loop=dataclasses.replace(EMBEDDED.adapter.loop, steps=3000,
                                                                            decay_start=0.5)))
 # The shipped recipe with prior preservation in the adapter stage: 16 content clips per step beside the 64 style
-# targets, under the batch's style embeddings, towards their own targets (AdapterTrainConfig.prior_clips).
+# targets, under the batch's style embeddings, towards their own targets (AdapterTrainConfig.prior_clips). Tried, not
+# shipped (bundle 9112805d, docs/fidelity.md): R-Precision 0.719 (backbone 0.734), but row 1 SRA top-5 57.8 (85.9).
 EMBEDDED_PRIOR = dataclasses.replace(EMBEDDED, name="embedded-prior",
                                      adapter=dataclasses.replace(EMBEDDED.adapter, prior_clips=16))
 RECIPES = {r.name: r for r in (EMBEDDED, EMBEDDED_PRIOR, EMBEDDED_ROPE, EMBEDDED_ROPE_A3K, EMBEDDED_X0_ROPE, EMBEDDED_LATNORM, EMBEDDED_WIDE, EMBEDDED_X0,
