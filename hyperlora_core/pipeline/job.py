@@ -7,7 +7,6 @@ returns the plan and the shards still to do. :func:`write_manifest` records what
 """
 from __future__ import annotations
 
-import dataclasses
 import hashlib
 import json
 import platform

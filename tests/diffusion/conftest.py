@@ -122,3 +122,49 @@ def tiny_bundle(synthetic_joints):
         for p in mod.parameters():
             p.requires_grad_(False)
     return SimpleNamespace(bundle=bundle, clips=clips)
+
+
+def tiny_sampler(m, **cfg):
+    """A StylizedSampler over the tiny models, 4 steps unless ``cfg`` says otherwise."""
+    from hyperlora_core.diffusion.config import SamplerConfig
+    from hyperlora_core.diffusion.sampler import StylizedSampler
+
+    return StylizedSampler(m.denoiser, m.style_encoder, m.hyperlora, cfg=SamplerConfig(**{"steps": 4, **cfg}))
+
+
+def sample_inputs(m, lengths, seeds, text_seed=0):
+    """(seeded z_T, latent mask, text tokens, text mask) for clips of ``lengths`` latent frames."""
+    from hyperlora_core.diffusion.sampler import initial_noise, lengths_to_mask
+
+    z = initial_noise(seeds, lengths, m.J, m.D)
+    tok, mask = random_text(len(lengths), text_seed)
+    return z, lengths_to_mask(torch.tensor(lengths)), tok, mask
+
+
+def run_tiny(sampler, m, lengths, seeds, tok, mask, **kw):
+    """``sampler.sample`` from the seeds' noise, under ``uncond_text()`` as the empty prompt."""
+    from hyperlora_core.diffusion.sampler import initial_noise, lengths_to_mask
+
+    z = initial_noise(seeds, lengths, m.J, m.D)
+    ut, um = uncond_text()
+    return sampler.sample(z, lengths_to_mask(torch.tensor(lengths)), tok, mask, ut, um, **kw)
+
+
+def plain_text_cfg(m, steps, z, lm, tok, mask, w_text):
+    """Reference text-CFG DDIM written directly against the schedule and the denoiser (no sampler code);
+    ``w_text`` is one weight or one per step."""
+    from hyperlora_core.diffusion.schedule import DDIMSchedule
+
+    sch = DDIMSchedule()
+    ut, um = uncond_text()
+    B = z.shape[0]
+    frame = lm[:, :, None, None].float()
+    z = z * frame
+    with torch.no_grad():
+        weights = list(w_text) if isinstance(w_text, (list, tuple)) else [w_text] * steps
+        for (t, tp), w in zip(sch.step_pairs(steps), weights, strict=True):
+            tt = torch.full((B,), t)
+            v_u = m.denoiser(z, tt, ut.expand(B, -1, -1), um.expand(B, -1), lm)
+            v_t = m.denoiser(z, tt, tok, mask, lm)
+            z = sch.step(z, v_u + w * (v_t - v_u), t, tp) * frame
+    return z

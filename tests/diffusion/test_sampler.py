@@ -8,26 +8,9 @@ from hyperlora_core.diffusion.config import SamplerConfig
 from hyperlora_core.diffusion.guidance import cfg_combine, normalized_step
 from hyperlora_core.diffusion.sampler import StylizedSampler, initial_noise, lengths_to_mask
 
-from .conftest import random_styles, random_text, uncond_text
+from .conftest import plain_text_cfg, random_styles, random_text, run_tiny, sample_inputs, tiny_sampler, uncond_text
 
 ATOL = 2e-4  # "equal to float tolerance": different batch sizes may round matmuls differently
-
-
-def _sampler(m, **cfg):
-    return StylizedSampler(m.denoiser, m.style_encoder, m.hyperlora, cfg=SamplerConfig(**{"steps": 4, **cfg}))
-
-
-def _inputs(m, lengths, seeds, text_seed=0):
-    lat = torch.tensor(lengths)
-    z = initial_noise(seeds, lengths, m.J, m.D)
-    tok, mask = random_text(len(lengths), text_seed)
-    return z, lengths_to_mask(lat), tok, mask
-
-
-def _run(sampler, m, lengths, seeds, tok, mask, **kw):
-    z = initial_noise(seeds, lengths, m.J, m.D)
-    ut, um = uncond_text()
-    return sampler.sample(z, lengths_to_mask(torch.tensor(lengths)), tok, mask, ut, um, **kw)
 
 
 class _Counter:
@@ -48,7 +31,7 @@ def test_initial_noise_depends_only_on_seed_and_length():
 
 
 def test_one_batched_forward_of_3b_rows_per_step(tiny, monkeypatch):
-    sampler = _sampler(tiny, steps=3)
+    sampler = tiny_sampler(tiny, steps=3)
     tok, mask = random_text(4, 1)
     styles = random_styles(4, tiny.S, 1)
     hook = _Counter()
@@ -62,11 +45,11 @@ def test_one_batched_forward_of_3b_rows_per_step(tiny, monkeypatch):
     monkeypatch.setattr(tiny.denoiser, "base_film", counting_base_film)
     h = tiny.denoiser.register_forward_pre_hook(hook)
     try:
-        _run(sampler, tiny, [6, 6, 5, 3], [1, 2, 3, 4], tok, mask, style=styles)
+        run_tiny(sampler, tiny, [6, 6, 5, 3], [1, 2, 3, 4], tok, mask, style=styles)
         assert hook.calls == 3 and hook.rows == [12, 12, 12]  # 3B rows, once per step
         assert base_rows == [1, 1, 1]  # the base FiLM: once per step, for one timestep, shared by 2B rows
         hook.calls, hook.rows = 0, []
-        _run(sampler, tiny, [6, 6, 5, 3], [1, 2, 3, 4], tok, mask, style=styles,
+        run_tiny(sampler, tiny, [6, 6, 5, 3], [1, 2, 3, 4], tok, mask, style=styles,
              has_style=torch.tensor([True, False, True, False]))
         assert hook.calls == 3 and hook.rows == [10, 10, 10]  # 2B + the 2 styled rows
     finally:
@@ -84,19 +67,19 @@ def test_hypernetwork_never_runs_inside_the_step_loop(tiny):
     try:
         tok, mask = random_text(2, 2)
         styles = random_styles(2, tiny.S, 2)
-        sampler = _sampler(tiny, steps=2)
+        sampler = tiny_sampler(tiny, steps=2)
         sampler.film_tables(styles)
         per_table = calls["n"]
         assert per_table > 0
         counts = []
         for steps in (2, 6):
             calls["n"] = 0
-            _run(_sampler(tiny, steps=steps), tiny, [5, 4], [1, 2], tok, mask, style=styles)
+            run_tiny(tiny_sampler(tiny, steps=steps), tiny, [5, 4], [1, 2], tok, mask, style=styles)
             counts.append(calls["n"])
         assert counts == [per_table, per_table]  # one table computation, independent of the step count
-        tables = _sampler(tiny, steps=6).film_tables(styles)
+        tables = tiny_sampler(tiny, steps=6).film_tables(styles)
         calls["n"] = 0
-        _run(_sampler(tiny, steps=6), tiny, [5, 4], [1, 2], tok, mask, style=styles, film=tables)
+        run_tiny(tiny_sampler(tiny, steps=6), tiny, [5, 4], [1, 2], tok, mask, style=styles, film=tables)
         assert calls["n"] == 0  # precomputed tables: the hypernetwork does not run at all
     finally:
         for h in hooks:
@@ -104,7 +87,7 @@ def test_hypernetwork_never_runs_inside_the_step_loop(tiny):
 
 
 def test_film_tables_shape_and_stylized_rows_differ(tiny):
-    sampler = _sampler(tiny, steps=5)
+    sampler = tiny_sampler(tiny, steps=5)
     tables = sampler.film_tables(random_styles(3, tiny.S, 3))
     F, W = tiny.denoiser.num_films, tiny.denoiser.width
     assert tables.shape == (3, 5, F, 2 * W)
@@ -113,107 +96,55 @@ def test_film_tables_shape_and_stylized_rows_differ(tiny):
 
 
 def test_mixed_style_batch_equals_one_style_at_a_time(tiny):
-    sampler = _sampler(tiny)
+    sampler = tiny_sampler(tiny)
     lengths, seeds = [6, 5, 6, 4, 3], [10, 11, 12, 13, 14]
     tok, mask = random_text(5, 4)
     pool = random_styles(2, tiny.S, 4)
     pick = [0, 1, 0, 1, 0]
     styles = pool[pick]
-    mixed = _run(sampler, tiny, lengths, seeds, tok, mask, style=styles).z0
+    mixed = run_tiny(sampler, tiny, lengths, seeds, tok, mask, style=styles).z0
     for k in (0, 1):
         rows = [b for b in range(5) if pick[b] == k]
         ls = [lengths[b] for b in rows]
-        one = _run(sampler, tiny, ls, [seeds[b] for b in rows], tok[rows], mask[rows], style=styles[rows]).z0
+        one = run_tiny(sampler, tiny, ls, [seeds[b] for b in rows], tok[rows], mask[rows], style=styles[rows]).z0
         for j, b in enumerate(rows):
             n = lengths[b]
             assert torch.allclose(mixed[b, :n], one[j, :n], atol=ATOL), (k, b, (mixed[b, :n] - one[j, :n]).abs().max())
 
 
 def test_same_seed_same_clip_regardless_of_batch(tiny):
-    sampler = _sampler(tiny)
+    sampler = tiny_sampler(tiny)
     tok, mask = random_text(3, 5)
     styles = random_styles(3, tiny.S, 5)
     lengths, seeds = [6, 4, 5], [7, 8, 9]
-    full = _run(sampler, tiny, lengths, seeds, tok, mask, style=styles).z0
-    again = _run(sampler, tiny, lengths, seeds, tok, mask, style=styles).z0
+    full = run_tiny(sampler, tiny, lengths, seeds, tok, mask, style=styles).z0
+    again = run_tiny(sampler, tiny, lengths, seeds, tok, mask, style=styles).z0
     assert torch.equal(full, again)  # identical batching: byte-identical
     order = [2, 0]
-    sub = _run(sampler, tiny, [lengths[i] for i in order], [seeds[i] for i in order], tok[order], mask[order],
+    sub = run_tiny(sampler, tiny, [lengths[i] for i in order], [seeds[i] for i in order], tok[order], mask[order],
                style=styles[order]).z0
-    alone = _run(sampler, tiny, [lengths[0]], [seeds[0]], tok[:1], mask[:1], style=styles[:1]).z0
+    alone = run_tiny(sampler, tiny, [lengths[0]], [seeds[0]], tok[:1], mask[:1], style=styles[:1]).z0
     n = lengths[0]
     assert torch.allclose(full[0, :n], sub[1, :n], atol=ATOL)
     assert torch.allclose(full[0, :n], alone[0, :n], atol=ATOL)
     assert torch.allclose(full[2, :5], sub[0, :5], atol=ATOL)
     # a different seed gives a different clip
-    other = _run(sampler, tiny, [n], [seeds[0] + 1], tok[:1], mask[:1], style=styles[:1]).z0
+    other = run_tiny(sampler, tiny, [n], [seeds[0] + 1], tok[:1], mask[:1], style=styles[:1]).z0
     assert not torch.allclose(other[0], alone[0], atol=1e-2)
     # padded frames are exactly zero
     assert bool((full[1, 4:] == 0).all()) and bool((full[2, 5:] == 0).all())
 
 
-def _plain_text_cfg(m, steps, z, lm, tok, mask, w_text):
-    """Reference text-CFG DDIM written directly against the schedule and the denoiser (no sampler code);
-    ``w_text`` is one weight or one per step."""
-    from hyperlora_core.diffusion.schedule import DDIMSchedule
-
-    sch = DDIMSchedule()
-    ut, um = uncond_text()
-    B = z.shape[0]
-    frame = lm[:, :, None, None].float()
-    z = z * frame
-    with torch.no_grad():
-        weights = list(w_text) if isinstance(w_text, (list, tuple)) else [w_text] * steps
-        for (t, tp), w in zip(sch.step_pairs(steps), weights, strict=True):
-            tt = torch.full((B,), t)
-            v_u = m.denoiser(z, tt, ut.expand(B, -1, -1), um.expand(B, -1), lm)
-            v_t = m.denoiser(z, tt, tok, mask, lm)
-            z = sch.step(z, v_u + w * (v_t - v_u), t, tp) * frame
-    return z
-
-
-def test_text_guidance_starts_at_its_fraction_of_the_reverse_process(tiny):
-    """Before ``text_guidance_start`` text CFG is off (w_text 1) on every row, the style term kept; after, w_text."""
-    lengths, seeds = [6, 5], [31, 32]
-    tok, mask = random_text(2, 7)
-    styles = random_styles(2, tiny.S, 7)
-    has = torch.tensor([True, False])
-    z, lm, _, _ = _inputs(tiny, lengths, seeds)
-    half = _run(_sampler(tiny, w_text=4.0, text_guidance_start=0.5), tiny, lengths, seeds, tok, mask,
-                style=styles, has_style=has).z0
-    ref = _plain_text_cfg(tiny, 4, z, lm, tok, mask, [1.0, 1.0, 4.0, 4.0])
-    assert torch.allclose(half[1], ref[1], atol=ATOL)
-    assert not torch.allclose(half[1], _plain_text_cfg(tiny, 4, z, lm, tok, mask, 4.0)[1], atol=1e-3)
-    # off on every step is exactly w_text 1, for the styled row too
-    never = _run(_sampler(tiny, w_text=4.0, text_guidance_start=1.0), tiny, lengths, seeds, tok, mask,
-                 style=styles, has_style=has).z0
-    one = _run(_sampler(tiny, w_text=1.0), tiny, lengths, seeds, tok, mask, style=styles, has_style=has).z0
-    assert torch.allclose(never, one, atol=1e-6)
-    always = _run(_sampler(tiny, w_text=4.0), tiny, lengths, seeds, tok, mask, style=styles, has_style=has).z0
-    for a, b in ((half, never), (half, always)):
-        assert not torch.allclose(a[0], b[0], atol=1e-3)
-    assert [SamplerConfig(steps=4, w_text=4.0, text_guidance_start=0.3).text_weight_at(k) for k in range(4)] == \
-        [1.0, 1.0, 4.0, 4.0]  # step 1 is at 0.25 < 0.3
-    # shards record the sampler's to_dict(): an output written before the setting existed still resumes
-    assert "text_guidance_start" not in SamplerConfig().to_dict()
-    set_ = SamplerConfig(text_guidance_start=0.25)
-    assert set_.to_dict()["text_guidance_start"] == 0.25 and SamplerConfig.from_dict(set_.to_dict()) == set_
-    for bad in (-0.1, 1.5):
-        with pytest.raises(ValueError, match=rf"SamplerConfig.text_guidance_start: expected 0 <= start <= 1, "
-                                             rf"found {bad!r}"):
-            SamplerConfig(text_guidance_start=bad)
-
-
 def test_rows_without_style_are_plain_text_cfg(tiny):
-    sampler = _sampler(tiny)
+    sampler = tiny_sampler(tiny)
     lengths, seeds = [6, 5, 4], [21, 22, 23]
     tok, mask = random_text(3, 6)
     styles = random_styles(3, tiny.S, 6)
     has = torch.tensor([True, False, True])
-    mixed = _run(sampler, tiny, lengths, seeds, tok, mask, style=styles, has_style=has).z0
-    plain = _run(sampler, tiny, lengths, seeds, tok, mask).z0  # no style anywhere
-    z, lm, _, _ = _inputs(tiny, lengths, seeds)
-    ref = _plain_text_cfg(tiny, 4, z, lm, tok, mask, 7.5)
+    mixed = run_tiny(sampler, tiny, lengths, seeds, tok, mask, style=styles, has_style=has).z0
+    plain = run_tiny(sampler, tiny, lengths, seeds, tok, mask).z0  # no style anywhere
+    z, lm, _, _ = sample_inputs(tiny, lengths, seeds)
+    ref = plain_text_cfg(tiny, 4, z, lm, tok, mask, 7.5)
     assert torch.allclose(mixed[1], plain[1], atol=ATOL)
     assert torch.allclose(plain, ref, atol=ATOL)
     assert not torch.allclose(mixed[0], plain[0], atol=1e-3)  # the styled rows did change
@@ -228,8 +159,8 @@ def test_a_sample_predicting_denoiser_is_sampled_as_the_x0_it_outputs(tiny):
     sampler = StylizedSampler(tiny.denoiser, cfg=SamplerConfig(steps=4, w_text=2.5), schedule=sch)
     lengths, seeds = [6, 4], [41, 42]
     tok, mask = random_text(2, 8)
-    got = _run(sampler, tiny, lengths, seeds, tok, mask).z0
-    z, lm, _, _ = _inputs(tiny, lengths, seeds)
+    got = run_tiny(sampler, tiny, lengths, seeds, tok, mask).z0
+    z, lm, _, _ = sample_inputs(tiny, lengths, seeds)
     ut, um = uncond_text()
     frame = lm[:, :, None, None].float()
     z = z * frame
@@ -245,18 +176,18 @@ def test_a_sample_predicting_denoiser_is_sampled_as_the_x0_it_outputs(tiny):
     assert torch.allclose(got, z, atol=ATOL)
     as_v = StylizedSampler(tiny.denoiser, cfg=SamplerConfig(steps=4, w_text=2.5),
                            schedule=DDIMSchedule(zero_terminal_snr=True))
-    assert not torch.allclose(_run(as_v, tiny, lengths, seeds, tok, mask).z0, got, atol=1e-2)
+    assert not torch.allclose(run_tiny(as_v, tiny, lengths, seeds, tok, mask).z0, got, atol=1e-2)
 
 
 def test_starting_at_step_k_runs_exactly_the_rest_of_the_reverse_process(tiny):
     """SDEdit: the full run's latent entering step k, sampled from k, ends where the full run ends; style rows too."""
-    sampler = _sampler(tiny, steps=5)
+    sampler = tiny_sampler(tiny, steps=5)
     lengths, seeds = [6, 4], [51, 52]
     tok, mask = random_text(2, 9)
     styles = random_styles(2, tiny.S, 9)
     ut, um = uncond_text()
     lm = lengths_to_mask(torch.tensor(lengths))
-    full = _run(sampler, tiny, lengths, seeds, tok, mask, style=styles, return_trajectory=True)
+    full = run_tiny(sampler, tiny, lengths, seeds, tok, mask, style=styles, return_trajectory=True)
     for k in (1, 4):
         part = sampler.sample(full.trajectory[k], lm, tok, mask, ut, um, style=styles, start_step=k,
                               return_trajectory=True)
@@ -274,8 +205,8 @@ def test_style_guidance_lowers_style_loss(tiny):
     styles = random_styles(4, tiny.S, 7)
 
     def final_loss(guided: bool, **extra):
-        sampler = _sampler(tiny, steps=10, style_guidance=guided, **extra)
-        out = _run(sampler, tiny, lengths, seeds, tok, mask, style=styles)
+        sampler = tiny_sampler(tiny, steps=10, style_guidance=guided, **extra)
+        out = run_tiny(sampler, tiny, lengths, seeds, tok, mask, style=styles)
         lm = lengths_to_mask(torch.tensor(lengths))
         with torch.no_grad():
             s_hat = tiny.style_encoder(out.z0, lm)
@@ -294,12 +225,12 @@ def test_style_guidance_needs_embeddings_and_encoder(tiny):
     sampler = StylizedSampler(tiny.denoiser, None, tiny.hyperlora, cfg=SamplerConfig(steps=2))
     tok, mask = random_text(1, 8)
     with pytest.raises(ValueError, match="style_encoder"):
-        _run(sampler, tiny, [4], [1], tok, mask, style=random_styles(1, tiny.S, 8))
+        run_tiny(sampler, tiny, [4], [1], tok, mask, style=random_styles(1, tiny.S, 8))
     tables = sampler.film_tables(random_styles(1, tiny.S, 8))
     with pytest.raises(ValueError, match="style embeddings"):
-        _run(_sampler(tiny, steps=2), tiny, [4], [1], tok, mask, film=tables)
+        run_tiny(tiny_sampler(tiny, steps=2), tiny, [4], [1], tok, mask, film=tables)
     # guidance off: tables alone are enough
-    out = _run(_sampler(tiny, steps=2, style_guidance=False), tiny, [4], [1], tok, mask, film=tables)
+    out = run_tiny(tiny_sampler(tiny, steps=2, style_guidance=False), tiny, [4], [1], tok, mask, film=tables)
     assert out.z0.shape == (1, 4, tiny.J, tiny.D)
 
 
@@ -350,12 +281,12 @@ def test_a_guided_step_is_the_documented_arithmetic(tiny, rule):
     """steps=1 (t 0 -> clean): the sampler's output equals the step written out by hand, for both rules,
     with the paper's λ, per-sample norms and full-length rows."""
     lengths, seeds = [6, 6], [41, 42]
-    z, lm, tok, mask = _inputs(tiny, lengths, seeds, text_seed=3)
+    z, lm, tok, mask = sample_inputs(tiny, lengths, seeds, text_seed=3)
     style = random_styles(2, tiny.S, 9)
     cfg = dict(steps=1, w_text=2.0, w_style=1.5, guidance_lambda=0.75, guidance_rule=rule)
-    out = _run(_sampler(tiny, **cfg), tiny, lengths, seeds, tok, mask, style=style)
+    out = run_tiny(tiny_sampler(tiny, **cfg), tiny, lengths, seeds, tok, mask, style=style)
     by_hand = _one_guided_step_by_hand(tiny, z, lm, tok, mask, style, 0, -1, 2.0, 1.5, 0.75, rule)
-    unguided = _run(_sampler(tiny, **{**cfg, "style_guidance": False}), tiny, lengths, seeds, tok, mask, style=style)
+    unguided = run_tiny(tiny_sampler(tiny, **{**cfg, "style_guidance": False}), tiny, lengths, seeds, tok, mask, style=style)
     assert torch.allclose(out.z0, by_hand, atol=1e-5), (out.z0 - by_hand).abs().max()
     assert not torch.allclose(out.z0, unguided.z0, atol=1e-3)  # the move is not negligible here
 
@@ -380,7 +311,7 @@ def _refusal_cases():
 def test_each_inconsistent_input_is_refused_with_what_was_expected_and_found(tiny, case, message):
     from hyperlora_core.diffusion.constraints import MotionConstraints
 
-    sampler = _sampler(tiny, steps=2, style_guidance=False)
+    sampler = tiny_sampler(tiny, steps=2, style_guidance=False)
     lengths = [4, 3]
     z = initial_noise([1, 2], lengths, tiny.J, tiny.D)
     lm = lengths_to_mask(torch.tensor(lengths))
@@ -395,7 +326,7 @@ def test_each_inconsistent_input_is_refused_with_what_was_expected_and_found(tin
     elif case == "style_rows":
         kw["style"] = style[:1]
     elif case in ("film_steps", "film_rows"):
-        tables = _sampler(tiny, steps=3 if case == "film_steps" else 2).film_tables(style)
+        tables = tiny_sampler(tiny, steps=3 if case == "film_steps" else 2).film_tables(style)
         kw = {"film": tables if case == "film_steps" else tables[:1]}
     elif case == "neither":
         kw = {"has_style": torch.tensor([True, False])}

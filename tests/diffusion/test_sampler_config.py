@@ -43,3 +43,16 @@ def test_the_guidance_window_includes_its_start_and_excludes_its_end():
     assert [k for k in range(10) if cfg.guided_at(k)] == [2, 3, 4]
     empty = SamplerConfig(steps=10, guidance_start=0.5, guidance_end=0.5)
     assert not any(empty.guided_at(k) for k in range(10))
+
+
+def test_text_guidance_start_picks_each_steps_weight_and_is_written_only_when_set():
+    assert [SamplerConfig(steps=4, w_text=4.0, text_guidance_start=0.3).text_weight_at(k) for k in range(4)] == \
+        [1.0, 1.0, 4.0, 4.0]  # step 1 is at 0.25 < 0.3
+    # shards record the sampler's to_dict(): an output written before the setting existed still resumes
+    assert "text_guidance_start" not in SamplerConfig().to_dict()
+    set_ = SamplerConfig(text_guidance_start=0.25)
+    assert set_.to_dict()["text_guidance_start"] == 0.25 and SamplerConfig.from_dict(set_.to_dict()) == set_
+    for bad in (-0.1, 1.5):
+        with pytest.raises(ValueError, match=rf"SamplerConfig.text_guidance_start: expected 0 <= start <= 1, "
+                                             rf"found {bad!r}"):
+            SamplerConfig(text_guidance_start=bad)
