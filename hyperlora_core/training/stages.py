@@ -313,18 +313,19 @@ def train_adapter(style_encoder, hyperlora, denoiser, vae, text_encoder, styles:
     schedule = schedule or DDIMSchedule()
     _freeze(vae, denoiser)
 
-    def step(rng: np.random.Generator, _: int) -> dict[str, torch.Tensor]:
-        batch = styles.sample(rng, cfg.n_styles, cfg.per_style, cfg.text_dropout)
+    def stylized_mse(rng: np.random.Generator, batch: Batch, style: torch.Tensor) -> torch.Tensor:
+        """The stylized denoiser's MSE on ``batch``'s clips (one style embedding per clip) against its target."""
         x, mask = _tensor(batch)
-        rx, rmask = _tensor(batch.reference)
         z0, lmask = encode_latents(vae, x, mask)
-        zr, rlmask = encode_latents(vae, rx, rmask)
-        s = style_encoder(zr, rlmask)
         tokens, tmask = text_encoder.encode(batch.texts)
         t, z_t, target = diffusion_inputs(schedule, z0, rng)
-        film = hyperlora.stylized_film(s, t, denoiser)
-        pred = denoiser(z_t, t, tokens, tmask, lmask, film=film)
-        l_vel = masked_mse(pred, target, lmask)
+        pred = denoiser(z_t, t, tokens, tmask, lmask, film=hyperlora.stylized_film(style, t, denoiser))
+        return masked_mse(pred, target, lmask)
+
+    def step(rng: np.random.Generator, _: int) -> dict[str, torch.Tensor]:
+        batch = styles.sample(rng, cfg.n_styles, cfg.per_style, cfg.text_dropout)
+        s = style_encoder(*encode_latents(vae, *_tensor(batch.reference)))
+        l_vel = stylized_mse(rng, batch, s)
         out = {"l_vel": l_vel}
         loss = l_vel
         if cfg.supcon:
@@ -332,14 +333,9 @@ def train_adapter(style_encoder, hyperlora, denoiser, vae, text_encoder, styles:
             loss = loss + cfg.supcon_weight * l_sup
             out["supcon"] = l_sup
         if cfg.prior_clips:
-            cb = content.sample(rng, cfg.prior_clips, cfg.text_dropout)
-            cx, cmask = _tensor(cb)
-            cz0, clmask = encode_latents(vae, cx, cmask)
-            c_style = s.index_select(0, torch.from_numpy(rng.integers(0, s.shape[0], size=cfg.prior_clips)))
-            ctok, ctmask = text_encoder.encode(cb.texts)
-            ct, cz_t, ctarget = diffusion_inputs(schedule, cz0, rng)
-            cpred = denoiser(cz_t, ct, ctok, ctmask, clmask, film=hyperlora.stylized_film(c_style, ct, denoiser))
-            l_prior = masked_mse(cpred, ctarget, clmask)
+            prior = content.sample(rng, cfg.prior_clips, cfg.text_dropout)
+            borrowed = s.index_select(0, torch.from_numpy(rng.integers(0, s.shape[0], size=cfg.prior_clips)))
+            l_prior = stylized_mse(rng, prior, borrowed)
             loss = loss + cfg.prior_weight * l_prior
             out["prior"] = l_prior
         out["loss"] = loss
