@@ -159,8 +159,9 @@ EMBEDDED_ROPE_A3K = dataclasses.replace(
 # shipped (bundle 9112805d, docs/fidelity.md): R-Precision 0.719 (backbone 0.734), but row 1 SRA top-5 57.8 (85.9).
 EMBEDDED_PRIOR = dataclasses.replace(EMBEDDED, name="embedded-prior",
                                      adapter=dataclasses.replace(EMBEDDED.adapter, prior_clips=16))
-RECIPES = {r.name: r for r in (EMBEDDED, EMBEDDED_PRIOR, EMBEDDED_ROPE, EMBEDDED_ROPE_A3K, EMBEDDED_X0_ROPE, EMBEDDED_LATNORM, EMBEDDED_WIDE, EMBEDDED_X0,
-                               EMBEDDED_X0_MIDT, EMBEDDED_FOOT, EMBEDDED_NO_SUPCON, EMBEDDED_V4, EMBEDDED_V3, EMBEDDED_V2)}
+RECIPES = {r.name: r for r in (EMBEDDED, EMBEDDED_PRIOR, EMBEDDED_ROPE, EMBEDDED_ROPE_A3K, EMBEDDED_X0_ROPE,
+                               EMBEDDED_LATNORM, EMBEDDED_WIDE, EMBEDDED_X0, EMBEDDED_X0_MIDT, EMBEDDED_FOOT,
+                               EMBEDDED_NO_SUPCON, EMBEDDED_V4, EMBEDDED_V3, EMBEDDED_V2)}
 
 
 def run_recipe(recipe: Recipe, corpus_dir: str | Path, run_dir: str | Path,
