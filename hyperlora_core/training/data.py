@@ -9,10 +9,14 @@ has it, so the adapter cannot copy content from the reference.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
 from ..data import HumanML3D, Style100
+from ..data.humanml3d import read_caption_file
+from ..data.report import ReadReport
+from ..errors import InputError
 from ..motion.skeleton import FRAME_UNIT, MAX_FRAMES, MIN_FRAMES
 
 # Captions for 100STYLE content codes (100STYLE has no texts; these follow HumanML3D's voice).
@@ -27,6 +31,17 @@ CONTENT_CAPTIONS: dict[str, tuple[str, ...]] = {
     "TR1": ("a person turns around.", "someone walks and turns.", "a person walks in a circle."),
 }
 GENERIC_CAPTION = "a person moves."
+
+
+def _captions(texts: Path, clip_id: str) -> tuple[str, ...] | None:
+    """The captions of ``texts/<id>.txt`` when the folder has that file (a bad line raises, naming it)."""
+    path = texts / f"{clip_id}.txt"
+    if not path.is_file():
+        return None
+    caps = tuple(c.text for c in read_caption_file(path, ReadReport(), strict=True))
+    if not caps:
+        raise InputError(str(path), "a caption file without captions", expected="caption lines", found="none")
+    return caps
 
 
 def unit_length(n: int, max_frames: int = MAX_FRAMES) -> int:
@@ -100,26 +115,36 @@ class ContentSet:
 
 
 class StyleSet:
-    """Style clips of a 100STYLE-layout directory grouped by style, normalised with the content statistics."""
+    """Style clips of 100STYLE-layout directories grouped by style, normalised with the content statistics.
+
+    ``extra`` adds more folders of the same layout and labels (``data.corpus.style_contents``: the styles on
+    non-locomotion content). A clip with a ``texts/<id>.txt`` beside its features (HumanML3D caption lines)
+    is captioned from it; the others from their content code.
+    """
 
     def __init__(self, root, mean: np.ndarray, std: np.ndarray, styles: list[str] | None = None,
-                 exclude: list[str] | None = None):
-        ds = Style100(root)
+                 exclude: list[str] | None = None, extra: tuple = ()):
         wanted = set(styles) if styles is not None else None
         excluded = set(exclude or ())
         self.mean, self.std = mean, std
-        self.by_style: dict[str, list[tuple[np.ndarray, str | None]]] = {}
+        self.by_style: dict[str, list[tuple[np.ndarray, str | None, tuple[str, ...] | None]]] = {}
         self.labels: dict[str, int] = {}
-        for clip in ds:
-            if (wanted is not None and clip.style not in wanted) or clip.style in excluded:
-                continue
-            if clip.length < MIN_FRAMES:
-                continue
-            norm = ((clip.features - mean) / std).astype(np.float32)
-            self.by_style.setdefault(clip.style, []).append((norm, clip.content))
-            self.labels[clip.style] = clip.label
+        self.report = None
+        for folder in (root, *extra):
+            ds = Style100(folder)
+            texts = Path(folder) / "texts"
+            for clip in ds:
+                if (wanted is not None and clip.style not in wanted) or clip.style in excluded:
+                    continue
+                if clip.length < MIN_FRAMES:
+                    continue
+                if self.labels.setdefault(clip.style, clip.label) != clip.label:
+                    raise InputError(str(folder), "a style has another label than in the first folder",
+                                     field=clip.style, expected=str(self.labels[clip.style]), found=str(clip.label))
+                norm = ((clip.features - mean) / std).astype(np.float32)
+                self.by_style.setdefault(clip.style, []).append((norm, clip.content, _captions(texts, clip.id)))
+            self.report = ds.report if self.report is None else self.report.merge(ds.report)
         self.styles = sorted(s for s, clips in self.by_style.items() if len(clips) >= 2)
-        self.report = ds.report
         if not self.styles:
             raise ValueError(f"{root}: no style with at least two usable clips ({self.report.summary()})")
 
@@ -133,13 +158,13 @@ class StyleSet:
             clips = self.by_style[style]
             for _ in range(per_style):
                 ti = int(rng.integers(len(clips)))
-                target, content = clips[ti]
+                target, content, own_captions = clips[ti]
                 others = [k for k in range(len(clips)) if k != ti and clips[k][1] != content]
                 others = others or [k for k in range(len(clips)) if k != ti]
-                ref, _ = clips[int(rng.choice(others))]
+                ref = clips[int(rng.choice(others))][0]
                 targets.append(random_window(target, rng, max_frames))
                 refs.append(random_window(ref, rng, max_frames))
-                caps = CONTENT_CAPTIONS.get(content or "", (GENERIC_CAPTION,))
+                caps = own_captions or CONTENT_CAPTIONS.get(content or "", (GENERIC_CAPTION,))
                 texts.append("" if rng.random() < text_dropout else caps[int(rng.integers(len(caps)))])
                 labels.append(self.labels[style])
         lab = np.array(labels, dtype=np.int64)

@@ -18,6 +18,7 @@ import numpy as np
 import torch
 
 from ..data import Style100
+from ..data.corpus.style_contents import write_style_contents
 from ..diffusion.schedule import DDIMSchedule
 from ..errors import InputError
 from ..fileio import write_text
@@ -45,6 +46,9 @@ class Recipe:
     # Standardise the VAE's latents per channel before the denoiser sees them (stats measured once after
     # the VAE stage, stored in the bundle): docs/fidelity.md, "Latent standardisation".
     standardise_latents: bool = False
+    # Clips per seen style on non-locomotion content (data.corpus.style_contents) added to the adapter's style data;
+    # 0: the corpus's 100STYLE-layout clips alone, all locomotion and idling as in 100STYLE.
+    style_contents: int = 0
 
     def scaled(self, factor: float) -> "Recipe":
         """The same recipe with every stage's step count multiplied by ``factor`` (quick runs, tests)."""
@@ -60,6 +64,8 @@ class Recipe:
     def to_dict(self) -> dict:
         d = {"name": self.name, "model": self.model.to_dict(), "exclude_unseen": self.exclude_unseen,
              "threads": self.threads, "standardise_latents": self.standardise_latents}
+        if self.style_contents:  # written when set, so the recipes before it keep their recipe.json
+            d["style_contents"] = self.style_contents
         for stage in ("vae", "denoiser", "adapter"):
             d[stage] = dataclasses.asdict(getattr(self, stage))
         return d
@@ -159,7 +165,11 @@ EMBEDDED_ROPE_A3K = dataclasses.replace(
 # shipped (bundle 9112805d, docs/fidelity.md): R-Precision 0.719 (backbone 0.734), but row 1 SRA top-5 57.8 (85.9).
 EMBEDDED_PRIOR = dataclasses.replace(EMBEDDED, name="embedded-prior",
                                      adapter=dataclasses.replace(EMBEDDED.adapter, prior_clips=16))
-RECIPES = {r.name: r for r in (EMBEDDED, EMBEDDED_PRIOR, EMBEDDED_ROPE, EMBEDDED_ROPE_A3K, EMBEDDED_X0_ROPE,
+# The shipped recipe with the seen styles also on gestures, squats and jumps in the adapter's data (10 clips per style,
+# one per action, captioned clip by clip): the corpus's style clips are all locomotion, as 100STYLE's are, so a style
+# pulled every prompt towards a walk (stylized R-Precision 0.72x the backbone's, docs/fidelity.md).
+EMBEDDED_CONTENTS = dataclasses.replace(EMBEDDED, name="embedded-contents", style_contents=10)
+RECIPES = {r.name: r for r in (EMBEDDED, EMBEDDED_CONTENTS, EMBEDDED_PRIOR, EMBEDDED_ROPE, EMBEDDED_ROPE_A3K, EMBEDDED_X0_ROPE,
                                EMBEDDED_LATNORM, EMBEDDED_WIDE, EMBEDDED_X0, EMBEDDED_X0_MIDT, EMBEDDED_FOOT,
                                EMBEDDED_NO_SUPCON, EMBEDDED_V4, EMBEDDED_V3, EMBEDDED_V2)}
 
@@ -181,6 +191,12 @@ def run_recipe(recipe: Recipe, corpus_dir: str | Path, run_dir: str | Path,
     unseen = Style100(corpus_dir / "100style").unseen_styles() if recipe.exclude_unseen else []
     styles = StyleSet(corpus_dir / "100style", content.mean, content.std, exclude=unseen)
     log(f"data: {len(content)} content clips, {len(styles.styles)} seen styles (kept out: {', '.join(unseen) or 'none'})")
+    adapter_styles = styles
+    if recipe.style_contents:
+        extra = run_dir / "style_contents"
+        write_style_contents(extra, per_style=recipe.style_contents)
+        adapter_styles = StyleSet(corpus_dir / "100style", content.mean, content.std, exclude=unseen, extra=(extra,))
+        log(f"adapter style data: + {recipe.style_contents} clips per seen style on other content ({extra})")
     bundle = ModelBundle.create(recipe.model, seed=0, mean=torch.from_numpy(content.mean), std=torch.from_numpy(content.std))
     vae, denoiser, style_encoder, hyperlora = bundle.vae, bundle.denoiser, bundle.style_encoder, bundle.hyperlora
     text_encoder = bundle.text_encoder
@@ -209,7 +225,7 @@ def run_recipe(recipe: Recipe, corpus_dir: str | Path, run_dir: str | Path,
         ("vae", vae_stage),
         ("denoiser", lambda: train_denoiser(denoiser, vae, text_encoder, content, styles, recipe.denoiser,
                                             run_dir / "denoiser", schedule=schedule, log=log)),
-        ("adapter", lambda: train_adapter(style_encoder, hyperlora, denoiser, vae, text_encoder, styles,
+        ("adapter", lambda: train_adapter(style_encoder, hyperlora, denoiser, vae, text_encoder, adapter_styles,
                                           recipe.adapter, run_dir / "adapter", schedule=schedule, log=log,
                                           content=content)),
     ):

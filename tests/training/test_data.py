@@ -58,3 +58,49 @@ def test_windows_fit_the_unit_and_the_limit():
     assert len(random_window(np.zeros((350, 263)), rng)) == 196
     with pytest.raises(ValueError, match="shorter"):
         random_window(np.zeros((30, 263)), rng)
+
+
+def test_extra_style_folders_add_clips_captioned_from_their_own_texts(sets, tiny_corpus, tmp_path):
+    from hyperlora_core.data.corpus.style_contents import write_style_contents
+
+    content, base = sets
+    extra = tmp_path / "contents"
+    write_style_contents(extra, per_style=2, actions=("wave", "squat"))
+    both = StyleSet(tiny_corpus / "100style", content.mean, content.std, extra=(extra,))
+    assert both.styles == base.styles and both.labels == base.labels
+    for style in ("Crouched", "Neutral"):
+        assert len(both.by_style[style]) == len(base.by_style[style]) + 2
+        own = [caps for _, code, caps in both.by_style[style] if code in ("WAVE", "SQUAT")]
+        assert len(own) == 2 and all(len(c) == 3 for c in own)
+        assert all(caps is None for _, code, caps in base.by_style[style])
+    batch = both.sample(np.random.default_rng(4), n_styles=len(both.styles), per_style=8, text_dropout=0.0)
+    waved = [t for t in batch.texts if "wave" in t]
+    assert waved, batch.texts  # a gesture target is captioned by its own file, not "a person moves."
+    from hyperlora_core.training.data import CONTENT_CAPTIONS, GENERIC_CAPTION
+
+    code_captions = {c for caps in CONTENT_CAPTIONS.values() for c in caps}
+    assert GENERIC_CAPTION not in batch.texts and not set(waved) & code_captions
+
+
+def test_an_extra_folder_that_labels_a_style_otherwise_is_refused(sets, tiny_corpus, tmp_path):
+    import shutil
+
+    from hyperlora_core.data.corpus.style_contents import write_style_contents
+    from hyperlora_core.errors import InputError
+
+    content, _ = sets
+    extra = tmp_path / "contents"
+    write_style_contents(extra, per_style=2, actions=("wave",))
+    names = extra / "100STYLE_name_dict_Filter.txt"
+    names.write_text(names.read_text().replace("Crouched_WAVE_00.bvh 1", "Crouched_WAVE_00.bvh 9")
+                     .replace("Crouched_WAVE_01.bvh 1", "Crouched_WAVE_01.bvh 9"))
+    with pytest.raises(InputError, match="a style has another label than in the first folder") as err:
+        StyleSet(tiny_corpus / "100style", content.mean, content.std, extra=(extra,))
+    assert str(extra) in str(err.value) and "Crouched" in str(err.value) and "9" in str(err.value)
+    bad = tmp_path / "bad"
+    shutil.copytree(extra, bad)
+    (bad / "texts" / "015000.txt").write_text("no hashes here\n")
+    names = bad / "100STYLE_name_dict_Filter.txt"
+    names.write_text("\n".join(l for l in names.read_text().splitlines() if "Crouched" not in l) + "\n")
+    with pytest.raises(InputError, match="015000.txt"):
+        StyleSet(tiny_corpus / "100style", content.mean, content.std, extra=(bad,))

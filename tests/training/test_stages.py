@@ -281,3 +281,27 @@ def test_prior_preservation_trains_on_content_clips_and_is_off_by_default(data, 
     same = all(torch.equal(v, runs["off_with_content"][1][k]) for k, v in runs["off"][1].items())
     assert same  # content given but prior off: not one extra draw
     assert any(not torch.equal(v, runs["on"][1][k]) for k, v in runs["off"][1].items())
+
+
+def test_style_contents_reach_the_adapter_stage_only_and_leave_other_recipes_as_they_were(tiny_corpus, tmp_path):
+    """A recipe with style_contents writes that folder into its run and trains the adapter on both style folders;
+    the backbone trains exactly as without it, and recipes without it keep their recipe.json."""
+    from hyperlora_core.training.recipe import RECIPES
+
+    assert "style_contents" not in EMBEDDED.to_dict() and EMBEDDED.style_contents == 0
+    contents = RECIPES["embedded-contents"]
+    assert contents.to_dict()["style_contents"] == 10
+    assert dataclasses.replace(contents, name=EMBEDDED.name, style_contents=0) == EMBEDDED
+    plain = _tiny_recipe()
+    with_contents = dataclasses.replace(plain, style_contents=2)
+    lines = []
+    a, _ = run_recipe(plain, tiny_corpus, tmp_path / "plain", log=lambda _: None)
+    b, _ = run_recipe(with_contents, tiny_corpus, tmp_path / "contents", log=lines.append)
+    assert (tmp_path / "contents" / "style_contents" / "style_contents.json").is_file()
+    assert not (tmp_path / "plain" / "style_contents").exists()
+    assert any("+ 2 clips per seen style on other content" in line for line in lines)
+    for module in ("vae", "denoiser"):
+        sa, sb = getattr(a, module).state_dict(), getattr(b, module).state_dict()
+        assert all(torch.equal(v, sb[k]) for k, v in sa.items())
+    sa, sb = a.hyperlora.state_dict(), b.hyperlora.state_dict()
+    assert any(not torch.equal(v, sb[k]) for k, v in sa.items())
