@@ -63,7 +63,7 @@ def _trunk_angle(joints: np.ndarray, axis: str) -> float:
     j = _check(joints)
     across, fwd = body_frame(j)
     spine = j[:, _J["neck"]] - j[:, _J["pelvis"]]
-    side = (spine * (across if axis == "across" else fwd)).sum(-1)
+    side = (spine * {"across": across, "forward": fwd}[axis]).sum(-1)
     return float(np.degrees(np.arctan2(side, spine[:, 1])).mean())
 
 

@@ -111,10 +111,11 @@ def test_mean_jerk_is_the_third_difference_in_m_per_s3_averaged_over_joints_and_
 
 
 def test_clip_metrics_pass_the_frame_rate_to_every_rate_metric_and_leave_jerk_empty_below_4_frames():
-    j = _slide(_standing(frames=10), 10, speed=0.8)
+    j = _slide(_slide(_standing(frames=10), 10, speed=0.8), 0, speed=0.5)  # a sliding foot and a moving root
     at10 = clip_metrics(j, fps=10.0)
     assert at10["foot_skating_ratio"] == foot_skating_ratio(j, 10.0) != foot_skating_ratio(j)
-    assert at10["mean_speed"] == mean_speed(j, 10.0) and at10["mean_jerk"] == mean_jerk(j, 10.0)
+    assert at10["mean_speed"] == mean_speed(j, 10.0) == pytest.approx(mean_speed(j) / 2)
+    assert at10["mean_jerk"] == mean_jerk(j, 10.0)
     assert clip_metrics(j[:4])["mean_jerk"] == mean_jerk(j[:4]) and np.isnan(clip_metrics(j[:3])["mean_jerk"])
 
 
@@ -155,3 +156,24 @@ def test_real_clip_metrics_are_in_a_human_range(fixtures_dir):
 def test_metrics_reject_wrong_shapes():
     with pytest.raises(ValueError, match="expected shape"):
         foot_skating_ratio(np.zeros((10, 21, 3)))
+
+
+def test_contact_and_penetration_take_a_single_frame_and_contact_is_strictly_below_5_cm():
+    one = _standing(1)
+    assert foot_contact_ratio(one) == 1.0 and ground_penetration(one) == 0.0
+    at = _standing(4, height=0.05)  # every foot joint exactly at the threshold: not in contact
+    assert foot_contact_ratio(at) == 0.0
+    at[2, 11, 1] = 0.049
+    assert foot_contact_ratio(at) == 0.25
+    with pytest.raises(ValueError, match=r"joints: expected at least 2 frames, found 1"):
+        root_path_length(one)
+
+
+def test_the_root_path_is_the_roots_own_travel_on_the_floor_plane():
+    joints = _standing(5)
+    joints[:, 0, 0] = [0.0, 0.3, 0.3, 0.3, 0.3]  # 0.3 m sideways
+    joints[:, 0, 2] = [0.0, 0.0, 0.4, 0.4, 0.4]  # then 0.4 m forward
+    joints[:, 0, 1] = [1.0, 1.2, 0.8, 1.1, 0.9]  # a bobbing pelvis: height is no travel
+    joints[:, 1, [0, 2]] = np.arange(5)[:, None] * 2.0  # another joint far away: not the root
+    assert root_path_length(joints) == pytest.approx(0.7, abs=1e-12)
+    assert mean_speed(joints, fps=10.0) == pytest.approx(0.7 * 10.0 / 4, abs=1e-12)

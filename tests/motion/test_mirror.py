@@ -63,3 +63,13 @@ def test_a_batch_of_clips_mirrors_clip_by_clip(synthetic_joints):
         np.testing.assert_array_equal(batch[b], mirror_features(c))
     with pytest.raises(ValueError, match=r"^features: expected last dim 263, found \(19, 262\)$"):
         mirror_features(clips[0][:, :262])
+
+
+def test_mirrored_joints_keep_their_dtype_and_a_wrong_shape_is_named(synthetic_joints):
+    j32 = synthetic_joints(2).astype(np.float32)
+    m = mirror_joints(j32)
+    assert m.dtype == np.float32
+    np.testing.assert_array_equal(m[..., 0], -j32[..., [JOINT_NAMES.index(n.replace("L_", "#").replace("R_", "L_")
+                                                                        .replace("#", "R_")) for n in JOINT_NAMES], 0])
+    with pytest.raises(ValueError, match=r"joints: expected shape \(\.\.\., 22, 3\), found \(5, 21, 3\)"):
+        mirror_joints(np.zeros((5, 21, 3)))

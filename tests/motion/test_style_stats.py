@@ -94,3 +94,62 @@ def test_a_foot_that_only_returns_to_the_middle_takes_no_step():
     """Inside the hysteresis band is no side: up, middle, up is one state, not two steps."""
     assert cadence(_feet([0.05] * 5 + [0.0] * 30 + [0.05] * 5)) == 0.0  # median 0: +, middle, +
     assert cadence(_feet([-0.05] * 5 + [0.0] * 30 + [-0.05] * 5)) == 0.0
+
+
+def _posed(frames: int = 4) -> np.ndarray:
+    """A still pose facing +z (left hip at +x) whose every statistic is known by hand."""
+    j = np.zeros((frames, 22, 3))
+    j[:, J["L_hip"]], j[:, J["R_hip"]] = (0.1, 1.0, 0.0), (-0.1, 1.0, 0.0)
+    j[:, J["pelvis"]] = (0.0, 0.9, 0.0)
+    j[:, J["neck"]] = (0.1, 1.4, 0.3)  # spine (0.1, 0.5, 0.3): leans left and bends forward, by different angles
+    j[:, J["head"]] = (0.1, 1.6, 0.3)
+    j[:, J["L_shoulder"]], j[:, J["R_shoulder"]] = (0.2, 1.4, 0.0), (-0.2, 1.4, 0.0)
+    j[:, J["L_wrist"]], j[:, J["R_wrist"]] = (0.4, 1.2, 0.3), (-0.3, 1.0, 0.2)
+    j[:, J["L_ankle"]], j[:, J["R_ankle"]] = (0.2, 0.08, 0.05), (-0.15, 0.1, -0.05)
+    # the knees' forward offsets are larger than their heights, so reading the wrong axis shows
+    j[:, J["L_knee"]], j[:, J["R_knee"]] = (0.1, 0.5, 0.7), (-0.1, 0.45, 0.9)
+    return j
+
+
+def test_each_statistic_of_a_hand_built_pose_has_its_hand_computed_value():
+    stats = style_statistics(_posed())
+    expected = {"pelvis_height": 0.9, "wrist_above_head": 1.2 - 1.6, "arms_forward": (0.3 + 0.2) / 2,
+                "trunk_lean": np.degrees(np.arctan2(0.1, 0.5)), "forward_bend": np.degrees(np.arctan2(0.3, 0.5)),
+                "stance_width": 0.35, "knee_height": 0.5 - 0.08, "arm_span": 0.7, "cadence": 0.0}
+    assert set(stats) == set(expected)
+    for name, value in expected.items():
+        assert stats[name] == pytest.approx(value, abs=1e-12), name
+
+
+def test_the_statistics_are_read_in_float64_from_float32_joints_and_need_two_frames():
+    j = _posed() + np.linspace(0, 1e-3, 4)[:, None, None] * np.array([1.0, 0.3, -0.7])  # uneven frames
+    j32 = j.astype(np.float32)
+    want = style_statistics(j32.astype(np.float64))
+    got = style_statistics(j32)
+    assert all(got[k] == want[k] for k in want)  # bit for bit: the float32 input is upcast, not measured as is
+    style_statistics(_posed(2))  # two frames are enough
+    with pytest.raises(ValueError, match=r"expected joints \[T >= 2, 22, 3\], found \(1, 22, 3\)"):
+        style_statistics(_posed(1))
+
+
+def test_a_frame_whose_hips_coincide_on_the_ground_has_no_direction_and_no_nan():
+    j = _posed()
+    j[1, J["R_hip"]] = j[1, J["L_hip"]] + (0.0, -0.05, 0.0)  # one hip above the other: no across direction
+    stats = style_statistics(j)
+    assert all(np.isfinite(v) for v in stats.values())
+    assert stats["stance_width"] == pytest.approx(0.35 * 3 / 4, abs=1e-12)  # that frame measures 0 across
+
+
+def test_cadence_smooths_clips_of_exactly_three_frames():
+    # smoothed (zero padded): 0, -0.1, -0.2; around its median -0.1: +0.1, 0, -0.1 -> one change in 3 frames
+    assert cadence(_feet([0.3, -0.3, -0.3])) == pytest.approx(1 / (3 / 20))
+
+
+@pytest.mark.parametrize("sign", [1.0, -1.0])
+def test_either_side_must_pass_the_threshold_strictly(sign):
+    """Plateaus at exactly the threshold on one side and clearly past it on the other (median 0): only the
+    clear side is a state, so there is no change; a non-strict comparison on either side would count 3."""
+    at, past = sign * 0.0625, -sign * 0.125
+    h = ([0.0] * 10 + [at] * 10 + [0.0] * 10 + [past] * 10) * 2
+    assert cadence(_feet(h), hysteresis=0.0625) == 0.0
+    assert cadence(_feet([2 * v for v in h]), hysteresis=0.0625) == pytest.approx(3 / (80 / 20))
