@@ -288,15 +288,8 @@ def run_from_noise(bundle, sampler: StylizedSampler, z_T: torch.Tensor, latent_l
 
 
 def latent_shape(bundle) -> tuple[int, int]:
-    """(J', D) of the bundle's latent: from its config, else read from a 4-frame probe encode."""
-    cfg = getattr(bundle, "config", None)
-    if cfg is not None and hasattr(cfg, "denoiser") and hasattr(cfg, "vae"):
-        return int(cfg.denoiser.num_joints), int(cfg.vae.latent_dim)
-    dev = bundle_device(bundle)
-    with torch.no_grad():
-        mu, _ = bundle.vae.encode(torch.zeros((1, VAE_UNIT, FEATURE_DIM), device=dev),
-                                  torch.ones((1, VAE_UNIT), dtype=torch.bool, device=dev))
-    return int(mu.shape[2]), int(mu.shape[3])
+    """(J', D) of the bundle's latent, from its config (every ModelBundle, embedded or imported, has one)."""
+    return int(bundle.config.denoiser.num_joints), int(bundle.config.vae.latent_dim)
 
 
 # ---------------------------------------------------------------------------------------------- entry point

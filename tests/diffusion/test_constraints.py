@@ -138,3 +138,53 @@ def test_foot_contact_guidance_lowers_the_sliding_of_every_row(tiny):
         StylizedSampler(tiny.denoiser, tiny.style_encoder, tiny.hyperlora, cfg=SamplerConfig(steps=2, foot_lambda=1.0)
                         ).sample(initial_noise([1], [4], tiny.J, tiny.D), lengths_to_mask(torch.tensor([4])),
                                  *random_text(1, 1), *uncond_text())
+
+
+def _foot_loss_by_hand(joints: np.ndarray, n: int, fps: float = 20.0) -> float:
+    """The documented loss of one clip written out: mean over its n − 1 real steps of Σ_toes σ((0.05 − h) / 0.01) ·
+    (Δx² + Δz²) · fps², the contact weight taken at the step's first frame."""
+    total = 0.0
+    for t in range(n - 1):
+        for toe in FEET:
+            h = joints[t, toe, 1]
+            d = joints[t + 1, toe] - joints[t, toe]
+            total += 1.0 / (1.0 + np.exp(-(0.05 - h) / 0.01)) * (d[0] ** 2 + d[2] ** 2) * fps**2
+    return total / max(n - 1, 1)
+
+
+def test_foot_contact_loss_equals_the_written_out_sum_per_clip_and_ignores_padding():
+    rng = np.random.default_rng(3)
+    T = 9
+    j = np.zeros((3, T, 22, 3))
+    j[..., 1] = 0.5
+    for b in range(3):  # each toe its own speeds in x and z, and heights around the contact band that change
+        j[b, :, 10] = np.cumsum(rng.normal(0, [0.03, 0.0, 0.01], (T, 3)), 0) + [0, 0.05, 0]
+        j[b, :, 11] = np.cumsum(rng.normal(0, [0.005, 0.0, 0.04], (T, 3)), 0) + [0, 0.04, 0]
+        j[b, :, 10, 1] += rng.uniform(-0.02, 0.02, T)
+        j[b, :, 11, 1] += rng.uniform(-0.02, 0.02, T)
+    for toe in FEET:
+        j[1, 5:, toe, 0] += 3.0 * np.arange(1, T - 4)  # padding slides fast: must not count
+    lengths = [T, 5, 2]  # the last clip has one real step
+    got = foot_contact_loss(torch.from_numpy(j), torch.tensor(lengths))
+    assert got.dtype == torch.float64
+    want = [_foot_loss_by_hand(j[b], n) for b, n in enumerate(lengths)]
+    np.testing.assert_allclose(got.numpy(), want, rtol=1e-12)
+    at10 = foot_contact_loss(torch.from_numpy(j), torch.tensor(lengths), fps=10.0)
+    np.testing.assert_allclose(at10.numpy(), [_foot_loss_by_hand(j[b], n, 10.0) for b, n in enumerate(lengths)],
+                               rtol=1e-12)
+    assert foot_contact_loss(torch.from_numpy(j[:1]), torch.tensor([1])).item() == 0.0  # no step: no loss, no NaN
+
+
+def test_foot_guidance_scores_the_decoded_x0_over_four_frames_per_latent_step(tiny):
+    from hyperlora_core.diffusion.schedule import DDIMSchedule
+
+    guide = ConstraintGuide(tiny.vae, MEAN, STD)
+    schedule = DDIMSchedule()
+    lengths = torch.tensor([6, 3])
+    z_t = initial_noise([5, 6], [6, 6], tiny.J, tiny.D)
+    v = 0.5 * initial_noise([7, 8], [6, 6], tiny.J, tiny.D)
+    grad, loss = guide.foot_grad(schedule, z_t, v, 500, lengths)
+    with torch.no_grad():
+        joints = guide.joints(schedule.predict_x0(z_t, v, 500), lengths)
+    torch.testing.assert_close(loss, foot_contact_loss(joints, lengths * 4), rtol=1e-6, atol=0.0)
+    assert grad.shape == z_t.shape and bool(torch.isfinite(grad).all()) and grad.abs().sum() > 0

@@ -7,7 +7,8 @@ import torch
 
 from hyperlora_core.diffusion.config import SamplerConfig
 from hyperlora_core.diffusion.constraints import MotionConstraints
-from hyperlora_core.diffusion.generate import (encode_style_refs, generate, make_sampler, round_lengths)
+from hyperlora_core.diffusion.generate import (GenerationResult, encode_style_refs, generate, latent_shape, make_sampler,
+                                               round_lengths)
 from hyperlora_core.motion import features_to_joints
 
 CFG = SamplerConfig(steps=4)
@@ -113,3 +114,29 @@ def test_generate_with_constraints(tiny_bundle):
         return np.array([np.mean(np.sum((j[:, 0, [0, 2]] - target[0].numpy()) ** 2, -1)) for j in res.joints])
 
     assert (err(guided) < err(plain)).all(), (err(guided), err(plain))
+
+
+def _result(lengths: list[int]) -> GenerationResult:
+    feats = [np.full((n, 263), float(b + 1), dtype=np.float64) for b, n in enumerate(lengths)]  # float64 on purpose
+    empty = np.zeros((len(lengths), 4), np.float32)
+    return GenerationResult(feats, [np.zeros((n, 22, 3), np.float32) for n in lengths],
+                            [np.zeros((n // 4, 7, 8), np.float32) for n in lengths], np.array(lengths, np.int64),
+                            np.ones(len(lengths), bool), empty, empty, np.arange(len(lengths), dtype=np.int64))
+
+
+def test_padded_copies_each_clip_into_float32_zeros_as_long_as_the_longest_or_as_asked():
+    res = _result([8, 4, 12])
+    padded, lengths = res.padded()
+    assert padded.dtype == np.float32 and padded.shape == (3, 12, 263)
+    for b, n in enumerate([8, 4, 12]):
+        assert (padded[b, :n] == b + 1).all() and (padded[b, n:] == 0).all()
+    lengths[0] = 99
+    assert res.lengths[0] == 8  # a copy: the result's own lengths stay
+    assert res.padded(12)[0].shape == (3, 12, 263) and res.padded(16)[0].shape == (3, 16, 263)
+    with pytest.raises(ValueError, match=r"^GenerationResult.padded: 11 frames is shorter than the longest clip$"):
+        res.padded(11)
+
+
+def test_the_latent_shape_is_read_from_the_bundles_config(tiny_bundle):
+    cfg = tiny_bundle.bundle.config
+    assert latent_shape(tiny_bundle.bundle) == (cfg.denoiser.num_joints, cfg.vae.latent_dim) == (7, 8)
