@@ -167,7 +167,9 @@ EMBEDDED_PRIOR = dataclasses.replace(EMBEDDED, name="embedded-prior",
                                      adapter=dataclasses.replace(EMBEDDED.adapter, prior_clips=16))
 # The shipped recipe with the seen styles also on gestures, squats and jumps in the adapter's data (10 clips per style,
 # one per action, captioned clip by clip): the corpus's style clips are all locomotion, as 100STYLE's are, so a style
-# pulled every prompt towards a walk (stylized R-Precision 0.72x the backbone's, docs/fidelity.md).
+# pulled every prompt towards a walk (stylized R-Precision 0.72x the backbone's). Tried, not shipped (bundle d122e44d,
+# docs/fidelity.md): R-Precision 0.578 against 0.531 but row 1 SRA top-1 64.1 against 78.1 (the same exchange as
+# w_text 4 on the shipped adapter), unseen top-5 20.3 against 37.5.
 EMBEDDED_CONTENTS = dataclasses.replace(EMBEDDED, name="embedded-contents", style_contents=10)
 RECIPES = {r.name: r for r in (EMBEDDED, EMBEDDED_CONTENTS, EMBEDDED_PRIOR, EMBEDDED_ROPE, EMBEDDED_ROPE_A3K, EMBEDDED_X0_ROPE,
                                EMBEDDED_LATNORM, EMBEDDED_WIDE, EMBEDDED_X0, EMBEDDED_X0_MIDT, EMBEDDED_FOOT,
