@@ -82,46 +82,9 @@ def quat_to_matrix(q: np.ndarray) -> np.ndarray:
     return m.reshape(q.shape[:-1] + (3, 3))
 
 
-def matrix_to_quat(m: np.ndarray) -> np.ndarray:
-    """Rotation matrices (..., 3, 3) to unit quaternions with w >= 0."""
-    m = np.asarray(m, dtype=np.float64)
-    m00, m11, m22 = m[..., 0, 0], m[..., 1, 1], m[..., 2, 2]
-    # Use the largest of the four candidate denominators for numerical stability.
-    cands = np.stack(
-        [1 + m00 + m11 + m22, 1 + m00 - m11 - m22, 1 - m00 + m11 - m22, 1 - m00 - m11 + m22], -1
-    )
-    best = np.argmax(cands, axis=-1)
-    s = np.sqrt(np.maximum(np.take_along_axis(cands, best[..., None], -1)[..., 0], _EPS)) * 2
-    q = np.empty(m.shape[:-2] + (4,))
-    r21, r12 = m[..., 2, 1], m[..., 1, 2]
-    r02, r20 = m[..., 0, 2], m[..., 2, 0]
-    r10, r01 = m[..., 1, 0], m[..., 0, 1]
-    options = [
-        np.stack([0.25 * s, (r21 - r12) / s, (r02 - r20) / s, (r10 - r01) / s], -1),
-        np.stack([(r21 - r12) / s, 0.25 * s, (r01 + r10) / s, (r02 + r20) / s], -1),
-        np.stack([(r02 - r20) / s, (r01 + r10) / s, 0.25 * s, (r12 + r21) / s], -1),
-        np.stack([(r10 - r01) / s, (r02 + r20) / s, (r12 + r21) / s, 0.25 * s], -1),
-    ]
-    for k, opt in enumerate(options):
-        q = np.where((best == k)[..., None], opt, q)
-    q = np.where(q[..., :1] < 0, -q, q)
-    return qnormalize(q)
-
-
 def matrix_to_cont6d(m: np.ndarray) -> np.ndarray:
     return np.concatenate([m[..., :, 0], m[..., :, 1]], axis=-1)
 
 
 def quat_to_cont6d(q: np.ndarray) -> np.ndarray:
     return matrix_to_cont6d(quat_to_matrix(q))
-
-
-def cont6d_to_matrix(d6: np.ndarray) -> np.ndarray:
-    """Gram-Schmidt the two stored columns back into a rotation matrix."""
-    d6 = np.asarray(d6, dtype=np.float64)
-    a, b = d6[..., :3], d6[..., 3:]
-    x = a / np.maximum(np.linalg.norm(a, axis=-1, keepdims=True), _EPS)
-    z = np.cross(x, b)
-    z = z / np.maximum(np.linalg.norm(z, axis=-1, keepdims=True), _EPS)
-    y = np.cross(z, x)
-    return np.stack([x, y, z], axis=-1)

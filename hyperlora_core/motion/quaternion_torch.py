@@ -34,11 +34,3 @@ def qrot(q: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
     uv = torch.linalg.cross(qvec, v, dim=-1)
     uuv = torch.linalg.cross(qvec, uv, dim=-1)
     return v + 2.0 * (q[..., :1] * uv + uuv)
-
-
-def cont6d_to_matrix(d6: torch.Tensor) -> torch.Tensor:
-    a, b = d6[..., :3], d6[..., 3:]
-    x = torch.nn.functional.normalize(a, dim=-1)
-    z = torch.nn.functional.normalize(torch.linalg.cross(x, b, dim=-1), dim=-1)
-    y = torch.linalg.cross(z, x, dim=-1)
-    return torch.stack([x, y, z], dim=-1)

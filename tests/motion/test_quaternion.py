@@ -47,15 +47,9 @@ def test_matrix_form_rotates_like_the_quaternion(q, v):
 
 
 @given(unit_quat)
-def test_matrix_back_to_quaternion_is_the_same_rotation(q):
-    back = Q.matrix_to_quat(Q.quat_to_matrix(q))
-    assert np.isclose(abs(back @ q), 1.0, atol=1e-9)  # q and -q are one rotation
-
-
-@given(unit_quat)
-def test_6d_round_trip(q):
+def test_the_6d_form_is_the_matrix_first_two_columns(q):
     m = Q.quat_to_matrix(q)
-    np.testing.assert_allclose(Q.cont6d_to_matrix(Q.matrix_to_cont6d(m)), m, atol=1e-9)
+    np.testing.assert_array_equal(Q.quat_to_cont6d(q), np.concatenate([m[:, 0], m[:, 1]]))
 
 
 @given(st.floats(-np.pi, np.pi, allow_nan=False))
@@ -73,5 +67,3 @@ def test_torch_twins_agree_with_numpy(qs, vs):
     np.testing.assert_allclose(QT.qrot(tq, tv).numpy(), Q.qrot(qs, vs), atol=1e-9)
     np.testing.assert_allclose(QT.qmul(tq, tq.flip(0)).numpy(), Q.qmul(qs, qs[::-1]), atol=1e-9)
     np.testing.assert_allclose(QT.qinv(tq).numpy(), Q.qinv(qs), atol=0)
-    d6 = Q.quat_to_cont6d(qs)
-    np.testing.assert_allclose(QT.cont6d_to_matrix(torch.from_numpy(d6)).numpy(), Q.cont6d_to_matrix(d6), atol=1e-9)
