@@ -50,6 +50,10 @@ def test_base_film_is_each_generators_linear_of_silu_et():
     torch.testing.assert_close(phi, torch.nn.functional.silu(den.time_embedding(t)))
     expected = torch.stack([lin(phi) for lin in den.film_linears()], dim=1)
     torch.testing.assert_close(den.base_film(t), expected)
+    # each generator run as the module it is (SALAD's DenseFiLM: SiLU then Linear) gives its row of the table
+    e_t = den.time_embedding(t)
+    by_module = torch.stack([film(e_t) for film in den._films], dim=1)
+    torch.testing.assert_close(den.base_film(t), by_module)
 
 
 def test_passing_the_base_film_equals_passing_timesteps():
