@@ -80,3 +80,14 @@ def test_the_empty_prompt_given_once_or_once_per_row_samples_the_same(tiny):
     per_row = sampler.sample(z, lm, tok, mask, ut.expand(3, -1, -1).clone(), um.expand(3, -1).clone())
     torch.testing.assert_close(once.z0, per_row.z0, rtol=0, atol=0)
     assert once.trajectory is None  # only kept when asked for
+
+
+def test_a_latent_mask_of_zeros_and_ones_samples_as_its_boolean_twin(tiny):
+    sampler = tiny_sampler(tiny, steps=3)
+    z, lm, tok, mask = sample_inputs(tiny, [4, 2], [1, 2])
+    ut, um = uncond_text()
+    style = random_styles(2, tiny.S, 5)
+    as_bool = sampler.sample(z, lm, tok, mask, ut, um, style=style)
+    as_int = sampler.sample(z, lm.long(), tok, mask, ut, um, style=style, has_style=[1, 1])
+    torch.testing.assert_close(as_int.z0, as_bool.z0, rtol=0, atol=0)
+    assert (as_int.z0[1, 2:] == 0).all()
