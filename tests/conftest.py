@@ -15,7 +15,9 @@ settings.register_profile("hyperlora", deadline=None)
 settings.load_profile("hyperlora")
 
 REPO = Path(__file__).resolve().parents[1]
-FIXTURES = REPO.parent / "shared" / "fixtures"
+# Beside the project; mutmut runs the tests from a copy at <repo>/mutants, one folder further down.
+FIXTURES = next((p / "shared" / "fixtures" for p in REPO.parents[:2] if (p / "shared" / "fixtures").is_dir()),
+                REPO.parent / "shared" / "fixtures")
 
 
 @pytest.fixture(scope="session")

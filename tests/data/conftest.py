@@ -13,7 +13,10 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-FIXTURES = Path(__file__).resolve().parents[2].parent / "shared" / "fixtures"
+_REPO = Path(__file__).resolve().parents[2]
+# Beside the project; mutmut runs the tests from a copy at <repo>/mutants, one folder further down.
+FIXTURES = next((p / "shared" / "fixtures" for p in _REPO.parents[:2] if (p / "shared" / "fixtures").is_dir()),
+                _REPO.parent / "shared" / "fixtures")
 
 
 def _need(sub: str) -> Path:
