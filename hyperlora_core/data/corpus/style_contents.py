@@ -84,8 +84,9 @@ def write_style_contents(out_dir: str | os.PathLike[str], per_style: int = 16, s
 
     Returns the arguments marker. A folder holding other arguments, or other files, is refused.
     """
-    if per_style < 2:
-        raise ValueError(f"per_style: expected at least 2 (a target needs a reference of its style), found {per_style}")
+    if not 2 <= per_style <= ID_OFFSET:
+        raise ValueError(f"per_style: expected 2 to {ID_OFFSET} (a target needs a reference of its style; ids have "
+                         f"room for {ID_OFFSET} clips a style), found {per_style}")
     unknown = [a for a in actions if a not in ACTIONS]
     if unknown or not actions:
         raise ValueError(f"actions: expected names from {', '.join(ACTIONS)}, found {list(actions)}")

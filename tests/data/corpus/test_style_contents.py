@@ -98,8 +98,10 @@ def test_a_complete_folder_is_reused_and_one_of_other_arguments_or_other_files_r
 
 
 def test_arguments_are_checked_before_anything_is_written(tmp_path):
-    with pytest.raises(ValueError, match=r"per_style: expected at least 2 .*found 1"):
+    with pytest.raises(ValueError, match=r"per_style: expected 2 to 5000 .*found 1$"):
         write_style_contents(tmp_path / "a", per_style=1)
+    with pytest.raises(ValueError, match=r"per_style: expected 2 to 5000 .*found 5001$"):
+        write_style_contents(tmp_path / "a", per_style=5001)
     with pytest.raises(ValueError, match=r"actions: expected names from walk_forward.*found \['moonwalk'\]"):
         write_style_contents(tmp_path / "b", actions=("moonwalk",))
     with pytest.raises(ValueError, match=r"found \[\]"):
