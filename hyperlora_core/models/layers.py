@@ -64,7 +64,6 @@ class TimestepEmbedding(nn.Module):
 
     def __init__(self, width: int, freq_dim: int = 256):
         super().__init__()
-        self.width = width
         self.freq_dim = freq_dim
         self.mlp = nn.Sequential(nn.Linear(freq_dim, width), nn.SiLU(), nn.Linear(width, width))
 
