@@ -78,3 +78,44 @@ def test_joint_input_checks_name_the_frames_and_the_bad_values(synthetic_joints)
         joints_to_features(bad)
     with pytest.raises(ValueError, match=r"^joints: expected shape \(T, 22, 3\), found \(3, 21, 3\)$"):
         joints_to_features(j[:, :21])
+
+
+def test_clip_metrics_of_a_float32_clip_are_its_float64_upcasts(synthetic_joints):
+    from hyperlora_core.motion import clip_metrics
+
+    j32 = synthetic_joints(6, frames=40).astype(np.float32)
+    got, want = clip_metrics(j32), clip_metrics(j32.astype(np.float64))
+    assert all(got[k] == want[k] for k in want), (got, want)
+
+
+def test_a_larger_skeleton_is_retargeted_with_its_root_path_scaled_down_by_the_leg_ratio(synthetic_joints):
+    j = synthetic_joints(7, frames=12)
+    big = 1.25 * j  # the same motion by a person a quarter larger: legs 1.25x, root path 1.25x
+    np.testing.assert_allclose(retarget_to_target_skeleton(big), retarget_to_target_skeleton(j), atol=1e-9)
+
+
+def test_a_foot_is_in_contact_only_below_the_threshold_and_the_threshold_reaches_the_features(synthetic_joints):
+    from hyperlora_core.motion.features import foot_contacts
+
+    pos = np.zeros((3, 22, 3))
+    pos[:, 7, 0] = [0.0, 0.25, 0.5]  # left ankle: a squared step of exactly the threshold, 0.0625: not still
+    pos[:, 10, 0] = [0.0, 0.125, 0.25]  # left toe: 0.015625, still; the right foot does not move
+    left, right = foot_contacts(pos, threshold=0.0625)
+    assert left.tolist() == [[0.0, 1.0], [0.0, 1.0]] and right.tolist() == [[1.0, 1.0], [1.0, 1.0]]
+    assert left.dtype == right.dtype == np.float64
+    j = synthetic_joints(8, frames=20)
+    contacts = slice(259, 263)
+    assert (joints_to_features(j, feet_threshold=1e9)[:, contacts] == 1.0).all()
+    assert (joints_to_features(j, feet_threshold=0.0)[:, contacts] == 0.0).all()
+
+
+def test_the_torch_twins_work_on_the_last_axis_of_batched_clips():
+    import torch
+
+    from hyperlora_core.motion import quaternion_torch as QT
+
+    q = Q.qnormalize(RNG.normal(size=(2, 3, 4)))
+    r = Q.qnormalize(RNG.normal(size=(2, 3, 4)))
+    v = RNG.normal(size=(2, 3, 3))
+    np.testing.assert_allclose(QT.qmul(torch.from_numpy(q), torch.from_numpy(r)).numpy(), Q.qmul(q, r), atol=1e-12)
+    np.testing.assert_allclose(QT.qrot(torch.from_numpy(q), torch.from_numpy(v)).numpy(), Q.qrot(q, v), atol=1e-12)
