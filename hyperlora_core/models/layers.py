@@ -89,7 +89,7 @@ class PositionalEmbedding(nn.Module):
     (``salad/models/denoiser/embedding.py``: sin on even, cos on odd channels, frequencies 10000^(-2i/W));
     a real checkpoint's table is checked against ours and dropped (``checkpoint.py``)."""
 
-    def __init__(self, width: int, dropout: float = 0.0):
+    def __init__(self, width: int, dropout: float):
         super().__init__()
         self.width = width
         self.dropout = nn.Dropout(dropout)

@@ -102,15 +102,14 @@ class STConv(nn.Module):
     """Skeleto-temporal convolution: graph conv (per frame) + temporal Conv1d (per joint), summed."""
 
     def __init__(self, edges: list[tuple[int, int]], num_joints: int, in_channels: int, out_channels: int,
-                 kernel_size: int, bias: bool = True):
+                 kernel_size: int):
         super().__init__()
         if kernel_size % 2 != 1:
             raise ValueError(f"STConv kernel_size must be odd, got {kernel_size}")
-        self.graph_conv = GraphConv(in_channels, out_channels, bias=bias)
+        self.graph_conv = GraphConv(in_channels, out_channels)
         # A state-dict entry in SALAD (a frozen Parameter there); a buffer here, same key and values.
         self.register_buffer("adj_matrix", adjacency(edges, num_joints))
-        self.temp_conv = nn.Conv1d(in_channels, out_channels, kernel_size, padding=(kernel_size - 1) // 2,
-                                   bias=bias)
+        self.temp_conv = nn.Conv1d(in_channels, out_channels, kernel_size, padding=(kernel_size - 1) // 2)
 
     def forward(self, x: torch.Tensor, mask: torch.Tensor | None = None) -> torch.Tensor:
         b, t, j, d = x.shape
@@ -124,7 +123,7 @@ class ResSTConv(nn.Module):
     """Residual pair of STConvs; ``layers`` indices 2 and 5 are the convs (SALAD's Sequential layout)."""
 
     def __init__(self, edges: list[tuple[int, int]], num_joints: int, channels: int, kernel_size: int,
-                 act: str = "gelu", norm: str = "none", dropout: float = 0.1):
+                 act: str, norm: str, dropout: float):
         super().__init__()
 
         def norm_layer() -> nn.Module:
@@ -153,7 +152,6 @@ class STPool(nn.Module):
         for k, members in enumerate(groups):
             w[k, list(members)] = 1.0
         self.register_buffer("skeleton_pool", w / w.sum(dim=1, keepdim=True))  # [J_out, J_in]
-        self.groups = groups
 
     def forward(self, x: torch.Tensor, mask: torch.Tensor | None = None
                 ) -> tuple[torch.Tensor, torch.Tensor | None]:

@@ -52,3 +52,12 @@ def test_the_style_encoder_names_the_shapes_it_refuses():
         enc(torch.zeros(2, 3, 8))
     with pytest.raises(ValueError, match=r"^StyleEncoder: expected latent_mask \(2, 3\), got \(2, 4\)$"):
         enc(torch.zeros(2, 3, 7, 8), torch.ones(2, 4, dtype=torch.bool))
+
+
+def test_a_zero_one_latent_mask_pools_as_its_boolean_twin():
+    enc = StyleEncoder(StyleEncoderConfig(latent_dim=8, hidden_dim=16, style_dim=16)).eval()
+    z = torch.randn(2, 5, 7, 8)
+    mask = torch.tensor([[1, 1, 1, 0, 0], [1, 1, 1, 1, 1]])
+    with torch.no_grad():
+        torch.testing.assert_close(enc(z, mask), enc(z, mask.bool()), rtol=0, atol=0)
+        torch.testing.assert_close(enc(z[:1, :3]), enc(z[:1], mask[:1].bool()), rtol=0, atol=1e-7)

@@ -93,3 +93,15 @@ def test_the_graph_mean_is_over_self_and_neighbours_with_unit_weights_and_both_l
     adj = adjacency([(0, 1), (1, 2)], 3)
     want = bare.linear1(x) + adj @ bare.linear2(x) / (adj.sum(-1, keepdim=True) + 1e-6)
     torch.testing.assert_close(bare(x, adj), want, rtol=0, atol=0)
+
+
+def test_unpooling_gives_each_fine_joint_the_sum_of_its_coarse_groups_and_convolutions_need_an_odd_kernel():
+    from hyperlora_core.models.skeleton_conv import LEVEL_EDGES, POOL_GROUPS, STConv, STUnpool
+
+    for depth in (0, 1):
+        w = STUnpool(depth).skeleton_unpool
+        for k, members in enumerate(POOL_GROUPS[depth]):
+            assert w[list(members), k].tolist() == [1.0] * len(members)
+        assert int((w != 0).sum()) == sum(len(m) for m in POOL_GROUPS[depth])  # nothing else, no normalisation
+    with pytest.raises(ValueError, match=r"^STConv kernel_size must be odd, got 4$"):
+        STConv(LEVEL_EDGES[0], 22, 8, 8, 4)
