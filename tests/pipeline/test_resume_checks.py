@@ -162,3 +162,26 @@ def test_without_a_plan_shards_only_outside_it_are_refused(run):
     shutil.move(shard_url(cfg.out, 0), shard_url(cfg.out, 4))
     shutil.move(shard_url(cfg.out, 1), shard_url(cfg.out, 3))
     assert _refusal(cfg).found == "shard 3 is outside this plan's 2 shards"
+
+
+def test_without_a_plan_a_first_shard_at_the_plans_shard_count_is_outside_it(run):
+    cfg, _ = run
+    (Path(cfg.out) / "plan.json").unlink()
+    shutil.move(shard_url(cfg.out, 1), shard_url(cfg.out, 3))
+    shutil.move(shard_url(cfg.out, 0), shard_url(cfg.out, 2))
+    assert _refusal(cfg).found == "shard 2 is outside this plan's 2 shards"
+
+
+def test_without_a_plan_other_seeds_and_unknown_clips_are_named_by_the_first_of_each(run):
+    cfg, job = run
+    (Path(cfg.out) / "plan.json").unlink()
+    arrays = read_shard(shard_url(cfg.out, 0))
+    rows = [_row_dict(arrays, i) for i in range(len(arrays.names))]
+    planned = {t.clip_id: t.seed for t in job.plan.shard_tasks(0)}
+    reseeded = [rows[0], {**rows[1], "seed": 111}, {**rows[2], "seed": 222}, *rows[3:]]
+    _rewrite(cfg, 0, reseeded)
+    assert _refusal(cfg).found == f"seed of clip {rows[1]['clip_id']}: 111 -> {planned[rows[1]['clip_id']]}"
+    strangers = [rows[0], {**rows[1], "clip_id": 99001}, {**rows[2], "clip_id": 99002}, *rows[3:]]
+    _rewrite(cfg, 0, strangers)
+    assert _refusal(cfg).found == ("shard 0 holds 2 clip ids this plan does not (e.g. 99001): other prompts, "
+                                   "styles or variants")
