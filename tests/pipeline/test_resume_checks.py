@@ -185,3 +185,14 @@ def test_without_a_plan_other_seeds_and_unknown_clips_are_named_by_the_first_of_
     _rewrite(cfg, 0, strangers)
     assert _refusal(cfg).found == ("shard 0 holds 2 clip ids this plan does not (e.g. 99001): other prompts, "
                                    "styles or variants")
+
+
+def test_an_unreadable_shard_does_not_stop_the_checks_of_the_shards_after_it(run):
+    cfg, _ = run
+    arrays = read_shard(shard_url(cfg.out, 1))
+    _rewrite(cfg, 1, [_row_dict(arrays, i) for i in (0, 0, 1)])
+    Path(shard_url(cfg.out, 0)).write_bytes(b"PAR1 not really")
+    lines: list[str] = []
+    assert prepare(cfg, log=lines.append).pending == [0, 1]
+    assert lines == ["redoing 2 damaged shards (unreadable, or rows + error rows != planned clips): "
+                     "0: unreadable shard file; 1: clip ids differ from the plan (3 rows, 2 distinct, 3 planned)"]
