@@ -4,6 +4,7 @@
     python jobs/train.py --recipe embedded --scale 0.05 --out /tmp/quick   # a quick smoke run
     python jobs/train.py --recipe embedded-nosupcon --backbone-runs out/train/embedded   # adapter ablation
     python jobs/train.py --recipe embedded --vae-from hyperlora_core/weights/embedded      # keep a bundle's VAE
+    python jobs/train.py --recipe embedded-contents --backbone-from hyperlora_core/weights/embedded  # adapter only
 
 Runs in this process (the stages are sequential and small); each stage resumes from its last checkpoint
 under ``--runs``. The corpus is written first when ``--corpus`` has none.
@@ -33,7 +34,11 @@ def main(argv: list[str] | None = None) -> int:
                    help="reuse the finished VAE and denoiser checkpoints of another run (ablations of the adapter)")
     p.add_argument("--vae-from", type=Path, default=None,
                    help="a bundle directory whose trained VAE replaces the VAE stage (same VAE config and corpus)")
+    p.add_argument("--backbone-from", type=Path, default=None,
+                   help="a bundle directory whose VAE and denoiser replace those stages: only the adapter trains")
     args = p.parse_args(argv)
+    if args.vae_from is not None and args.backbone_from is not None:
+        p.error("--vae-from and --backbone-from: give one (--backbone-from takes the VAE too)")
 
     recipe = RECIPES[args.recipe]
     if args.scale != 1.0:
@@ -47,8 +52,9 @@ def main(argv: list[str] | None = None) -> int:
             if not dst.exists():
                 shutil.copytree(src, dst)
     vae_from = ModelBundle.load(args.vae_from) if args.vae_from is not None else None
+    backbone_from = ModelBundle.load(args.backbone_from) if args.backbone_from is not None else None
     report = train_and_report(recipe, args.corpus, runs, args.out or runs / "bundle",
-                              log=lambda line: print(line, flush=True), vae_from=vae_from)
+                              log=lambda line: print(line, flush=True), vae_from=vae_from, backbone_from=backbone_from)
     print(json.dumps(report, indent=1))
     return 0
 

@@ -177,13 +177,16 @@ RECIPES = {r.name: r for r in (EMBEDDED, EMBEDDED_CONTENTS, EMBEDDED_PRIOR, EMBE
 
 
 def run_recipe(recipe: Recipe, corpus_dir: str | Path, run_dir: str | Path,
-               log: Callable[[str], None] = print, vae_from: ModelBundle | None = None) -> tuple[ModelBundle, dict]:
+               log: Callable[[str], None] = print, vae_from: ModelBundle | None = None,
+               backbone_from: ModelBundle | None = None) -> tuple[ModelBundle, dict]:
     """Train the three stages in order on ``corpus_dir`` (HumanML3D + 100STYLE layouts), resuming each.
 
     ``vae_from`` replaces the VAE stage by that bundle's trained VAE (same VAE config and normalisation
     required): the denoiser and adapter of a recipe can then be retrained on a VAE already measured.
+    ``backbone_from`` takes both the VAE and the denoiser of a bundle (same configs, schedule and normalisation
+    required) and trains the adapter alone: the adapter experiments of docs/fidelity.md on the shipped backbone.
     Returns the trained bundle (normalisation = the content training split's Mean/Std) and the loss history
-    (``history["vae_from"]`` = the source bundle's content hash when given).
+    (``history["vae_from"]`` / ``history["backbone_from"]`` = the source bundle's content hash when given).
     """
     torch.set_num_threads(recipe.threads)
     corpus_dir, run_dir = Path(corpus_dir), Path(run_dir)
@@ -204,6 +207,18 @@ def run_recipe(recipe: Recipe, corpus_dir: str | Path, run_dir: str | Path,
     text_encoder = bundle.text_encoder
     schedule = DDIMSchedule.from_config(recipe.model.diffusion)  # the bundle records it; sampling reads it back
     history, times = {}, {}
+    if vae_from is not None and backbone_from is not None:
+        raise InputError("backbone_from", "give the VAE's source once", expected="vae_from or backbone_from",
+                         found="both")
+    if backbone_from is not None:
+        _check_vae_source(backbone_from, recipe, content)
+        for part in ("denoiser", "diffusion"):
+            if getattr(backbone_from.config, part) != getattr(recipe.model, part):
+                raise InputError("backbone_from", f"the bundle's {part} is not the recipe's", field=f"config.{part}",
+                                 expected=str(getattr(recipe.model, part).to_dict()),
+                                 found=str(getattr(backbone_from.config, part).to_dict()))
+        vae_from = backbone_from
+        history["backbone_from"] = backbone_from.content_hash()
     if vae_from is not None:
         _check_vae_source(vae_from, recipe, content)
         history["vae_from"] = vae_from.content_hash()
@@ -223,10 +238,17 @@ def run_recipe(recipe: Recipe, corpus_dir: str | Path, run_dir: str | Path,
                 f"|mean| up to {float(vae.latent_mean.abs().max()):.2f}")
         return state
 
+    def denoiser_stage():
+        if backbone_from is not None:
+            denoiser.load_state_dict(backbone_from.denoiser.state_dict())
+            log(f"[denoiser] taken from bundle {history['backbone_from'][:8]}; not trained")
+            return TrainState()
+        return train_denoiser(denoiser, vae, text_encoder, content, styles, recipe.denoiser, run_dir / "denoiser",
+                              schedule=schedule, log=log)
+
     for name, run in (
         ("vae", vae_stage),
-        ("denoiser", lambda: train_denoiser(denoiser, vae, text_encoder, content, styles, recipe.denoiser,
-                                            run_dir / "denoiser", schedule=schedule, log=log)),
+        ("denoiser", denoiser_stage),
         ("adapter", lambda: train_adapter(style_encoder, hyperlora, denoiser, vae, text_encoder, adapter_styles,
                                           recipe.adapter, run_dir / "adapter", schedule=schedule, log=log,
                                           content=content)),

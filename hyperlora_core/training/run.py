@@ -18,15 +18,16 @@ STRIP_SAMPLER = SamplerConfig(steps=50, w_text=EMBEDDED_W_TEXT, w_style=EMBEDDED
 
 
 def train_and_report(recipe: Recipe, corpus: Path, runs: Path, out: Path,
-                     log: Callable[[str], None] = print, vae_from=None) -> dict:
+                     log: Callable[[str], None] = print, vae_from=None, backbone_from=None) -> dict:
     """Write the corpus if missing, run every stage (resuming), save the bundle to ``out``, and return
     (and write to ``out/training_report.json``) the timings, final losses, VAE error and style strip.
-    ``vae_from`` (a ModelBundle) stands in for the VAE stage, see ``run_recipe``."""
+    ``vae_from`` (a ModelBundle) stands in for the VAE stage, ``backbone_from`` for the VAE and denoiser stages,
+    see ``run_recipe``."""
     started = time.perf_counter()
     if not (corpus / "humanml3d").is_dir():
         log(f"writing the embedded corpus to {corpus}")
         write_corpus(corpus)
-    bundle, history = run_recipe(recipe, corpus, runs, log, vae_from=vae_from)
+    bundle, history = run_recipe(recipe, corpus, runs, log, vae_from=vae_from, backbone_from=backbone_from)
     content_hash = bundle.save(out)
     report = {
         "recipe": recipe.name,
@@ -35,7 +36,7 @@ def train_and_report(recipe: Recipe, corpus: Path, runs: Path, out: Path,
         "seconds": round(time.perf_counter() - started, 1),
         "stage_seconds": {k: round(v, 1) for k, v in history["seconds"].items()},
         "final_losses": {k: history[k][-1] if history[k] else None for k in ("vae", "denoiser", "adapter")},
-        **({"vae_from": history["vae_from"]} if "vae_from" in history else {}),
+        **{key: history[key] for key in ("vae_from", "backbone_from") if key in history},
         "vae_reconstruction": vae_reconstruction_error(bundle, corpus / "humanml3d"),
         # The strip samples the way the bundle ships (its own CFG weights), not with the paper's 7.5 / 1.5.
         "style_strip": {**style_strip(bundle, corpus / "100style", out / "style_strip.png", cfg=STRIP_SAMPLER),

@@ -305,3 +305,25 @@ def test_style_contents_reach_the_adapter_stage_only_and_leave_other_recipes_as_
         assert all(torch.equal(v, sb[k]) for k, v in sa.items())
     sa, sb = a.hyperlora.state_dict(), b.hyperlora.state_dict()
     assert any(not torch.equal(v, sb[k]) for k, v in sa.items())
+
+
+def test_a_recipe_can_take_another_bundles_backbone_and_train_the_adapter_alone(tiny_corpus, tmp_path):
+    recipe = _tiny_recipe()
+    source, _ = run_recipe(recipe, tiny_corpus, tmp_path / "first", log=lambda _: None)
+    lines = []
+    bundle, history = run_recipe(recipe, tiny_corpus, tmp_path / "second", log=lines.append, backbone_from=source)
+    assert history["backbone_from"] == history["vae_from"] == source.content_hash()
+    assert history["vae"] == [] and history["denoiser"] == [] and history["adapter"][-1]["step"] == 2
+    assert not (tmp_path / "second" / "vae").exists() and not (tmp_path / "second" / "denoiser").exists()
+    assert f"[denoiser] taken from bundle {source.content_hash()[:8]}; not trained" in lines
+    for part in ("vae", "denoiser"):
+        theirs = getattr(source, part).state_dict()
+        assert all(torch.equal(v, theirs[k]) for k, v in getattr(bundle, part).state_dict().items())
+    wider = ModelBundle.create(TINY.replace(denoiser=TINY.denoiser.replace(ff_dim=48)), seed=0, mean=source.mean,
+                               std=source.std)
+    with pytest.raises(InputError, match="the bundle's denoiser is not the recipe's") as err:
+        run_recipe(recipe, tiny_corpus, tmp_path / "third", log=lambda _: None, backbone_from=wider)
+    assert err.value.field == "config.denoiser" and "'ff_dim': 48" in err.value.found
+    with pytest.raises(InputError, match="give the VAE's source once"):
+        run_recipe(recipe, tiny_corpus, tmp_path / "third", log=lambda _: None, vae_from=source, backbone_from=source)
+    assert not (tmp_path / "third").exists() or not any((tmp_path / "third").glob("*/last"))
