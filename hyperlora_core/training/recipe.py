@@ -188,6 +188,9 @@ def run_recipe(recipe: Recipe, corpus_dir: str | Path, run_dir: str | Path,
     Returns the trained bundle (normalisation = the content training split's Mean/Std) and the loss history
     (``history["vae_from"]`` / ``history["backbone_from"]`` = the source bundle's content hash when given).
     """
+    if vae_from is not None and backbone_from is not None:
+        raise InputError("backbone_from", "give the VAE's source once", expected="vae_from or backbone_from",
+                         found="both")
     torch.set_num_threads(recipe.threads)
     corpus_dir, run_dir = Path(corpus_dir), Path(run_dir)
     run_dir.mkdir(parents=True, exist_ok=True)
@@ -207,11 +210,7 @@ def run_recipe(recipe: Recipe, corpus_dir: str | Path, run_dir: str | Path,
     text_encoder = bundle.text_encoder
     schedule = DDIMSchedule.from_config(recipe.model.diffusion)  # the bundle records it; sampling reads it back
     history, times = {}, {}
-    if vae_from is not None and backbone_from is not None:
-        raise InputError("backbone_from", "give the VAE's source once", expected="vae_from or backbone_from",
-                         found="both")
-    if backbone_from is not None:
-        _check_vae_source(backbone_from, recipe, content)
+    if backbone_from is not None:  # its VAE is checked below, as vae_from
         for part in ("denoiser", "diffusion"):
             if getattr(backbone_from.config, part) != getattr(recipe.model, part):
                 raise InputError("backbone_from", f"the bundle's {part} is not the recipe's", field=f"config.{part}",

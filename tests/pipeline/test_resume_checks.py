@@ -156,20 +156,14 @@ def test_without_a_plan_the_first_shard_must_carry_this_runs_model(run):
     assert not (Path(cfg.out) / "plan.json").exists()
 
 
-def test_without_a_plan_shards_only_outside_it_are_refused(run):
+@pytest.mark.parametrize("moved_to", [(4, 3), (2, 3)], ids=["beyond", "at_the_shard_count"])
+def test_without_a_plan_shards_only_outside_it_are_refused(run, moved_to):
+    """The lowest finished shard decides; a shard at exactly the plan's shard count is outside it."""
     cfg, _ = run
     (Path(cfg.out) / "plan.json").unlink()
-    shutil.move(shard_url(cfg.out, 0), shard_url(cfg.out, 4))
-    shutil.move(shard_url(cfg.out, 1), shard_url(cfg.out, 3))
-    assert _refusal(cfg).found == "shard 3 is outside this plan's 2 shards"
-
-
-def test_without_a_plan_a_first_shard_at_the_plans_shard_count_is_outside_it(run):
-    cfg, _ = run
-    (Path(cfg.out) / "plan.json").unlink()
-    shutil.move(shard_url(cfg.out, 1), shard_url(cfg.out, 3))
-    shutil.move(shard_url(cfg.out, 0), shard_url(cfg.out, 2))
-    assert _refusal(cfg).found == "shard 2 is outside this plan's 2 shards"
+    shutil.move(shard_url(cfg.out, 0), shard_url(cfg.out, moved_to[0]))
+    shutil.move(shard_url(cfg.out, 1), shard_url(cfg.out, moved_to[1]))
+    assert _refusal(cfg).found == f"shard {min(moved_to)} is outside this plan's 2 shards"
 
 
 def test_without_a_plan_other_seeds_and_unknown_clips_are_named_by_the_first_of_each(run):
