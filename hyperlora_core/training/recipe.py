@@ -171,7 +171,12 @@ EMBEDDED_PRIOR = dataclasses.replace(EMBEDDED, name="embedded-prior",
 # docs/fidelity.md): R-Precision 0.578 against 0.531 but row 1 SRA top-1 64.1 against 78.1 (the same exchange as
 # w_text 4 on the shipped adapter), unseen top-5 20.3 against 37.5.
 EMBEDDED_CONTENTS = dataclasses.replace(EMBEDDED, name="embedded-contents", style_contents=10)
-RECIPES = {r.name: r for r in (EMBEDDED, EMBEDDED_CONTENTS, EMBEDDED_PRIOR, EMBEDDED_ROPE, EMBEDDED_ROPE_A3K, EMBEDDED_X0_ROPE,
+# The rotary backbone kept on v-prediction: the rotary x0 backbone (6dc92c90) planted its feet better (backbone FSR
+# 0.305 against 0.462) but its x0 3-way CFG halved the style at w_text 3, where the shipped v-prediction bundle kept
+# it (ladder median 0.85 against 0.52). This pairs the two: SALAD's prediction type with rotary temporal attention.
+_VROPE_MODEL = ModelConfig.embedded().replace(denoiser=ModelConfig.embedded().denoiser.replace(temporal_rope=True))
+EMBEDDED_VROPE = dataclasses.replace(EMBEDDED, name="embedded-vrope", model=_VROPE_MODEL)
+RECIPES = {r.name: r for r in (EMBEDDED, EMBEDDED_VROPE, EMBEDDED_CONTENTS, EMBEDDED_PRIOR, EMBEDDED_ROPE, EMBEDDED_ROPE_A3K, EMBEDDED_X0_ROPE,
                                EMBEDDED_LATNORM, EMBEDDED_WIDE, EMBEDDED_X0, EMBEDDED_X0_MIDT, EMBEDDED_FOOT,
                                EMBEDDED_NO_SUPCON, EMBEDDED_V4, EMBEDDED_V3, EMBEDDED_V2)}
 
