@@ -39,6 +39,17 @@ def test_save_load_round_trip_gives_identical_outputs_and_hash(tmp_path):
     torch.testing.assert_close(back.denormalize(back.normalize(mean)), mean)
 
 
+def test_normalize_and_denormalize_use_the_bundle_s_own_statistics():
+    mean, std = torch.linspace(-1.0, 1.0, 263), torch.linspace(0.5, 2.0, 263)
+    bundle = ModelBundle.create(CFG, seed=0, mean=mean, std=std)
+    x = torch.randn(2, 5, 263, generator=torch.Generator().manual_seed(1), dtype=torch.float64)
+    torch.testing.assert_close(bundle.normalize(x), (x - mean.double()) / std.double())
+    out = bundle.denormalize(x)
+    assert out.dtype == torch.float64  # the statistics follow the features' dtype
+    torch.testing.assert_close(out, x * std.double() + mean.double())
+    torch.testing.assert_close(bundle.denormalize(bundle.normalize(x)), x)
+
+
 def test_the_hash_is_deterministic_and_tracks_every_part(tmp_path):
     a = ModelBundle.create(CFG, seed=3)
     assert a.content_hash() == ModelBundle.create(CFG, seed=3).content_hash()

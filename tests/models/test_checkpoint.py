@@ -319,3 +319,24 @@ def test_tensor_file_rejections_name_file_field_expected_and_found(tmp_path):
     e = broken("truncated", truncate_and_rehash)
     assert e.source.endswith("w.safetensors") and e.problem == "unreadable safetensors file"
     assert e.expected == "a complete safetensors file" and e.found.startswith("SafetensorError")
+
+
+def test_adapter_keys_split_into_style_encoder_and_film_generators_by_name():
+    """The public splitter on its own (load_hyperlora_adapter checks the key set first): a denoiser key that is not
+    a FiLM generator's low-rank head belongs to neither part and is refused by name, not mapped."""
+    from hyperlora_core.models.checkpoint import adapter_state_dicts
+    from hyperlora_core.models.layers import film_names
+
+    names = film_names(3)
+    t = torch.zeros(1)
+    style, hyper = adapter_state_dicts({"style_encoder.mlp.0.weight": t,
+                                        f"denoiser.{names[5]}.lora.head_A.0.weight": t,
+                                        f"denoiser.{names[0]}.lora.head_B.1.bias": t}, 3, "a.ckpt")
+    assert list(style) == ["mlp.0.weight"]
+    assert sorted(hyper) == ["nets.0.head_B.1.bias", "nets.5.head_A.0.weight"]
+    for key in (f"denoiser.{names[5]}.proj.weight", "denoiser.transformer.9.temp_film.lora.head_A.0.weight",
+                "hyperlora.nets.0.head_A.0.weight"):
+        with pytest.raises(InputError) as err:
+            adapter_state_dicts({"style_encoder.mlp.0.weight": t, key: t}, 3, "a.ckpt")
+        assert str(err.value).startswith(f"a.ckpt: 1 adapter key(s) belong to no style encoder or FiLM generator: "
+                                         f"{key}; field {key}; expected style_encoder.* or ")

@@ -24,6 +24,15 @@ def test_shipped_bundle_is_small_and_hash_checked(bundle):
     assert bundle.content_hash() == recorded
 
 
+def test_shipped_bundle_has_the_config_of_the_recipe_its_report_names(bundle):
+    """``jobs/train.py --recipe <name>`` reproduces the shipped weights only if the recipe still builds this model."""
+    from hyperlora_core.training.recipe import RECIPES
+
+    report = json.loads((EMBEDDED_DIR / "training_report.json").read_text())
+    assert bundle.config == RECIPES[report["recipe"]].model
+    assert report["content_hash"] == bundle.content_hash()
+
+
 def test_shipped_bundle_generates_finite_motion_that_depends_on_the_style(bundle, tiny_corpus):
     from hyperlora_core.data import Style100
 

@@ -38,6 +38,37 @@ def test_embedded_preset_keeps_the_structure():
     assert cfg.denoiser.latent_dim == cfg.vae.latent_dim == cfg.style_encoder.latent_dim
 
 
+def test_embedded_preset_has_the_documented_sizes():
+    """The sizes the shipped weights were trained at (docs/design.md §7); a change here is a new bundle."""
+    cfg = ModelConfig.embedded()
+    assert cfg.vae.latent_dim == 16
+    d = cfg.denoiser
+    assert (d.latent_dim, d.width, d.n_heads, d.ff_dim, d.activation, d.text_dim) == (16, 48, 4, 144, "relu", 384)
+    assert not d.temporal_rope
+    s = cfg.style_encoder
+    assert (s.latent_dim, s.hidden_dim, s.style_dim) == (16, 64, 64)
+    assert (cfg.hyperlora.style_dim, cfg.hyperlora.hidden_dim) == (64, 128)
+    t = cfg.text_encoder
+    assert (t.kind, t.max_tokens, t.dim) == ("minilm", 32, 384)
+    assert cfg.diffusion.zero_terminal_snr and cfg.diffusion.prediction_type == "v_prediction"
+
+
+def test_json_is_indented_with_sorted_keys_so_config_files_diff_line_by_line():
+    text = ModelConfig.embedded().to_json()
+    lines = text.splitlines()
+    assert lines[0] == "{" and lines[1] == '  "denoiser": {' and lines[2].startswith('    "activation": ')
+    top = [line.strip().split('"')[1] for line in lines if line.startswith('  "')]
+    assert top == sorted(top) == sorted(ModelConfig.embedded().to_dict())
+
+
+def test_text_that_is_not_json_is_refused_with_the_parser_s_position():
+    with pytest.raises(InputError) as err:
+        ModelConfig.from_json('{\n  "vae": {,\n}')
+    assert str(err.value) == ("ModelConfig: config is not valid JSON; expected a JSON object; "
+                              "found Expecting property name enclosed in double quotes at line 2")
+    assert err.value.__cause__ is None and err.value.__suppress_context__
+
+
 @pytest.mark.parametrize("preset", ["salad", "embedded"])
 def test_json_round_trip(preset):
     cfg = getattr(ModelConfig, preset)()
