@@ -80,8 +80,10 @@ class Recipe:
 # steps. The backbone is trained on content clips only, as the paper's SALAD is on HumanML3D: style clips
 # captioned with their content alone taught the text "walks forward" to mean the average of 27 styles.
 # 100STYLE trains the adapter only.
-EMBEDDED = Recipe(
-    name="embedded",
+# The fifth shipped recipe (bundle 2c3fa779): SALAD's positions alone in the denoiser. The experiments below that
+# name it were run on that bundle's backbone.
+EMBEDDED_V5 = Recipe(
+    name="embedded-v5",
     model=ModelConfig.embedded(),
     vae=VAETrainConfig(loop=LoopConfig(steps=VAE_STEPS, lr=1e-3, log_every=50, save_every=200),
                        joint_weight=2.0, global_weight=0.5, foot_weight=4.0, root_height_weight=5.0,
@@ -90,23 +92,31 @@ EMBEDDED = Recipe(
                                                  decay_start=0.5, cycles=2), style_share=0.0),
     adapter=AdapterTrainConfig(loop=LoopConfig(steps=1000, lr=5e-4, log_every=50, save_every=200)),
 )
+# The shipped recipe (bundle 3f963698): "embedded-v5" with rotary embeddings on the denoiser's temporal attention,
+# still predicting v as SALAD does (docs/fidelity.md, "The rotary backbone on v-prediction"). Without them the
+# attention cannot weigh frames by their offset and the samples skate (gait probe FSR 0.749 -> 0.480 at w_text 3,
+# plant ratio 0.14 -> 0.78); the x0 rotary backbone (6dc92c90) fixed the gait too but halved the style under text
+# CFG, where v-prediction keeps it (ladder median, guided: 0.94 here, 0.82 for 2c3fa779, 8 clips per style).
+_VROPE_MODEL = ModelConfig.embedded().replace(denoiser=ModelConfig.embedded().denoiser.replace(temporal_rope=True))
+EMBEDDED = dataclasses.replace(EMBEDDED_V5, name="embedded", model=_VROPE_MODEL)
 # The fourth shipped recipe (bundle b3a51727): as "embedded" with the denoiser's first cycle only (3,000 steps).
 # Its clips skated (FSR 0.49): their gait was irregular, the stance foot never still (docs/fidelity.md).
 EMBEDDED_V4 = dataclasses.replace(
-    EMBEDDED, name="embedded-v4",
+    EMBEDDED_V5, name="embedded-v4",
     denoiser=dataclasses.replace(EMBEDDED.denoiser, loop=dataclasses.replace(EMBEDDED.denoiser.loop, steps=3000, cycles=1)))
 # The third shipped recipe (bundle 3f5cde2d): as "embedded" with 1,500 VAE steps on 196-frame windows.
 EMBEDDED_V3 = dataclasses.replace(
     EMBEDDED_V4, name="embedded-v3",
     vae=dataclasses.replace(EMBEDDED.vae, window_frames=196, loop=dataclasses.replace(EMBEDDED.vae.loop, steps=1500)))
 # The paper's SupCon ablation (Table 3, tab:ablation): the same backbone and adapter steps, L_vel only.
+# Trained with ``--backbone-from`` the shipped bundle, so only the adapter differs.
 EMBEDDED_NO_SUPCON = dataclasses.replace(EMBEDDED, name="embedded-nosupcon",
                                          adapter=dataclasses.replace(EMBEDDED.adapter, supcon=False))
 # The second shipped recipe (bundle c31a112b): SALAD's schedule (ᾱ_999 = 0.0047), backbone on content +
 # style clips, no root-height term; its clips carried no style. Kept to reproduce that failure (on the
 # current, SALAD-conformant timestep embedding, so not bit for bit that bundle).
 EMBEDDED_V2 = dataclasses.replace(
-    EMBEDDED, name="embedded-v2", model=ModelConfig.embedded().replace(diffusion=DiffusionConfig()),
+    EMBEDDED_V5, name="embedded-v2", model=ModelConfig.embedded().replace(diffusion=DiffusionConfig()),
     vae=dataclasses.replace(EMBEDDED.vae, root_height_weight=0.0, posture_weight=0.0, style_share=0.25,
                             window_frames=196, loop=dataclasses.replace(EMBEDDED.vae.loop, steps=1800)),
     denoiser=dataclasses.replace(EMBEDDED.denoiser, style_share=0.25,
@@ -116,7 +126,7 @@ EMBEDDED_V2 = dataclasses.replace(
 # measured 0.17-0.37 m²/s² against the v-loss's 0.40-0.54, and ᾱ_t averages ~0.4 over t); resumes from
 # "embedded"'s denoiser at step 6,000.
 EMBEDDED_FOOT = dataclasses.replace(
-    EMBEDDED, name="embedded-foot",
+    EMBEDDED_V5, name="embedded-foot",
     denoiser=dataclasses.replace(EMBEDDED.denoiser, foot_weight=4.0, foot_from_step=6000,
                                  loop=dataclasses.replace(EMBEDDED.denoiser.loop, steps=9000, cycles=3)))
 # The denoiser stage of the two experiments below: a fresh 2,000-step run, lr held then cosine-decayed over its
@@ -126,20 +136,20 @@ _DENOISER_2000 = dataclasses.replace(EMBEDDED.denoiser, loop=LoopConfig(steps=20
 # Tried, not shipped (docs/fidelity.md, "Latent standardisation"): per-channel standardised latents of the
 # embedded VAE (channel std 0.28-3.16, |mean| up to 4.2): walking FSR 0.733 -> 0.629 at w_text 3, 0.715 -> 0.693
 # at w_text 1, root speed 1.26 -> 1.61 m/s.
-EMBEDDED_LATNORM = dataclasses.replace(EMBEDDED, name="embedded-latnorm", standardise_latents=True,
+EMBEDDED_LATNORM = dataclasses.replace(EMBEDDED_V5, name="embedded-latnorm", standardise_latents=True,
                                        denoiser=_DENOISER_2000)
 # Tried, not shipped (docs/fidelity.md, "Width"): the same denoiser at width 96 (ff 288), twice the shipped
 # width: its v-loss ends at 0.48 against width 48's 0.71, but walking FSR is 0.815 at w_text 3 (0.733) and 0.671
 # without CFG (0.715), the plant ratio 0.10 / 0.20 (0.08 / 0.16): capacity is not what skates.
 EMBEDDED_WIDE = dataclasses.replace(
-    EMBEDDED, name="embedded-wide", denoiser=_DENOISER_2000,
+    EMBEDDED_V5, name="embedded-wide", denoiser=_DENOISER_2000,
     model=ModelConfig.embedded().replace(denoiser=ModelConfig.embedded().denoiser.replace(width=96, ff_dim=288)))
 # Tried, not shipped (docs/fidelity.md, "Where the gait is lost"), each run with ``--vae-from`` the shipped bundle: the
 # same 2,000-step denoiser predicting x0 instead of v (walking FSR 0.733 -> 0.659 at w_text 3, 0.715 -> 0.621 without
 # CFG; the renoised walks keep their rhythm better, the samples have none either way), and that with logit-normal
 # timesteps centred at t ~ 690 (worse: FSR 0.877 / 0.668, the low noise levels undertrained).
 _X0_MODEL = ModelConfig.embedded().replace(diffusion=ModelConfig.embedded().diffusion.replace(prediction_type="sample"))
-EMBEDDED_X0 = dataclasses.replace(EMBEDDED, name="embedded-x0", model=_X0_MODEL, denoiser=_DENOISER_2000)
+EMBEDDED_X0 = dataclasses.replace(EMBEDDED_V5, name="embedded-x0", model=_X0_MODEL, denoiser=_DENOISER_2000)
 EMBEDDED_X0_MIDT = dataclasses.replace(
     EMBEDDED_X0, name="embedded-x0-midt",
     denoiser=dataclasses.replace(_DENOISER_2000, timesteps=TimestepSampling(kind="logit_normal", logit_mean=0.8)))
@@ -152,7 +162,7 @@ EMBEDDED_X0_MIDT = dataclasses.replace(
 # against 0.462, but stylized rows 0.444 and row 1 SRA top-1 60.9 against 78.1; docs/fidelity.md).
 _ROPE_MODEL = _X0_MODEL.replace(denoiser=_X0_MODEL.denoiser.replace(temporal_rope=True))
 EMBEDDED_X0_ROPE = dataclasses.replace(EMBEDDED_X0, name="embedded-x0-rope", model=_ROPE_MODEL)
-EMBEDDED_ROPE = dataclasses.replace(EMBEDDED, name="embedded-rope", model=_ROPE_MODEL)
+EMBEDDED_ROPE = dataclasses.replace(EMBEDDED_V5, name="embedded-rope", model=_ROPE_MODEL)
 # The adapter on that backbone three times as long (3,000 steps, lr held for half then cosine-decayed): on
 # 6dc92c90 the style halved under text CFG at w_text 3 after 1,000 adapter steps (L_vel 0.34). Tried, not shipped
 # (bundle 163ec0c1, docs/fidelity.md): L_vel 0.30, but row 1 SRA top-1 51.6 against 60.9, R-Precision 0.484, FSR 0.397.
@@ -163,20 +173,15 @@ EMBEDDED_ROPE_A3K = dataclasses.replace(
 # The shipped recipe with prior preservation in the adapter stage: 16 content clips per step beside the 64 style
 # targets, under the batch's style embeddings, towards their own targets (AdapterTrainConfig.prior_clips). Tried, not
 # shipped (bundle 9112805d, docs/fidelity.md): R-Precision 0.719 (backbone 0.734), but row 1 SRA top-5 57.8 (85.9).
-EMBEDDED_PRIOR = dataclasses.replace(EMBEDDED, name="embedded-prior",
+EMBEDDED_PRIOR = dataclasses.replace(EMBEDDED_V5, name="embedded-prior",
                                      adapter=dataclasses.replace(EMBEDDED.adapter, prior_clips=16))
 # The shipped recipe with the seen styles also on gestures, squats and jumps in the adapter's data (10 clips per style,
 # one per action, captioned clip by clip): the corpus's style clips are all locomotion, as 100STYLE's are, so a style
 # pulled every prompt towards a walk (stylized R-Precision 0.72x the backbone's). Tried, not shipped (bundle d122e44d,
 # docs/fidelity.md): R-Precision 0.578 against 0.531 but row 1 SRA top-1 64.1 against 78.1 (the same exchange as
 # w_text 4 on the shipped adapter), unseen top-5 20.3 against 37.5.
-EMBEDDED_CONTENTS = dataclasses.replace(EMBEDDED, name="embedded-contents", style_contents=10)
-# The rotary backbone kept on v-prediction: the rotary x0 backbone (6dc92c90) planted its feet better (backbone FSR
-# 0.305 against 0.462) but its x0 3-way CFG halved the style at w_text 3, where the shipped v-prediction bundle kept
-# it (ladder median 0.85 against 0.52). This pairs the two: SALAD's prediction type with rotary temporal attention.
-_VROPE_MODEL = ModelConfig.embedded().replace(denoiser=ModelConfig.embedded().denoiser.replace(temporal_rope=True))
-EMBEDDED_VROPE = dataclasses.replace(EMBEDDED, name="embedded-vrope", model=_VROPE_MODEL)
-RECIPES = {r.name: r for r in (EMBEDDED, EMBEDDED_VROPE, EMBEDDED_CONTENTS, EMBEDDED_PRIOR, EMBEDDED_ROPE, EMBEDDED_ROPE_A3K, EMBEDDED_X0_ROPE,
+EMBEDDED_CONTENTS = dataclasses.replace(EMBEDDED_V5, name="embedded-contents", style_contents=10)
+RECIPES = {r.name: r for r in (EMBEDDED, EMBEDDED_V5, EMBEDDED_CONTENTS, EMBEDDED_PRIOR, EMBEDDED_ROPE, EMBEDDED_ROPE_A3K, EMBEDDED_X0_ROPE,
                                EMBEDDED_LATNORM, EMBEDDED_WIDE, EMBEDDED_X0, EMBEDDED_X0_MIDT, EMBEDDED_FOOT,
                                EMBEDDED_NO_SUPCON, EMBEDDED_V4, EMBEDDED_V3, EMBEDDED_V2)}
 
