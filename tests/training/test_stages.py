@@ -248,16 +248,33 @@ def test_the_embedded_recipe_keeps_style_out_of_the_backbone_and_the_noise():
     assert EMBEDDED.vae.style_share >= 0.5 and EMBEDDED.vae.root_height_weight > 0 and EMBEDDED.vae.posture_weight > 0
 
 
-def test_the_rope_candidate_is_the_shipped_recipe_on_an_x0_rotary_backbone():
+def test_the_shipped_recipe_is_the_previous_one_with_rotary_temporal_attention_still_predicting_v():
+    """Bundle 3f963698 (docs/fidelity.md): "embedded-v5" (2c3fa779) plus DenoiserConfig.temporal_rope, nothing else."""
     from hyperlora_core.training.recipe import RECIPES
 
+    v5 = RECIPES["embedded-v5"]
+    assert EMBEDDED.model.denoiser.temporal_rope and EMBEDDED.model.diffusion.prediction_type == "v_prediction"
+    assert not v5.model.denoiser.temporal_rope and v5.model == ModelConfig.embedded()
+    assert EMBEDDED.model.replace(denoiser=v5.model.denoiser) == v5.model
+    assert dataclasses.replace(EMBEDDED, name=v5.name, model=v5.model) == v5
+    # the ablation of the shipped recipe is on the shipped backbone, so --backbone-from accepts that bundle
+    nosupcon = RECIPES["embedded-nosupcon"]
+    assert nosupcon.model == EMBEDDED.model and not nosupcon.adapter.supcon
+
+
+def test_the_rope_candidate_is_the_previous_recipe_on_an_x0_rotary_backbone():
+    from hyperlora_core.training.recipe import RECIPES
+
+    v5 = RECIPES["embedded-v5"]
     rope = RECIPES["embedded-rope"]
     assert rope.model.denoiser.temporal_rope and rope.model.diffusion.prediction_type == "sample"
-    assert rope.model.replace(denoiser=EMBEDDED.model.denoiser, diffusion=EMBEDDED.model.diffusion) == EMBEDDED.model
-    assert (rope.vae, rope.denoiser, rope.adapter) == (EMBEDDED.vae, EMBEDDED.denoiser, EMBEDDED.adapter)
-    assert not EMBEDDED.model.denoiser.temporal_rope and EMBEDDED.model.diffusion.prediction_type == "v_prediction"
+    assert rope.model.replace(denoiser=v5.model.denoiser, diffusion=v5.model.diffusion) == v5.model
+    assert (rope.vae, rope.denoiser, rope.adapter) == (v5.vae, v5.denoiser, v5.adapter)
     short = RECIPES["embedded-x0-rope"]
     assert short.model == rope.model and short.denoiser == RECIPES["embedded-x0"].denoiser
+    # the adapter experiments were run on 2c3fa779's backbone and keep its model
+    for name in ("embedded-contents", "embedded-prior", "embedded-foot", "embedded-latnorm", "embedded-v4"):
+        assert RECIPES[name].model == v5.model, name
 
 
 def test_prior_preservation_trains_on_content_clips_and_is_off_by_default(data, bundle, tmp_path):
@@ -291,7 +308,8 @@ def test_style_contents_reach_the_adapter_stage_only_and_leave_other_recipes_as_
     assert "style_contents" not in EMBEDDED.to_dict() and EMBEDDED.style_contents == 0
     contents = RECIPES["embedded-contents"]
     assert contents.to_dict()["style_contents"] == 10
-    assert dataclasses.replace(contents, name=EMBEDDED.name, style_contents=0) == EMBEDDED
+    v5 = RECIPES["embedded-v5"]
+    assert dataclasses.replace(contents, name=v5.name, style_contents=0) == v5
     plain = _tiny_recipe()
     with_contents = dataclasses.replace(plain, style_contents=2)
     lines = []
