@@ -86,3 +86,39 @@ def tiny_scorers(tmp_path_factory) -> Path:
     ev = TextMotionEvaluator(EvaluatorConfig(width=32, embed_dim=32, dropout=0.0))
     MotionTextScorer(ev, mean, std, load_text_encoder(text_cfg), text_config=text_cfg.to_dict()).save(out)
     return out
+
+
+@pytest.fixture()
+def reference_config():
+    """The small sizes of the reference-layout fixtures (``tests/fixtures/reference``, seeded random weights)."""
+    from hyperlora_core.models.config import (DenoiserConfig, HyperLoRAConfig, ModelConfig, StyleEncoderConfig,
+                                              TextEncoderConfig, VAEConfig)
+
+    return ModelConfig(
+        vae=VAEConfig(latent_dim=32),
+        denoiser=DenoiserConfig(latent_dim=32, width=32, n_heads=4, ff_dim=64, n_layers=3, activation="gelu",
+                                text_dim=512),
+        style_encoder=StyleEncoderConfig(latent_dim=32, hidden_dim=16, style_dim=16, num_layers=4),
+        hyperlora=HyperLoRAConfig(style_dim=16, hidden_dim=32, rank=2, scale=1.0),
+        text_encoder=TextEncoderConfig(kind="clip", dim=512, max_tokens=77),
+    )
+
+
+@pytest.fixture()
+def reference_root(tmp_path) -> Path:
+    """The reference-layout fixtures under the reference repository's paths, plus a float32 Mean/Std pair."""
+    import shutil
+
+    from hyperlora_core.models.reference_import import ReferenceFiles
+
+    root = tmp_path / "style-salad"
+    files = ReferenceFiles.under(root)
+    for src, dst in (("vae_net_best_fid.tar", files.vae), ("denoiser_net_best_fid.tar", files.denoiser),
+                     ("hyperlora_adapter.ckpt", files.adapter)):
+        dst.parent.mkdir(parents=True, exist_ok=True)
+        shutil.copy(REPO / "tests" / "fixtures" / "reference" / src, dst)
+    files.mean.parent.mkdir(parents=True, exist_ok=True)
+    rng = np.random.default_rng(0)
+    np.save(files.mean, rng.normal(size=263).astype(np.float32))
+    np.save(files.std, rng.uniform(0.5, 2.0, size=263).astype(np.float32))
+    return root

@@ -93,18 +93,18 @@ EMBEDDED_V5 = Recipe(
     adapter=AdapterTrainConfig(loop=LoopConfig(steps=1000, lr=5e-4, log_every=50, save_every=200)),
 )
 # The shipped recipe (bundle 3f963698): "embedded-v5" with rotary embeddings on the denoiser's temporal attention,
-# still predicting v as SALAD does (docs/fidelity.md, "The rotary backbone on v-prediction"). Without them the
+# still predicting v as SALAD does (docs/fidelity.md, "After: bundle 3f963698"). Without them the
 # attention cannot weigh frames by their offset and the samples skate (gait probe FSR 0.749 -> 0.480 at w_text 3,
 # plant ratio 0.14 -> 0.78); the x0 rotary backbone (6dc92c90) fixed the gait too but halved the style under text
 # CFG, where v-prediction keeps it (ladder median, guided: 0.94 here, 0.82 for 2c3fa779, 8 clips per style).
 _VROPE_MODEL = ModelConfig.embedded().replace(denoiser=ModelConfig.embedded().denoiser.replace(temporal_rope=True))
 EMBEDDED = dataclasses.replace(EMBEDDED_V5, name="embedded", model=_VROPE_MODEL)
-# The fourth shipped recipe (bundle b3a51727): as "embedded" with the denoiser's first cycle only (3,000 steps).
+# The fourth shipped recipe (bundle b3a51727): as "embedded-v5" with the denoiser's first cycle only (3,000 steps).
 # Its clips skated (FSR 0.49): their gait was irregular, the stance foot never still (docs/fidelity.md).
 EMBEDDED_V4 = dataclasses.replace(
     EMBEDDED_V5, name="embedded-v4",
     denoiser=dataclasses.replace(EMBEDDED.denoiser, loop=dataclasses.replace(EMBEDDED.denoiser.loop, steps=3000, cycles=1)))
-# The third shipped recipe (bundle 3f5cde2d): as "embedded" with 1,500 VAE steps on 196-frame windows.
+# The third shipped recipe (bundle 3f5cde2d): as "embedded-v5" with 1,500 VAE steps on 196-frame windows.
 EMBEDDED_V3 = dataclasses.replace(
     EMBEDDED_V4, name="embedded-v3",
     vae=dataclasses.replace(EMBEDDED.vae, window_frames=196, loop=dataclasses.replace(EMBEDDED.vae.loop, steps=1500)))
@@ -121,10 +121,10 @@ EMBEDDED_V2 = dataclasses.replace(
                             window_frames=196, loop=dataclasses.replace(EMBEDDED.vae.loop, steps=1800)),
     denoiser=dataclasses.replace(EMBEDDED.denoiser, style_share=0.25,
                                  loop=dataclasses.replace(EMBEDDED.denoiser.loop, steps=6000, cycles=1)))
-# Tried, not shipped (docs/fidelity.md, "A foot-contact term"): "embedded" with a third 3,000-step denoiser cycle adding
+# Tried, not shipped (docs/fidelity.md, "A foot-contact term"): "embedded-v5" with a third 3,000-step denoiser cycle adding
 # the MDM-style foot-contact term on the decoded x̂0, weighted by ᾱ_t (weight 4: unweighted, the term
 # measured 0.17-0.37 m²/s² against the v-loss's 0.40-0.54, and ᾱ_t averages ~0.4 over t); resumes from
-# "embedded"'s denoiser at step 6,000.
+# "embedded-v5"'s denoiser at step 6,000.
 EMBEDDED_FOOT = dataclasses.replace(
     EMBEDDED_V5, name="embedded-foot",
     denoiser=dataclasses.replace(EMBEDDED.denoiser, foot_weight=4.0, foot_from_step=6000,
@@ -158,7 +158,7 @@ EMBEDDED_X0_MIDT = dataclasses.replace(
 # initial noise's flat spectrum instead of a gait. Rotary embeddings on the temporal attention fix that: a denoiser
 # overfit on 32 walks samples FSR 0.008 with them, 0.780 without. "embedded-x0-rope" is the 2,000-step x0 run with
 # them (on the whole corpus still FSR 0.741 / 0.601 at w_text 3 / 1, peak share 0.45 against 0.33 without);
-# "embedded-rope" is the shipped recipe's stages on that backbone (bundle 6dc92c90, not shipped: backbone FSR 0.305
+# "embedded-rope" is "embedded-v5"'s stages on that backbone (bundle 6dc92c90, not shipped: backbone FSR 0.305
 # against 0.462, but stylized rows 0.444 and row 1 SRA top-1 60.9 against 78.1; docs/fidelity.md).
 _ROPE_MODEL = _X0_MODEL.replace(denoiser=_X0_MODEL.denoiser.replace(temporal_rope=True))
 EMBEDDED_X0_ROPE = dataclasses.replace(EMBEDDED_X0, name="embedded-x0-rope", model=_ROPE_MODEL)
@@ -170,12 +170,12 @@ EMBEDDED_ROPE_A3K = dataclasses.replace(
     EMBEDDED_ROPE, name="embedded-rope-a3k",
     adapter=dataclasses.replace(EMBEDDED.adapter, loop=dataclasses.replace(EMBEDDED.adapter.loop, steps=3000,
                                                                            decay_start=0.5)))
-# The shipped recipe with prior preservation in the adapter stage: 16 content clips per step beside the 64 style
+# The previous recipe ("embedded-v5") with prior preservation in the adapter stage: 16 content clips per step beside the 64 style
 # targets, under the batch's style embeddings, towards their own targets (AdapterTrainConfig.prior_clips). Tried, not
 # shipped (bundle 9112805d, docs/fidelity.md): R-Precision 0.719 (backbone 0.734), but row 1 SRA top-5 57.8 (85.9).
 EMBEDDED_PRIOR = dataclasses.replace(EMBEDDED_V5, name="embedded-prior",
                                      adapter=dataclasses.replace(EMBEDDED.adapter, prior_clips=16))
-# The shipped recipe with the seen styles also on gestures, squats and jumps in the adapter's data (10 clips per style,
+# The previous recipe ("embedded-v5") with the seen styles also on gestures, squats and jumps in the adapter's data (10 clips per style,
 # one per action, captioned clip by clip): the corpus's style clips are all locomotion, as 100STYLE's are, so a style
 # pulled every prompt towards a walk (stylized R-Precision 0.72x the backbone's). Tried, not shipped (bundle d122e44d,
 # docs/fidelity.md): R-Precision 0.578 against 0.531 but row 1 SRA top-1 64.1 against 78.1 (the same exchange as

@@ -5,7 +5,6 @@ The CLI tests (``tests/cli/test_import_reference.py``) run the same code in a su
 see which lines they reach; these call it directly on the same reference-layout fixtures."""
 from __future__ import annotations
 
-import shutil
 from pathlib import Path
 
 import numpy as np
@@ -13,18 +12,8 @@ import pytest
 import torch
 
 from hyperlora_core.errors import InputError
-from hyperlora_core.models.config import (DenoiserConfig, HyperLoRAConfig, ModelConfig, StyleEncoderConfig,
-                                          TextEncoderConfig, VAEConfig)
 from hyperlora_core.models.reference_import import ReferenceFiles, _stat, bundle_from_reference
 
-FIXTURES = Path(__file__).resolve().parents[1] / "fixtures" / "reference"
-SMALL = ModelConfig(
-    vae=VAEConfig(latent_dim=32),
-    denoiser=DenoiserConfig(latent_dim=32, width=32, n_heads=4, ff_dim=64, n_layers=3, activation="gelu", text_dim=512),
-    style_encoder=StyleEncoderConfig(latent_dim=32, hidden_dim=16, style_dim=16, num_layers=4),
-    hyperlora=HyperLoRAConfig(style_dim=16, hidden_dim=32, rank=2, scale=1.0),
-    text_encoder=TextEncoderConfig(kind="clip", dim=512, max_tokens=77),
-)
 META = "checkpoints/t2m/Comp_v6_KLD005/meta"
 LAYOUT = {
     "vae": "checkpoints/t2m/t2m_vae_gelu/model/net_best_fid.tar",
@@ -36,17 +25,10 @@ LAYOUT = {
 
 
 @pytest.fixture()
-def root(tmp_path) -> Path:
-    r = tmp_path / "style-salad"
-    for role, src in (("vae", "vae_net_best_fid.tar"), ("denoiser", "denoiser_net_best_fid.tar"),
-                      ("adapter", "hyperlora_adapter.ckpt")):
-        (r / LAYOUT[role]).parent.mkdir(parents=True, exist_ok=True)
-        shutil.copy(FIXTURES / src, r / LAYOUT[role])
-    (r / META).mkdir(parents=True)
-    rng = np.random.default_rng(0)
-    np.save(r / LAYOUT["mean"], rng.normal(size=263))  # float64 on disk: the bundle holds float32
-    np.save(r / LAYOUT["std"], rng.uniform(0.5, 2.0, size=263).astype(np.float32))
-    return r
+def root(reference_root) -> Path:
+    """The shared reference layout (tests/conftest.py) with a float64 mean on disk: the bundle holds float32."""
+    np.save(reference_root / LAYOUT["mean"], np.random.default_rng(1).normal(size=263))
+    return reference_root
 
 
 def test_under_names_the_reference_repository_s_paths(tmp_path):
@@ -72,23 +54,23 @@ def test_missing_lists_each_absent_file_with_its_role_in_field_order(root):
     assert [name for name, _ in files.missing()] == ["denoiser", "mean", "std"]
 
 
-def test_a_missing_file_is_refused_with_its_role_and_how_many_more_are_missing(root):
+def test_a_missing_file_is_refused_with_its_role_and_how_many_more_are_missing(root, reference_config):
     (root / LAYOUT["adapter"]).unlink()
     with pytest.raises(InputError) as one:
-        bundle_from_reference(ReferenceFiles.under(root), SMALL)
+        bundle_from_reference(ReferenceFiles.under(root), reference_config)
     assert str(one.value) == (f"{root / LAYOUT['adapter']}: missing reference file; field adapter; "
                               "expected an existing file; found nothing at that path")
     (root / LAYOUT["vae"]).unlink()
     (root / LAYOUT["mean"]).unlink()
     with pytest.raises(InputError) as three:
-        bundle_from_reference(ReferenceFiles.under(root), SMALL)
+        bundle_from_reference(ReferenceFiles.under(root), reference_config)
     assert str(three.value) == (f"{root / LAYOUT['vae']}: missing reference file; field vae; "
                                 "expected an existing file; found nothing at that path (and 2 more missing)")
 
 
-def test_the_bundle_holds_the_files_statistics_as_float32_and_is_in_eval_mode(root):
-    bundle = bundle_from_reference(ReferenceFiles.under(root), SMALL)
-    assert bundle.config == SMALL
+def test_the_bundle_holds_the_files_statistics_as_float32_and_is_in_eval_mode(root, reference_config):
+    bundle = bundle_from_reference(ReferenceFiles.under(root), reference_config)
+    assert bundle.config == reference_config
     mean, std = np.load(root / LAYOUT["mean"]), np.load(root / LAYOUT["std"])
     assert bundle.mean.dtype == torch.float32 and bundle.std.dtype == torch.float32
     assert np.array_equal(bundle.mean.numpy(), mean.astype(np.float32))
