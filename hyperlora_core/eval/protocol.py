@@ -55,6 +55,7 @@ TABLE_ROWS: tuple[EvalRow, ...] = (
     EvalRow("6", "unstylized backbone (text only)", "none", "none", False),
 )
 GROUND_TRUTH = "7"
+CEILING = "ceiling"  # the judges on real stylized clips (eval.ceiling), not a table row
 
 
 def sweep_rows(lambdas: Sequence[float]) -> tuple[EvalRow, ...]:

@@ -6,6 +6,7 @@ from typing import Any, Sequence
 
 from ..viz.plot import scatter_plot
 from ..fileio import write_text
+from .ceiling import ceiling_lines
 from .protocol import EvalRow, format_table, write_json
 
 
@@ -14,7 +15,7 @@ def _get(results: dict, key: str, metric: str):
     return r.get(metric)
 
 
-def directions(results: dict[str, dict[str, Any]]) -> list[str]:
+def directions(results: dict[str, dict[str, Any]], ceiling: dict[str, Any] | None = None) -> list[str]:
     """The paper's claims, each stated with the measured numbers and whether it holds here."""
     lines = []
 
@@ -34,12 +35,15 @@ def directions(results: dict[str, dict[str, Any]]) -> list[str]:
     rp, base = _get(results, "1", "r_precision_top3"), _get(results, "6", "r_precision_top3")
     if rp is not None and base is not None:
         lines.append(f"- stylized R-Precision stays near the backbone's: top-3 {rp:.3f} (row 1) vs {base:.3f} "
-                     f"(row 6), ratio {rp / base if base else float('nan'):.2f}")
+                     f"(row 6), ratio {rp / base if base else float('nan'):.2f}"
+                     + (f"; real stylized clips score {ceiling['ratio']:.2f}× real Neutral ones on this evaluator "
+                        "(the ceiling, below)" if ceiling else ""))
     return lines
 
 
 def write_report(out: str | Path, results: dict[str, dict[str, Any]], rows: Sequence[EvalRow],
-                 sweep: Sequence[EvalRow], context: dict[str, Any]) -> dict[str, str]:
+                 sweep: Sequence[EvalRow], context: dict[str, Any],
+                 ceiling: dict[str, Any] | None = None) -> dict[str, str]:
     out = Path(out)
     table_rows = {k: v for k, v in results.items() if not k.startswith("sweep-")}
     md = ["# Evaluation report", "",
@@ -49,7 +53,10 @@ def write_report(out: str | Path, results: dict[str, dict[str, Any]], rows: Sequ
           f"R-Precision / MM Dist / FID / Diversity from the text–motion evaluator trained on the corpus (its own "
           f"scale: not comparable with the paper's T2M numbers), FSR from the shards, ms/clip = sampling time per "
           f"clip on {context.get('device', 'this machine')}.", "",
-          format_table(table_rows, rows), "", "## The paper's directions, measured", "", *directions(results), ""]
+          format_table(table_rows, rows), "", "## The paper's directions, measured", "", *directions(results, ceiling), ""]
+    if ceiling is not None:
+        rp, base = _get(results, "1", "r_precision_top3"), _get(results, "6", "r_precision_top3")
+        md += ceiling_lines(ceiling, rp / base if rp is not None and base else None)
     paths = {"markdown": str(out / "report.md"), "json": str(out / "report.json")}
     points = [(r["fid"], 100 * r["sra_top1"]) for r in (results.get(s.key, {}) for s in sweep)
               if r.get("fid") is not None and r.get("sra_top1") is not None]
@@ -63,5 +70,5 @@ def write_report(out: str | Path, results: dict[str, dict[str, Any]], rows: Sequ
         md += [f"| {lab} | {y:.1f} | {x:.3f} |" for (x, y), lab in zip(points, labels)]
     out.mkdir(parents=True, exist_ok=True)
     write_text(out / "report.md", "\n".join(md) + "\n")
-    write_json(out / "report.json", {"results": results, "context": context})
+    write_json(out / "report.json", {"results": results, "context": context, **({"ceiling": ceiling} if ceiling else {})})
     return paths

@@ -16,7 +16,8 @@ from ..progress import Progress
 from ..pipeline.sources import ensure_corpus, load_prompts
 from ..shards.read import read_output
 from .assets import AssetSettings, load_assets
-from .protocol import GROUND_TRUTH, TABLE_ROWS, EvalSettings, row_config, row_weights, score_clips, sweep_rows
+from .ceiling import judge_ceiling
+from .protocol import CEILING, GROUND_TRUTH, TABLE_ROWS, EvalSettings, row_config, row_weights, score_clips, sweep_rows
 from .report import write_report
 
 USAGE = """\
@@ -49,7 +50,7 @@ def _parser() -> argparse.ArgumentParser:
                    help="foot-contact guidance step on every row (default 0: off; docs/fidelity.md)")
     p.add_argument("--text-guidance-start", type=float, default=d.sampler.text_guidance_start,
                    help="fraction of the reverse process before which text CFG is off (default: the bundle's)")
-    p.add_argument("--rows", default="all", help="comma-separated row keys (1,2,3,4,5a..5d,6,7) or 'all'")
+    p.add_argument("--rows", default="all", help="comma-separated row keys (1,2,3,4,5a..5d,6,7; ceiling: the judges on real stylized clips) or 'all'")
     p.add_argument("--sweep", default="0,0.5,1,1.5,2", help="style-guidance step sizes λ to sweep ('' for none)")
     p.add_argument("--classifier-steps", type=int, default=AssetSettings.classifier_steps)
     p.add_argument("--evaluator-steps", type=int, default=AssetSettings.evaluator_steps)
@@ -67,7 +68,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"error: --sweep: expected comma-separated numbers, found {args.sweep!r}", file=sys.stderr)
         return 2
     wanted = None if args.rows == "all" else {k.strip() for k in args.rows.split(",") if k.strip()}
-    known = {r.key for r in TABLE_ROWS} | {GROUND_TRUTH}
+    known = {r.key for r in TABLE_ROWS} | {GROUND_TRUTH, CEILING}
     if wanted is not None and wanted - known:
         print(f"error: --rows: unknown {sorted(wanted - known)}; expected some of {sorted(known)}", file=sys.stderr)
         return 2
@@ -123,6 +124,9 @@ def main(argv: list[str] | None = None) -> int:
                 if f"heldout_{k}" in assets.classifier_report:
                     gt[f"sra_{k}"] = assets.classifier_report[f"heldout_{k}"]
             results[GROUND_TRUTH] = gt
+        ceiling = None
+        if wanted is None or CEILING in wanted:
+            ceiling = judge_ceiling(assets.scorer, assets.classifier, out / "style_contents", log=log)
         context = {"corpus": str(corpus), "prompts": args.prompts, "steps": args.steps, "device": device,
                    "w_text": args.w_text, "w_style": args.w_style, "foot_lambda": args.foot_lambda,
                    "text_guidance_start": args.text_guidance_start,
@@ -130,7 +134,7 @@ def main(argv: list[str] | None = None) -> int:
                    "classifier_heldout_top1": assets.classifier_report.get("heldout_top1"),
                    "weights": args.weights, "weights_nosupcon": args.weights_nosupcon,
                    "seconds": round(time.perf_counter() - started, 1)}
-        paths = write_report(out, results, rows, sweep_set, context)
+        paths = write_report(out, results, rows, sweep_set, context, ceiling=ceiling)
     except InputError as err:
         print(f"error: {err}", file=sys.stderr, flush=True)
         return 2

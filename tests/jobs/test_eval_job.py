@@ -23,10 +23,11 @@ def test_eval_job_writes_a_report_with_the_rows_it_ran(tmp_path, tiny_corpus):
     env.pop("RAY_ADDRESS", None)
     cmd = [sys.executable, str(REPO / "jobs" / "eval.py"), "--out", str(tmp_path / "ev"), "--corpus", str(tiny_corpus),
            "--small-models", "--classifier-steps", "30", "--evaluator-steps", "30", "--prompts", "4", "--steps", "2",
-           "--rows", "1,3,7", "--sweep", ""]
+           "--rows", "1,3,7,ceiling", "--sweep", ""]
     done = subprocess.run(cmd, capture_output=True, text=True, timeout=900, env=env)
     assert done.returncode == 0, done.stdout[-3000:] + done.stderr[-3000:]
-    report = json.loads((tmp_path / "ev" / "report.json").read_text())["results"]
+    doc = json.loads((tmp_path / "ev" / "report.json").read_text())
+    report = doc["results"]
     assert set(report) == {"1", "3", "7"} and report["3"] == {"skipped": "no --weights-nosupcon bundle"}
     row = report["1"]
     for key in ("sra_top1", "r_precision_top3", "mm_dist", "fid", "fsr", "ms_per_clip"):
@@ -44,3 +45,8 @@ def test_eval_job_writes_a_report_with_the_rows_it_ran(tmp_path, tiny_corpus):
     assert real["sra_top1"] == classifier["heldout_top1"]
     md = (tmp_path / "ev" / "report.md").read_text()
     assert "| 1 | HyperLoRA (full) |" in md and "real clips (ground truth)" in md
+    # the judges on real styled gestures, written under the output folder and scored by the same judges
+    ceiling = doc["ceiling"]
+    assert ceiling["clips_neutral"] == 32 and ceiling["clips_styled"] == 32 * 19
+    assert (tmp_path / "ev" / "style_contents" / "style_contents.json").is_file()
+    assert "## The judges on real stylized clips (the ceiling)" in md

@@ -1,0 +1,116 @@
+"""The judges on real stylized clips: how much R-Precision and SRA a stylizer that is exactly right gets.
+
+The text–motion evaluator is trained on the corpus's HumanML3D-layout clips, all of them Neutral, and the
+style classifier on the 100STYLE-layout clips, all of them locomotion. Real clips of the seen styles
+performing other actions (:mod:`hyperlora_core.data.corpus.style_contents`, captioned clip by clip) are
+motion whose content and style are both right by construction. Scored as the protocol scores a row, they say:
+
+- R-Precision of the styled clips against that of the Neutral clips of the same actions: their ratio is
+  the highest a faithful stylizer can reach for the report's "stylized / backbone" ratio (row 1 / row 6);
+- SRA on content the classifier never saw.
+
+docs/design.md §6 ("The judges' ceiling").
+"""
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any, Callable
+
+import numpy as np
+
+from ..data import Style100
+from ..data.corpus.style_contents import write_style_contents
+from ..data.humanml3d import read_caption_file
+from ..data.report import ReadReport
+from ..errors import InputError
+from .metrics import matching_score, r_precision, topk_accuracy
+from .protocol import R_BATCH
+
+NEUTRAL = "Neutral"
+
+
+def styled_clips(folder: str | Path) -> tuple[list[np.ndarray], list[str], list[str]]:
+    """Every clip of a style-contents folder: (features, first caption, style), in id order."""
+    folder = Path(folder)
+    feats, texts, styles = [], [], []
+    for clip in sorted(Style100(folder), key=lambda c: int(c.id)):
+        path = folder / "texts" / f"{clip.id}.txt"
+        caps = read_caption_file(path, ReadReport(), strict=True) if path.is_file() else []
+        if not caps:
+            raise InputError(str(path), "a style-contents clip without a caption", expected="caption lines",
+                             found="no file" if not path.is_file() else "no lines")
+        feats.append(clip.features)
+        texts.append(caps[0].text)
+        styles.append(clip.style)
+    return feats, texts, styles
+
+
+def retrieval_hits(text_emb: np.ndarray, motion_emb: np.ndarray, repeats: int, seed: int) -> float:
+    """R-Precision top-3 averaged over ``repeats`` random orders of the pairs (a different batching each)."""
+    rng = np.random.default_rng(seed)
+    values = []
+    for _ in range(repeats):
+        order = rng.permutation(len(text_emb))
+        values.append(float(r_precision(text_emb[order], motion_emb[order], batch_size=R_BATCH, top_k=3)[2]))
+    return float(np.mean(values))
+
+
+def judge_ceiling(scorer, classifier, folder: str | Path, per_style: int = R_BATCH, repeats: int = 20, seed: int = 0,
+                  max_frames: int = 196, log: Callable[[str], None] = print) -> dict[str, Any]:
+    """Score the seen styles' clips on gesture content (written to ``folder`` if it is not there yet).
+
+    R-Precision needs a full batch per group, so ``per_style`` is at least 32: each style's clips form one
+    batch (its own R-Precision), the Neutral clips one, and all non-Neutral clips are scored together over
+    ``repeats`` random batchings. SRA counts the classifier's classes only.
+    """
+    if per_style < R_BATCH:
+        raise ValueError(f"per_style: expected at least {R_BATCH} (one R-Precision batch a style), found {per_style}")
+    write_style_contents(folder, per_style=per_style)
+    feats, texts, styles = styled_clips(folder)
+    feats = [f[:max_frames] for f in feats]
+    motion = np.asarray(scorer.motion_embeddings(feats), dtype=np.float64)
+    text = np.asarray(scorer.text_embeddings(texts), dtype=np.float64)
+    style_arr = np.asarray(styles)
+    if NEUTRAL not in set(styles):
+        raise InputError(str(folder), "no Neutral clips to compare the styled ones with", field="styles",
+                         expected=NEUTRAL, found=", ".join(sorted(set(styles))))
+    neutral = style_arr == NEUTRAL
+    out: dict[str, Any] = {"clips_styled": int((~neutral).sum()), "clips_neutral": int(neutral.sum()),
+                           "repeats": repeats}
+    out["r_precision_top3_neutral"] = retrieval_hits(text[neutral], motion[neutral], repeats, seed)
+    out["r_precision_top3_styled"] = retrieval_hits(text[~neutral], motion[~neutral], repeats, seed)
+    out["ratio"] = out["r_precision_top3_styled"] / out["r_precision_top3_neutral"]
+    out["mm_dist_neutral"] = matching_score(text[neutral], motion[neutral])
+    out["mm_dist_styled"] = matching_score(text[~neutral], motion[~neutral])
+    out["per_style"] = {s: retrieval_hits(text[style_arr == s], motion[style_arr == s], repeats, seed)
+                        for s in sorted(set(styles))}
+    known = [i for i, s in enumerate(styles) if s in classifier.classes and s != NEUTRAL]
+    if known:
+        probs = classifier.predict([feats[i] for i in known])
+        labels = np.array([classifier.classes.index(styles[i]) for i in known])
+        out.update({f"sra_{k}": v for k, v in topk_accuracy(probs, labels, ks=(1, 3, 5)).items()})
+        out["sra_n"] = len(known)
+    log(f"judges on real styled gestures: R-Prec top-3 {out['r_precision_top3_styled']:.3f} styled vs "
+        f"{out['r_precision_top3_neutral']:.3f} Neutral (ratio {out['ratio']:.2f})"
+        + (f", SRA top-5 {out['sra_top5']:.3f}" if known else ""))
+    return out
+
+
+def ceiling_lines(c: dict[str, Any], stylized_ratio: float | None) -> list[str]:
+    """The report's section on the judges' ceiling."""
+    lines = ["## The judges on real stylized clips (the ceiling)", "",
+             f"{c['clips_styled']} real clips of the seen styles on gesture content and {c['clips_neutral']} "
+             "Neutral clips of the same actions (`data/corpus/style_contents.py`), each captioned; R-Precision "
+             f"top-3 averaged over {c['repeats']} random batchings of 32.", "",
+             "| clips | R-Prec top-3 | MM Dist |", "|---|---|---|",
+             f"| Neutral | {c['r_precision_top3_neutral']:.3f} | {c['mm_dist_neutral']:.3f} |",
+             f"| styled | {c['r_precision_top3_styled']:.3f} | {c['mm_dist_styled']:.3f} |", "",
+             f"A stylizer whose clips were exactly these would score {c['ratio']:.2f}× the Neutral R-Precision"
+             + (f"; row 1 scores {stylized_ratio:.2f}× the backbone's." if stylized_ratio is not None else ".")]
+    if "sra_top5" in c:
+        lines.append(f"The classifier, trained on locomotion, recognises these styles on gestures: SRA top-1 "
+                     f"{100 * c['sra_top1']:.1f} %, top-5 {100 * c['sra_top5']:.1f} % of {c['sra_n']} clips.")
+    lines += ["", "| style | R-Prec top-3 |", "|---|---|"]
+    lines += [f"| {s} | {v:.3f} |" for s, v in sorted(c["per_style"].items(), key=lambda kv: -kv[1])]
+    return lines + [""]
+

@@ -1,0 +1,132 @@
+"""The judges on real stylized clips: the R-Precision and SRA that motion which is exactly right gets."""
+from __future__ import annotations
+
+import json
+import shutil
+
+import numpy as np
+import pytest
+
+from hyperlora_core.data.corpus.style_contents import write_style_contents
+from hyperlora_core.data.corpus.styles import STYLE_NAMES, UNSEEN_STYLES
+from hyperlora_core.errors import InputError
+from hyperlora_core.eval.ceiling import NEUTRAL, judge_ceiling, styled_clips
+from hyperlora_core.eval.protocol import TABLE_ROWS
+from hyperlora_core.eval.report import directions, write_report
+from hyperlora_core.judges.classifier import load_classifier
+from hyperlora_core.judges.evaluator import MotionTextScorer
+from hyperlora_core.judges.scorer import SHIPPED_SCORERS
+
+SEEN = sorted(set(STYLE_NAMES) - set(UNSEEN_STYLES))
+
+
+@pytest.fixture(scope="module")
+def gestures(tmp_path_factory):
+    """32 real clips per seen style on gesture content (one R-Precision batch a style), written once."""
+    folder = tmp_path_factory.mktemp("ceiling") / "style_contents"
+    write_style_contents(folder, per_style=32)
+    return folder
+
+
+class LookupScorer:
+    """A text–motion scorer whose retrieval is known in advance (a stand-in for the evaluator's interface, so the
+    grouping arithmetic can be checked exactly): each caption has its own random embedding; a Neutral clip's
+    motion embedding is its caption's, a styled clip's is random. Neutral retrieval is then perfect, styled at
+    chance (3/32 at top-3)."""
+
+    def __init__(self, folder):
+        feats, texts, styles = styled_clips(folder)
+        rng = np.random.default_rng(1)
+        self.text_vec = {t: rng.normal(size=16) for t in sorted(set(texts))}
+        self.motion_vec = {f[:196].tobytes(): (self.text_vec[t] if s == NEUTRAL else rng.normal(size=16))
+                           for f, t, s in zip(feats, texts, styles)}
+
+    def text_embeddings(self, texts):
+        return np.stack([self.text_vec[t] for t in texts])
+
+    def motion_embeddings(self, feats):
+        return np.stack([self.motion_vec[f.tobytes()] for f in feats])
+
+
+class OracleClassifier:
+    """Knows each clip's style from a table; ranks it first for the styles listed as recognised, last otherwise."""
+
+    def __init__(self, folder, recognised):
+        feats, _, styles = styled_clips(folder)
+        self.classes = list(STYLE_NAMES)
+        self.style_of = {f[:196].tobytes(): s for f, s in zip(feats, styles)}
+        self.recognised = set(recognised)
+
+    def predict(self, feats):
+        probs = np.full((len(feats), len(self.classes)), 1.0)
+        for i, f in enumerate(feats):
+            k = self.classes.index(self.style_of[f.tobytes()])
+            probs[i, k] = 10.0 if self.style_of[f.tobytes()] in self.recognised else 0.0
+        return probs / probs.sum(1, keepdims=True)
+
+
+def test_styled_clips_reads_every_seen_style_with_its_own_caption(gestures):
+    feats, texts, styles = styled_clips(gestures)
+    assert sorted(set(styles)) == SEEN and len(feats) == 32 * len(SEEN)
+    assert all(styles.count(s) == 32 for s in SEEN)
+    first = sorted((gestures / "new_joint_vecs").iterdir())[0].stem
+    assert texts[0] == (gestures / "texts" / f"{first}.txt").read_text().splitlines()[0].split("#")[0]
+    assert all(f.ndim == 2 and f.shape[1] == 263 for f in feats) and all(t for t in texts)
+
+
+def test_a_clip_without_its_caption_is_refused_naming_the_file(gestures, tmp_path):
+    copy = tmp_path / "copy"
+    shutil.copytree(gestures, copy)
+    victim = sorted((copy / "texts").iterdir())[3]
+    victim.unlink()
+    with pytest.raises(InputError) as err:
+        styled_clips(copy)
+    assert str(victim) in str(err.value) and "without a caption" in str(err.value) and "no file" in str(err.value)
+
+
+def test_the_ceiling_scores_styled_clips_against_neutral_clips_of_the_same_actions(gestures):
+    recognised = SEEN[:5]
+    c = judge_ceiling(LookupScorer(gestures), OracleClassifier(gestures, recognised), gestures, repeats=3,
+                      log=lambda _: None)
+    assert c["clips_neutral"] == 32 and c["clips_styled"] == 32 * (len(SEEN) - 1) and c["repeats"] == 3
+    assert c["r_precision_top3_neutral"] > 0.9  # ties between repeated captions only
+    assert c["r_precision_top3_styled"] < 0.25  # chance is 3/32
+    assert c["ratio"] == pytest.approx(c["r_precision_top3_styled"] / c["r_precision_top3_neutral"])
+    assert sorted(c["per_style"]) == SEEN and c["per_style"][NEUTRAL] == c["r_precision_top3_neutral"]
+    assert max(v for s, v in c["per_style"].items() if s != NEUTRAL) < 0.4
+    assert c["mm_dist_neutral"] == pytest.approx(0.0, abs=1e-12) and c["mm_dist_styled"] > 1.0
+    # SRA counts the styled clips only: 4 of the 5 recognised styles are not Neutral
+    assert c["sra_n"] == 32 * (len(SEEN) - 1)
+    assert c["sra_top1"] == pytest.approx(32 * len(set(recognised) - {NEUTRAL}) / c["sra_n"])
+
+
+def test_the_shipped_judges_give_real_styled_gestures_less_r_precision_than_neutral_ones(gestures):
+    scorer, clf = MotionTextScorer.load(SHIPPED_SCORERS), load_classifier(SHIPPED_SCORERS)
+    c = judge_ceiling(scorer, clf, gestures, repeats=2, log=lambda _: None)
+    # measured on the shipped evaluator (docs/fidelity.md, "The judges' ceiling"): 0.938 Neutral, 0.506 styled
+    assert c["r_precision_top3_neutral"] > 0.8 and c["ratio"] < 0.8
+    assert 0.0 < c["sra_top5"] <= 1.0 and c["sra_n"] == 32 * (len(SEEN) - 1)
+
+
+def test_fewer_than_one_batch_a_style_is_refused(tmp_path):
+    with pytest.raises(ValueError, match="per_style: expected at least 32"):
+        judge_ceiling(None, None, tmp_path / "x", per_style=31)
+    assert not (tmp_path / "x").exists()
+
+
+def test_the_report_puts_the_ceiling_beside_the_stylized_ratio(tmp_path):
+    results = {"1": {"sra_top1": 0.6, "r_precision_top3": 0.45}, "6": {"r_precision_top3": 0.75}}
+    ceiling = {"clips_styled": 608, "clips_neutral": 32, "repeats": 20, "r_precision_top3_neutral": 0.938,
+               "r_precision_top3_styled": 0.506, "ratio": 0.54, "mm_dist_neutral": 0.3, "mm_dist_styled": 0.87,
+               "per_style": {"Neutral": 0.938, "Crouched": 0.406}, "sra_top1": 0.673, "sra_top5": 0.847, "sra_n": 608}
+    assert any("ratio 0.60; real stylized clips score 0.54×" in ln for ln in directions(results, ceiling))
+    write_report(tmp_path, results, TABLE_ROWS, [], {"corpus": "c", "prompts": 4, "steps": 2}, ceiling=ceiling)
+    md = (tmp_path / "report.md").read_text()
+    assert "## The judges on real stylized clips (the ceiling)" in md
+    assert "| styled | 0.506 | 0.870 |" in md and "would score 0.54× the Neutral R-Precision; row 1 scores 0.60×" in md
+    assert md.index("| Neutral | 0.938 |") < md.index("| Crouched | 0.406 |")
+    assert "SRA top-1 67.3 %, top-5 84.7 % of 608 clips" in md
+    assert json.loads((tmp_path / "report.json").read_text())["ceiling"]["ratio"] == 0.54
+    write_report(tmp_path, results, TABLE_ROWS, [], {"corpus": "c", "prompts": 4, "steps": 2})
+    assert "ceiling" not in (tmp_path / "report.md").read_text()
+    assert "ceiling" not in json.loads((tmp_path / "report.json").read_text())
