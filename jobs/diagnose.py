@@ -51,6 +51,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--w-text", type=float, default=d.w_text, help="text CFG weight of rungs 5 and 6")
     p.add_argument("--w-style", type=float, default=d.w_style, help="style CFG weight of rungs 5 and 6")
     p.add_argument("--guidance-lambda", type=float, default=d.guidance_lambda, help="style-guidance step of rung 6")
+    p.add_argument("--foot-lambda", type=float, default=d.foot_lambda,
+                   help="foot-contact guidance step on every sampled clip (default 0: off; docs/fidelity.md)")
     p.add_argument("--threads", type=int, default=2)
     p.add_argument("--gait", action="store_true", help="run the gait probe instead of the ladder")
     args = p.parse_args(argv)
@@ -60,7 +62,8 @@ def main(argv: list[str] | None = None) -> int:
     if args.gait:
         _, neutral = corpus_style_clips(ensure_corpus(args.corpus, "100style"), ["Neutral"])
         captions = [CONTENT_CAPTIONS[c][0] for c in neutral.contents]
-        report = run_gait_probe(bundle, GaitConfig(steps=args.steps), neutral.clips, captions,
+        report = run_gait_probe(bundle, GaitConfig(steps=args.steps, sampler=SamplerConfig(foot_lambda=args.foot_lambda)),
+                                neutral.clips, captions,
                                 log=lambda m: print(m, flush=True))
         report.update(weights=str(args.weights), model_hash=bundle.content_hash(),
                       seconds=round(time.perf_counter() - started, 1))
@@ -72,7 +75,8 @@ def main(argv: list[str] | None = None) -> int:
     classifier = load_classifier(scorers, CLASSIFIER_NAME) if scorers is not None else None
     styles, neutral = corpus_style_clips(ensure_corpus(args.corpus, "100style"),
                                          args.styles.split(",") if args.styles else None)
-    sampler = SamplerConfig(w_text=args.w_text, w_style=args.w_style, guidance_lambda=args.guidance_lambda)
+    sampler = SamplerConfig(w_text=args.w_text, w_style=args.w_style, guidance_lambda=args.guidance_lambda,
+                            foot_lambda=args.foot_lambda)
     cfg = LadderConfig(clips_per_style=args.clips, steps=args.steps, sampler=sampler)
     report = run_ladder(bundle, styles, neutral, cfg, classifier, log=lambda m: print(m, flush=True))
     report["weights"] = str(args.weights)

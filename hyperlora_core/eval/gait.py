@@ -163,7 +163,8 @@ def run_gait_probe(bundle, cfg: GaitConfig = GaitConfig(), real_walks: Sequence[
     phase-averaged through the bundle's VAE; with ``real_captions`` (one per walk) the walks at least
     ``cfg.frames`` long are also renoised to each of ``cfg.renoise_steps`` and denoised back without CFG."""
     n = len(cfg.prompts)
-    report: dict = {"prompts": list(cfg.prompts), "frames": cfg.frames, "steps": cfg.steps, "rows": {}}
+    report: dict = {"prompts": list(cfg.prompts), "frames": cfg.frames, "steps": cfg.steps,
+                    "foot_lambda": cfg.sampler.foot_lambda, "rows": {}}
 
     def record(name: str, row: dict) -> None:
         report["rows"][name] = row
@@ -191,7 +192,12 @@ def run_gait_probe(bundle, cfg: GaitConfig = GaitConfig(), real_walks: Sequence[
             raise ValueError(f"run_gait_probe: {len(real_captions)} captions for {len(real_walks)} walks")
         plain = dataclasses.replace(cfg.sampler, steps=cfg.steps, w_text=1.0)
         levels = make_sampler(bundle, plain).timesteps.tolist()
-        for k in cfg.renoise_steps:
+        # A sampler of K steps has levels 0..K-1; the default levels assume 20 and are skipped past K, saying so.
+        skipped = [k for k in cfg.renoise_steps if not 0 <= k < len(levels)]
+        if skipped:
+            report["renoise_skipped"] = skipped
+            log(f"gait: renoise steps {', '.join(map(str, skipped))} skipped: the sampler has {len(levels)} steps")
+        for k in (k for k in cfg.renoise_steps if 0 <= k < len(levels)):
             joints, z = renoised(bundle, cut, [real_captions[i] for i in long], k, plain, cfg.seed)
             record(f"real walks renoised to step {k} (t = {levels[k]}), no CFG",
                    _summary([gait_statistics(j) for j in joints], z))
@@ -200,7 +206,10 @@ def run_gait_probe(bundle, cfg: GaitConfig = GaitConfig(), real_walks: Sequence[
 
 def gait_markdown(report: dict) -> str:
     lines = [f"Gait probe: {len(report['prompts'])} locomotion prompts, {report['frames']} frames, "
-             f"{report['steps']} DDIM steps, unstylized (medians over clips; FSR also as the mean).", "",
+             f"{report['steps']} DDIM steps, unstylized"
+             + (f", foot-contact guidance λ {report['foot_lambda']:g} on every sampled row"
+                if report.get("foot_lambda") else "")
+             + " (medians over clips; FSR also as the mean).", "",
              "| row | FSR mean | FSR median | root speed (m/s) | stance-foot speed (m/s) | toe height p95 (m) | plant ratio "
              "| spectral peak share | high-band power per bin |",
              "|---|---|---|---|---|---|---|---|---|"]

@@ -46,10 +46,13 @@ def test_the_probe_reports_each_cfg_weight_and_the_real_walks(tiny_corpus):
     real = list(neutral.clips) + [np.asarray(neutral.clips[0])[:24]]  # one walk shorter than the probe's clips
     bundle = ModelBundle.create(ModelConfig.embedded(), seed=0).eval()
     cfg = GaitConfig(prompts=("a person walks forward.", "a person runs forward."), frames=40, steps=2,
-                     w_texts=(3.0, 1.0), renoise_steps=(0, 1))
+                     w_texts=(3.0, 1.0), renoise_steps=(0, 1, 2, 5))  # a 2-step sampler has no steps 2 and 5
     long = [f for f in real if len(f) >= 40]
     assert 0 < len(long) < len(real)  # the renoised rows take only the walks as long as the probe's clips
-    report = run_gait_probe(bundle, cfg, real, ["a person walks forward."] * len(real), log=lambda m: None)
+    logged = []
+    report = run_gait_probe(bundle, cfg, real, ["a person walks forward."] * len(real), log=logged.append)
+    assert report["renoise_skipped"] == [2, 5]
+    assert "gait: renoise steps 2, 5 skipped: the sampler has 2 steps" in logged
     assert list(report["rows"]) == ["w_text 3", "w_text 1", "real walks", "real walks, phase-averaged latents (shift 2)",
                                     "real walks renoised to step 0 (t = 500), no CFG",
                                     "real walks renoised to step 1 (t = 0), no CFG"]
