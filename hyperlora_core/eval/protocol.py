@@ -26,7 +26,7 @@ import numpy as np
 
 from ..diffusion.config import SamplerConfig
 from ..fileio import write_text
-from ..weights import EMBEDDED_W_STYLE, EMBEDDED_W_TEXT
+from ..weights import EMBEDDED_FOOT_LAMBDA, EMBEDDED_W_STYLE, EMBEDDED_W_TEXT
 from ..pipeline.config import AugmentConfig
 from .metrics import diversity, fid_from_embeddings, matching_score, r_precision, topk_accuracy
 
@@ -77,7 +77,8 @@ class EvalSettings:
     seed: int = 0
     ray_address: str | None = None
     # the shipped embedded bundle's measured CFG weights (docs/fidelity.md); the paper's are 7.5 / 1.5
-    sampler: SamplerConfig = field(default_factory=lambda: SamplerConfig(w_text=EMBEDDED_W_TEXT, w_style=EMBEDDED_W_STYLE))
+    sampler: SamplerConfig = field(default_factory=lambda: SamplerConfig(w_text=EMBEDDED_W_TEXT, w_style=EMBEDDED_W_STYLE,
+                                                                          foot_lambda=EMBEDDED_FOOT_LAMBDA))
 
 
 def row_weights(settings: EvalSettings, row: EvalRow) -> str | None:

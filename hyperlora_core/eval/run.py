@@ -47,7 +47,7 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--w-text", type=float, default=d.sampler.w_text, help="text CFG weight (default: the embedded bundle's)")
     p.add_argument("--w-style", type=float, default=d.sampler.w_style, help="style CFG weight (default: the embedded bundle's)")
     p.add_argument("--foot-lambda", type=float, default=d.sampler.foot_lambda,
-                   help="foot-contact guidance step on every row (default 0: off; docs/fidelity.md)")
+                   help="foot-contact guidance step on every row (default: the embedded bundle's; 0 turns it off; docs/fidelity.md)")
     p.add_argument("--text-guidance-start", type=float, default=d.sampler.text_guidance_start,
                    help="fraction of the reverse process before which text CFG is off (default: the bundle's)")
     p.add_argument("--rows", default="all", help="comma-separated row keys (1,2,3,4,5a..5d,6,7; ceiling: the judges on real stylized clips) or 'all'")

@@ -13,6 +13,11 @@ EMBEDDED_DIR = Path(__file__).resolve().parent / "embedded"
 # term drowns the style; 3 / 2 keeps the style (SRA top-5 84 %) with more of the text than 1.5 / 2 (stylized
 # R-Precision 0.469 vs 0.297). hyperlora_core/pipeline/configs/embedded_*.yaml repeat them.
 EMBEDDED_W_TEXT, EMBEDDED_W_STYLE = 3.0, 2.0
+# Foot-contact guidance (SamplerConfig.foot_lambda) at the step that brought the evaluation's stylized foot
+# skating from 0.432 to 0.067 with SRA top-5 within its interval (87.5 -> 85.9) and stylized walks at 0.75 m/s
+# against 1.00 unguided (docs/fidelity.md, "Foot-contact guidance on 3f963698"). Augment jobs only: the
+# transfer job's inversion was not measured with it.
+EMBEDDED_FOOT_LAMBDA = 1.0
 
 
 def load_embedded_bundle(text_encoder=None):

@@ -13,6 +13,8 @@ batch_size: 16
 shard_size: 16
 # The shipped bundle's own CFG weights, chosen on seen styles (docs/fidelity.md): at the paper's
 # 7.5 / 1.5 the text term drowns the style; 3 / 2 keeps it with more of the text than 1.5 / 2.
+# Foot-contact guidance at the measured step: stylized foot skating 0.432 -> 0.067 (docs/fidelity.md).
 sampler:
   w_text: 3.0
   w_style: 2.0
+  foot_lambda: 1.0
