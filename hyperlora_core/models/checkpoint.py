@@ -281,7 +281,10 @@ def load_model(directory: str | os.PathLike, name: str, expect_kind: str | None 
                          expected=expect_kind or f"one of {sorted(MODEL_KINDS)}", found=repr(kind))
     _check_tensor_hash(weights, meta)
     cls, cfg_cls = MODEL_KINDS[kind]
-    cfg = cfg_cls.from_dict(meta.get("config", {}))
+    if not isinstance(meta.get("config"), dict):  # no silent defaults: the sizes would be guessed
+        raise InputError(str(meta_path), "model config missing", field="config", expected="a JSON object of sizes",
+                         found=type(meta.get("config")).__name__ if "config" in meta else "no config key")
+    cfg = cfg_cls.from_dict(meta["config"])
     if kind == "hyperlora":
         dims = [meta.get(k) for k in ("num_films", "film_in", "film_out")]
         if not all(isinstance(v, int) and v > 0 for v in dims):

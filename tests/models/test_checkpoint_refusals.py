@@ -132,3 +132,26 @@ def test_a_short_table_is_compared_over_its_own_rows():
     bad[9, 0] += 1.0
     with pytest.raises(InputError, match=r"found a table of shape \(10, 6\)"):
         _take_sinusoid_tables({"pos_emb.pe": bad}, "d.tar")
+
+
+EXECUTED = []
+
+
+def _record_execution(tag):  # what unpickling the payload below would call
+    EXECUTED.append(tag)
+    return tag
+
+
+class _Payload:
+    def __reduce__(self):
+        return (_record_execution, ("unpickled",))
+
+
+def test_a_checkpoint_that_needs_unpickling_code_is_refused_without_running_it(tmp_path):
+    path = tmp_path / "evil.tar"
+    torch.save({"vae": {"w": torch.ones(2)}, "extra": _Payload()}, path)
+    with pytest.raises(InputError) as err:
+        read_torch_checkpoint(path)
+    assert EXECUTED == []  # weights_only: the payload's callable was never called
+    assert str(err.value).startswith(f"{path}: unreadable checkpoint (truncated, corrupt or not a weights-only torch file)")
+    assert "UnpicklingError" in str(err.value)

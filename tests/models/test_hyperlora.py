@@ -159,7 +159,7 @@ def test_the_factors_of_A_start_kaiming_uniform_and_unbiased_and_B_at_zero():
     bound = 1.0 / 12**0.5  # kaiming_uniform(a=√5) on fan_in = style_dim: gain √(1/3) · √(3 / fan_in)
     for net in hyper.nets:
         w = net.head_A[-1].weight
-        assert 0.95 * bound < float(w.abs().max()) <= bound + 1e-6, "A's last layer: kaiming uniform, a=√5"
+        assert 0.95 * bound < float(w.detach().abs().max()) <= bound + 1e-6, "A's last layer: kaiming uniform, a=√5"
         assert torch.count_nonzero(net.head_A[-1].bias) == 0
         assert torch.count_nonzero(net.head_A[1].bias) > 0, "only the last layer's bias starts at zero"
         assert torch.count_nonzero(net.head_B[-1].weight) == 0 and torch.count_nonzero(net.head_B[-1].bias) == 0
