@@ -12,6 +12,7 @@ from ..typed_config import TypedConfig
 _INVERSION_CONDITIONS = ("uncond", "text")
 _GUIDANCE_RULES = ("paper", "reference")
 _INVERSION_STARTS = ("reference", "clean")
+_GUIDANCE_SPACES = ("latent", "motion")
 
 
 @dataclass(frozen=True)
@@ -47,6 +48,10 @@ class SamplerConfig(TypedConfig):
                      L = mean((StyleMLP(ẑ0) − s)²) with the *unnormalised* StyleMLP output (token sum over
                      real frames) and the step g/max(‖g‖, 1e-6), whose length is 1 whatever λ is
                      (docs/design.md "Where we differ from the reference")
+    guidance_space   "latent" (the paper's): the style-guidance loss reads f_θ(ẑ0); "motion": it reads
+                     f_θ(E(D(ẑ0))), ẑ0 decoded to motion and encoded back by the VAE, so the gradient reaches
+                     z_t through the decoded motion (docs/fidelity.md, "Style guidance through the decoded
+                     motion"). Needs the sampler's constraint guide (the VAE); "latent" does not
     inversion_start  "reference": the clean source latent is taken as the sample at t = 0 and inverted
                      by K − 1 moves 0 → t_{K-1} → … → t_1 (style-salad's ``_invert_source_motion``);
                      "clean": one extra move first, from the clean level (ᾱ = 1) to t = 0, so the
@@ -54,7 +59,7 @@ class SamplerConfig(TypedConfig):
     """
 
     # Written to shards only when set, so outputs made before it existed still resume (their sampler JSON is unchanged).
-    WRITTEN_WHEN_SET = ("text_guidance_start",)
+    WRITTEN_WHEN_SET = ("text_guidance_start", "guidance_space")
 
     steps: int = 50
     w_text: float = 7.5
@@ -72,6 +77,7 @@ class SamplerConfig(TypedConfig):
     steps_offset: int = 0
     inversion_condition: str = "uncond"
     guidance_rule: str = "paper"
+    guidance_space: str = "latent"
     inversion_start: str = "reference"
 
     def __post_init__(self) -> None:
@@ -91,7 +97,8 @@ class SamplerConfig(TypedConfig):
                 raise ValueError(f"SamplerConfig.{name}: expected >= 0, found {getattr(self, name)!r}")
         if not isinstance(self.steps_offset, int) or self.steps_offset < 0:
             raise ValueError(f"SamplerConfig.steps_offset: expected an int >= 0, found {self.steps_offset!r}")
-        for name, allowed in (("guidance_rule", _GUIDANCE_RULES), ("inversion_start", _INVERSION_STARTS)):
+        for name, allowed in (("guidance_rule", _GUIDANCE_RULES), ("inversion_start", _INVERSION_STARTS),
+                              ("guidance_space", _GUIDANCE_SPACES)):
             if getattr(self, name) not in allowed:
                 raise ValueError(f"SamplerConfig.{name}: expected one of {allowed}, found {getattr(self, name)!r}")
         if self.inversion_condition not in _INVERSION_CONDITIONS:

@@ -201,6 +201,13 @@ class ConstraintGuide:
             total = total + self.keyframe_weight * parts["keyframe"]
         return total
 
+    def reencode(self, z0_hat: torch.Tensor, latent_mask: torch.Tensor) -> torch.Tensor:
+        """E(D(ẑ0)): decoded to normalised features and encoded back (the posterior mean), differentiably;
+        frames past each clip's end stay masked on both sides."""
+        x = self.vae.decode(z0_hat)
+        mean, _ = self.vae.encode(x, latent_mask.repeat_interleave(VAE_UNIT, dim=1)[:, : x.shape[1]])
+        return mean
+
     def foot_grad(self, schedule, z_t: torch.Tensor, v_hat: torch.Tensor, t: int,
                   latent_lengths: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """(∇_{z_t} foot_contact_loss, loss [B]) with ẑ0 = α_t z_t − σ_t v̂, v̂ detached."""

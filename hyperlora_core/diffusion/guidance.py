@@ -49,10 +49,11 @@ def reference_style_loss(style_encoder, z0_hat: torch.Tensor, latent_mask: torch
 
 
 def style_guidance_grad(style_encoder, schedule, z_t: torch.Tensor, v_hat: torch.Tensor, t: int,
-                        latent_mask: torch.Tensor, target: torch.Tensor, rule: str = "paper"
-                        ) -> tuple[torch.Tensor, torch.Tensor]:
+                        latent_mask: torch.Tensor, target: torch.Tensor, rule: str = "paper",
+                        reencode=None) -> tuple[torch.Tensor, torch.Tensor]:
     """g = ∇_{z_t} L(f_θ(α_t z_t − σ_t v̂), s) with v̂ detached; returns (g, L [B]). ``rule`` picks L:
-    "paper" (:func:`style_loss`) or "reference" (:func:`reference_style_loss`).
+    "paper" (:func:`style_loss`) or "reference" (:func:`reference_style_loss`). ``reencode(ẑ0, mask)``, when
+    given, maps ẑ0 before f_θ reads it (``SamplerConfig.guidance_space`` "motion": through the VAE).
 
     Only ``z_t`` receives a gradient: the style encoder's parameters are never accumulated into.
     """
@@ -60,6 +61,8 @@ def style_guidance_grad(style_encoder, schedule, z_t: torch.Tensor, v_hat: torch
     with torch.enable_grad():
         z = z_t.detach().requires_grad_(True)
         z0_hat = schedule.predict_x0(z, v_hat.detach(), t)
+        if reencode is not None:
+            z0_hat = reencode(z0_hat, latent_mask)
         loss = loss_fn(style_encoder, z0_hat, latent_mask, target)
         (grad,) = torch.autograd.grad(loss.sum(), z)
     return grad, loss.detach()

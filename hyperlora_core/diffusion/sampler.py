@@ -218,6 +218,11 @@ class StylizedSampler:
                 lm_c = lm.index_select(0, cidx_d)
                 len_c = lat_len.index_select(0, cidx)
 
+        reencode = None
+        if guide_style and cfg.guidance_space == "motion":
+            if self.constraint_guide is None:
+                raise ValueError("StylizedSampler: style guidance in motion space needs a constraint_guide (the VAE)")
+            reencode = self.constraint_guide.reencode
         guide_feet = cfg.foot_lambda > 0
         if guide_feet and self.constraint_guide is None:
             raise ValueError("StylizedSampler: foot-contact guidance needs a constraint_guide (VAE + mean/std)")
@@ -261,7 +266,8 @@ class StylizedSampler:
                 move = torch.zeros_like(z)
                 if guide_style:
                     g, loss = style_guidance_grad(self.style_encoder, sch, z.index_select(0, sidx_d),
-                                                  v.index_select(0, sidx_d), t, lm_s, s_ref, cfg.guidance_rule)
+                                                  v.index_select(0, sidx_d), t, lm_s, s_ref, cfg.guidance_rule,
+                                                  reencode)
                     step = (reference_unit_step(g, lm_s) if cfg.guidance_rule == "reference"
                             else normalized_step(g, lm_s, cfg.guidance_lambda, cfg.eps))
                     move = move.index_add(0, sidx_d, step)

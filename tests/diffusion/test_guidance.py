@@ -78,3 +78,25 @@ def test_the_guidance_gradient_is_the_papers_by_default_and_moves_only_z(encoder
     assert all(p.grad is None for p in encoder.parameters())
     g_ref, _ = style_guidance_grad(encoder, sch, z, v, 500, mask, target, "reference")
     assert not torch.allclose(g_ref, g)
+
+
+def test_a_reencode_map_is_applied_to_z0_before_the_style_encoder_reads_it(encoder):
+    sch = DDIMSchedule()
+    z, v = torch.randn(2, 5, 7, 4), torch.randn(2, 5, 7, 4)
+    mask = _mask([3, 5], T=5)
+    target = torch.nn.functional.normalize(torch.randn(2, 6), dim=-1)
+    seen = []
+
+    def reencode(z0, m):
+        seen.append((z0.detach().clone(), m))
+        return torch.tanh(z0) * 2.0
+
+    g, loss = style_guidance_grad(encoder, sch, z, v, 500, mask, target, reencode=reencode)
+    assert len(seen) == 1 and torch.equal(seen[0][0], sch.predict_x0(z, v, 500)) and seen[0][1] is mask
+    zz = z.clone().requires_grad_(True)
+    want = style_loss(encoder, torch.tanh(sch.predict_x0(zz, v, 500)) * 2.0, mask, target)
+    (g_want,) = torch.autograd.grad(want.sum(), zz)
+    torch.testing.assert_close(loss, want.detach())
+    torch.testing.assert_close(g, g_want)
+    g_plain, _ = style_guidance_grad(encoder, sch, z, v, 500, mask, target)
+    assert not torch.allclose(g, g_plain)
