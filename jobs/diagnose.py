@@ -51,6 +51,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--w-text", type=float, default=d.w_text, help="text CFG weight of rungs 5 and 6")
     p.add_argument("--w-style", type=float, default=d.w_style, help="style CFG weight of rungs 5 and 6")
     p.add_argument("--guidance-lambda", type=float, default=d.guidance_lambda, help="style-guidance step of rung 6")
+    p.add_argument("--guidance-space", default=d.guidance_space, choices=("latent", "motion"),
+                   help="where rung 6's style-guidance loss reads ẑ0: latent (the paper's) or motion (through the VAE)")
     p.add_argument("--foot-lambda", type=float, default=d.foot_lambda,
                    help="foot-contact guidance step on every sampled clip (default 0: off; docs/fidelity.md)")
     p.add_argument("--threads", type=int, default=2)
@@ -76,7 +78,7 @@ def main(argv: list[str] | None = None) -> int:
     styles, neutral = corpus_style_clips(ensure_corpus(args.corpus, "100style"),
                                          args.styles.split(",") if args.styles else None)
     sampler = SamplerConfig(w_text=args.w_text, w_style=args.w_style, guidance_lambda=args.guidance_lambda,
-                            foot_lambda=args.foot_lambda)
+                            foot_lambda=args.foot_lambda, guidance_space=args.guidance_space)
     cfg = LadderConfig(clips_per_style=args.clips, steps=args.steps, sampler=sampler)
     report = run_ladder(bundle, styles, neutral, cfg, classifier, log=lambda m: print(m, flush=True))
     report["weights"] = str(args.weights)

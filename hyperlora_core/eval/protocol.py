@@ -26,7 +26,8 @@ import numpy as np
 
 from ..diffusion.config import SamplerConfig
 from ..fileio import write_text
-from ..weights import EMBEDDED_FOOT_LAMBDA, EMBEDDED_W_STYLE, EMBEDDED_W_TEXT
+from ..weights import (EMBEDDED_FOOT_LAMBDA, EMBEDDED_GUIDANCE_LAMBDA, EMBEDDED_GUIDANCE_SPACE, EMBEDDED_W_STYLE,
+                       EMBEDDED_W_TEXT)
 from ..pipeline.config import AugmentConfig
 from .metrics import diversity, fid_from_embeddings, matching_score, r_precision, topk_accuracy
 
@@ -40,7 +41,7 @@ class EvalRow:
     adapter: str  # "supcon" (the shipped adapter) | "nosupcon" (the SupCon ablation) | "none" (backbone only)
     styles: str  # "seen" | "unseen" | "none"
     guidance: bool = True
-    guidance_lambda: float | None = None  # None: the sampler default (0.75)
+    guidance_lambda: float | None = None  # None: the settings' sampler's (EvalSettings: the embedded bundle's)
 
 
 TABLE_ROWS: tuple[EvalRow, ...] = (
@@ -77,8 +78,9 @@ class EvalSettings:
     seed: int = 0
     ray_address: str | None = None
     # the shipped embedded bundle's measured CFG weights (docs/fidelity.md); the paper's are 7.5 / 1.5
-    sampler: SamplerConfig = field(default_factory=lambda: SamplerConfig(w_text=EMBEDDED_W_TEXT, w_style=EMBEDDED_W_STYLE,
-                                                                          foot_lambda=EMBEDDED_FOOT_LAMBDA))
+    sampler: SamplerConfig = field(default_factory=lambda: SamplerConfig(
+        w_text=EMBEDDED_W_TEXT, w_style=EMBEDDED_W_STYLE, foot_lambda=EMBEDDED_FOOT_LAMBDA,
+        guidance_space=EMBEDDED_GUIDANCE_SPACE, guidance_lambda=EMBEDDED_GUIDANCE_LAMBDA))
 
 
 def row_weights(settings: EvalSettings, row: EvalRow) -> str | None:

@@ -48,6 +48,8 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--w-style", type=float, default=d.sampler.w_style, help="style CFG weight (default: the embedded bundle's)")
     p.add_argument("--foot-lambda", type=float, default=d.sampler.foot_lambda,
                    help="foot-contact guidance step on every row (default: the embedded bundle's; 0 turns it off; docs/fidelity.md)")
+    p.add_argument("--guidance-lambda", type=float, default=d.sampler.guidance_lambda,
+                   help="style-guidance step λ of the guided rows (default: the embedded bundle's)")
     p.add_argument("--guidance-space", default=d.sampler.guidance_space, choices=("latent", "motion"),
                    help="where the style-guidance loss reads ẑ0: latent (the paper's) or motion (through the VAE)")
     p.add_argument("--text-guidance-start", type=float, default=d.sampler.text_guidance_start,
@@ -81,6 +83,7 @@ def main(argv: list[str] | None = None) -> int:
                             prompts=args.prompts, steps=args.steps, batch_size=args.batch_size,
                             sampler=SamplerConfig(w_text=args.w_text, w_style=args.w_style, foot_lambda=args.foot_lambda,
                                                   guidance_space=args.guidance_space,
+                                                  guidance_lambda=args.guidance_lambda,
                                                   text_guidance_start=args.text_guidance_start),
                             ray_address=args.ray_address)
     from ..pipeline.ray_runner import run  # Ray is imported only once rows really run
@@ -131,7 +134,7 @@ def main(argv: list[str] | None = None) -> int:
         if wanted is None or CEILING in wanted:
             ceiling = judge_ceiling(assets.scorer, assets.classifier, out / "style_contents", log=log)
         context = {"corpus": str(corpus), "prompts": args.prompts, "steps": args.steps, "device": device,
-                   "w_text": args.w_text, "w_style": args.w_style, "foot_lambda": args.foot_lambda, "guidance_space": args.guidance_space,
+                   "w_text": args.w_text, "w_style": args.w_style, "foot_lambda": args.foot_lambda, "guidance_space": args.guidance_space, "guidance_lambda": args.guidance_lambda,
                    "text_guidance_start": args.text_guidance_start,
                    "classifier": assets.classifier_report, "evaluator": assets.evaluator_report,
                    "classifier_heldout_top1": assets.classifier_report.get("heldout_top1"),

@@ -8,13 +8,15 @@ from typing import Callable
 
 from ..data.corpus import write_corpus
 from ..diffusion.config import SamplerConfig
-from ..weights import EMBEDDED_FOOT_LAMBDA, EMBEDDED_W_STYLE, EMBEDDED_W_TEXT
+from ..weights import (EMBEDDED_FOOT_LAMBDA, EMBEDDED_GUIDANCE_LAMBDA, EMBEDDED_GUIDANCE_SPACE, EMBEDDED_W_STYLE,
+                       EMBEDDED_W_TEXT)
 from ..fileio import write_text
 from .recipe import Recipe, run_recipe
 from .report import generation_quality, style_strip, vae_reconstruction_error
 
 
-STRIP_SAMPLER = SamplerConfig(steps=50, w_text=EMBEDDED_W_TEXT, w_style=EMBEDDED_W_STYLE, foot_lambda=EMBEDDED_FOOT_LAMBDA)
+STRIP_SAMPLER = SamplerConfig(steps=50, w_text=EMBEDDED_W_TEXT, w_style=EMBEDDED_W_STYLE, foot_lambda=EMBEDDED_FOOT_LAMBDA,
+                              guidance_space=EMBEDDED_GUIDANCE_SPACE, guidance_lambda=EMBEDDED_GUIDANCE_LAMBDA)
 
 
 def train_and_report(recipe: Recipe, corpus: Path, runs: Path, out: Path,
@@ -41,7 +43,8 @@ def train_and_report(recipe: Recipe, corpus: Path, runs: Path, out: Path,
         # The strip samples the way the bundle ships (its own CFG weights), not with the paper's 7.5 / 1.5.
         "style_strip": {**style_strip(bundle, corpus / "100style", out / "style_strip.png", cfg=STRIP_SAMPLER),
                         "sampler": {k: getattr(STRIP_SAMPLER, k) for k in ("w_text", "w_style", "steps",
-                                                                          "guidance_lambda", "foot_lambda")}},
+                                                                          "guidance_lambda", "foot_lambda",
+                                                                          "guidance_space")}},
         "generation": generation_quality(bundle, corpus),
     }
     write_text(out / "training_report.json", json.dumps(report, indent=1))

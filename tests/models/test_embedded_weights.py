@@ -9,8 +9,8 @@ import pytest
 from hyperlora_core.diffusion.config import SamplerConfig
 from hyperlora_core.diffusion.generate import generate
 from hyperlora_core.motion.skeleton import BONE_LENGTHS, bone_lengths
-from hyperlora_core.weights import EMBEDDED_DIR, EMBEDDED_FOOT_LAMBDA, EMBEDDED_W_STYLE, EMBEDDED_W_TEXT, \
-    load_embedded_bundle
+from hyperlora_core.weights import (EMBEDDED_DIR, EMBEDDED_FOOT_LAMBDA, EMBEDDED_GUIDANCE_LAMBDA,
+                                   EMBEDDED_GUIDANCE_SPACE, EMBEDDED_W_STYLE, EMBEDDED_W_TEXT, load_embedded_bundle)
 
 
 @pytest.fixture(scope="module")
@@ -81,6 +81,9 @@ def test_the_embedded_job_configs_sample_with_the_bundles_measured_weights():
     # foot guidance was measured on augment rows only; the transfer job's inversion keeps it off
     augment, transfer = (yaml.safe_load(p.read_text())["sampler"] for p in DEFAULT_CONFIGS.values())
     assert augment["foot_lambda"] == EMBEDDED_FOOT_LAMBDA == 1.0 and "foot_lambda" not in transfer
+    assert (augment["guidance_space"], augment["guidance_lambda"]) == (EMBEDDED_GUIDANCE_SPACE, EMBEDDED_GUIDANCE_LAMBDA)
+    assert (EMBEDDED_GUIDANCE_SPACE, EMBEDDED_GUIDANCE_LAMBDA) == ("motion", 3.0)
+    assert "guidance_space" not in transfer and "guidance_lambda" not in transfer
 
 
 def test_shipped_bundle_crouches_for_a_crouched_reference(bundle, tiny_corpus):
