@@ -143,3 +143,21 @@ def test_a_std_must_be_positive_while_a_mean_may_be_zero_or_negative(tmp_path):
     np.save(path, positive)
     with pytest.raises(InputError, match="all > 0"):  # zero alone is enough
         _stat(path, "std")
+
+
+def test_two_missing_files_count_one_more(root, reference_config):
+    (root / LAYOUT["vae"]).unlink()
+    (root / LAYOUT["std"]).unlink()
+    with pytest.raises(InputError) as two:
+        bundle_from_reference(ReferenceFiles.under(root), reference_config)
+    assert str(two.value).endswith("found nothing at that path (and 1 more missing)")
+
+
+@pytest.mark.parametrize("name", ["mean", "std"])
+def test_bad_statistics_in_the_bundle_name_their_file_and_role(root, reference_config, name):
+    np.save(root / LAYOUT[name], np.zeros(5))
+    with pytest.raises(InputError) as err:
+        bundle_from_reference(ReferenceFiles.under(root), reference_config)
+    assert str(err.value) == (f"{root / LAYOUT[name]}: wrong feature statistics; field {name}; "
+                              "expected a numeric (263,) array; found float64 (5,)")
+
