@@ -90,3 +90,10 @@ def test_hyperlora_sizes_are_read_back_and_refused_when_missing_or_not_positive(
             load_model(tmp_path / "e", "h")
         assert str(err.value) == (f"{path}: HyperLoRA sizes missing; field num_films/film_in/film_out; "
                                   f"expected three positive ints; found {found}")
+
+
+def test_weights_that_do_not_fit_the_json_s_sizes_are_refused_naming_the_weights_file(encoder_files):
+    _edit(encoder_files, "enc", lambda d: {**d, "config": {**d["config"], "num_layers": d["config"]["num_layers"] + 1}})
+    with pytest.raises(InputError) as err:
+        load_model(encoder_files, "enc")
+    assert str(err.value).startswith(f"{encoder_files / 'enc.safetensors'}: checkpoint does not match the StyleEncoder: ")
