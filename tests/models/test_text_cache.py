@@ -205,4 +205,5 @@ def test_an_entry_that_cannot_be_written_names_the_problem(tmp_path):
     (tmp_path / key[:2]).write_text("a file where the entry's folder goes")
     with pytest.raises(InputError) as err:
         CachedTextEncoder(TableEncoder(), cache_dir=tmp_path).encode([WALK])
-    assert "cannot write text-cache entry" in str(err.value) and key in str(err.value)
+    assert str(err.value).startswith(f"{tmp_path / key[:2] / key}.safetensors: cannot write text-cache entry; "
+                                     "expected a writable location; found ")
