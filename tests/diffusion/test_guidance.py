@@ -100,3 +100,14 @@ def test_a_reencode_map_is_applied_to_z0_before_the_style_encoder_reads_it(encod
     torch.testing.assert_close(g, g_want)
     g_plain, _ = style_guidance_grad(encoder, sch, z, v, 500, mask, target)
     assert not torch.allclose(g, g_plain)
+
+
+def test_the_reference_unit_step_normalises_each_sample_over_all_its_joints_and_channels_even_when_small():
+    g = torch.zeros(2, 3, 2, 2)
+    g[0, 0] = torch.tensor([[0.003, 0.0], [0.0, 0.004]])  # norm 0.005: far below 1, still made unit
+    g[1, 1] = torch.tensor([[6.0, 0.0], [0.0, 8.0]])      # norm 10
+    step = reference_unit_step(g, _mask([3, 3], T=3))
+    torch.testing.assert_close(step[0, 0], torch.tensor([[0.6, 0.0], [0.0, 0.8]]))
+    torch.testing.assert_close(step[1, 1], torch.tensor([[0.6, 0.0], [0.0, 0.8]]))
+    for b in range(2):
+        assert float(step[b].pow(2).sum().sqrt()) == pytest.approx(1.0, abs=1e-6)

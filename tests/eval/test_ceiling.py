@@ -130,3 +130,41 @@ def test_the_report_puts_the_ceiling_beside_the_stylized_ratio(tmp_path):
     write_report(tmp_path, results, TABLE_ROWS, [], {"corpus": "c", "prompts": 4, "steps": 2})
     assert "ceiling" not in (tmp_path / "report.md").read_text()
     assert "ceiling" not in json.loads((tmp_path / "report.json").read_text())
+
+
+def test_the_report_section_reads_exactly_so():
+    from hyperlora_core.eval.ceiling import ceiling_lines
+
+    c = {"clips_styled": 608, "clips_neutral": 32, "repeats": 20, "r_precision_top3_neutral": 0.9375,
+         "r_precision_top3_styled": 0.50625, "ratio": 0.54, "mm_dist_neutral": 0.3, "mm_dist_styled": 0.8721,
+         "per_style": {"Crouched": 0.40625, "Neutral": 0.9375, "March": 0.96875}, "sra_top1": 0.673, "sra_top5": 0.847,
+         "sra_n": 608}
+    assert ceiling_lines(c, 0.6) == [
+        "## The judges on real stylized clips (the ceiling)", "",
+        "608 real clips of the seen styles on gesture content and 32 Neutral clips of the same actions "
+        "(`data/corpus/style_contents.py`), each captioned; R-Precision top-3 averaged over 20 random batchings of 32.",
+        "",
+        "| clips | R-Prec top-3 | MM Dist |", "|---|---|---|",
+        "| Neutral | 0.938 | 0.300 |",
+        "| styled | 0.506 | 0.872 |", "",
+        "A stylizer whose clips were exactly these would score 0.54× the Neutral R-Precision; row 1 scores 0.60× the "
+        "backbone's.",
+        "The classifier, trained on locomotion, recognises these styles on gestures: SRA top-1 67.3 %, top-5 84.7 % "
+        "of 608 clips.",
+        "", "| style | R-Prec top-3 |", "|---|---|",
+        "| March | 0.969 |", "| Neutral | 0.938 |", "| Crouched | 0.406 |", ""]
+    no_ratio = ceiling_lines({k: v for k, v in c.items() if not k.startswith("sra")}, None)
+    assert "A stylizer whose clips were exactly these would score 0.54× the Neutral R-Precision." in no_ratio
+    assert not any("classifier" in line for line in no_ratio)
+
+
+def test_the_batchings_are_seeded_and_twenty_by_default(gestures):
+    scorer = LookupScorer(gestures)
+    a = judge_ceiling(scorer, OracleClassifier(gestures, []), gestures, log=lambda _: None)
+    b = judge_ceiling(scorer, OracleClassifier(gestures, []), gestures, log=lambda _: None)
+    assert a["repeats"] == 20 and a == b
+    from hyperlora_core.eval.ceiling import retrieval_hits
+
+    feats, texts, styles = styled_clips(gestures)
+    t, m = scorer.text_embeddings(texts), scorer.motion_embeddings([f[:196] for f in feats])
+    assert retrieval_hits(t, m, 5, 0) == retrieval_hits(t, m, 5, 0) != retrieval_hits(t, m, 5, 1)
