@@ -114,6 +114,14 @@ def run(model: str = "embedded", b: SamplerBench = SamplerBench()) -> list[dict]
     plain_cfg = SamplerConfig(steps=b.steps, w_text=3.0, w_style=2.0, style_guidance=False)
     guided_cfg = dataclasses.replace(plain_cfg, style_guidance=True, guidance_lambda=0.75)
     plain, guided = make_sampler(bundle, plain_cfg), make_sampler(bundle, guided_cfg)
+    # The embedded augment job's guidance (hyperlora_core/weights): style guidance through the decoded motion and
+    # foot-contact guidance, both needing the VAE (generate.make_sampler gives the sampler its constraint guide).
+    from ..diffusion.generate import make_sampler as make_sampler_with_vae
+    from ..weights import EMBEDDED_FOOT_LAMBDA, EMBEDDED_GUIDANCE_LAMBDA, EMBEDDED_GUIDANCE_SPACE
+
+    defaults = make_sampler_with_vae(bundle, dataclasses.replace(
+        guided_cfg, guidance_space=EMBEDDED_GUIDANCE_SPACE, guidance_lambda=EMBEDDED_GUIDANCE_LAMBDA,
+        foot_lambda=EMBEDDED_FOOT_LAMBDA))
     tables = plain.film_tables(x.style)
     # The same number of denoiser rows unstylized: 3B/2 clips give the 3B rows of B stylized clips.
     x_rows = Inputs(bundle, dataclasses.replace(b, clips=3 * b.clips // 2))
@@ -127,6 +135,8 @@ def run(model: str = "embedded", b: SamplerBench = SamplerBench()) -> list[dict]
     same = interleaved({"unstylized_same_rows": lambda: _run(plain, x_rows, False), "stylized": stylized}, reps=b.reps)
     batch = interleaved({"unstylized": lambda: _run(plain, x, False), "stylized": stylized}, reps=b.reps)
     guide = interleaved({"stylized": stylized, "guided": lambda: _run(guided, x, True, tables)}, reps=b.reps)
+    embedded = interleaved({"stylized": stylized, "embedded_guidance": lambda: _run(defaults, x, True, tables)},
+                           reps=b.reps)
     ref = interleaved({"reference_way": lambda: reference_way_forwards(bundle, plain, x),
                        "tables": lambda: table_forwards(bundle, plain, x, tables)}, reps=b.reps)
     rows.append(emit("stylized_per_row_over_unstylized", **ctx, goal="<= 1.02",
@@ -138,6 +148,10 @@ def run(model: str = "embedded", b: SamplerBench = SamplerBench()) -> list[dict]
     rows.append(emit("stylized_batch_over_unstylized_batch", **ctx, ratio=paired_ratio(batch["stylized"], batch["unstylized"]),
                      seconds={k: round(spread(v)["median"], 4) for k, v in {**batch, **guide, **ref}.items()}))
     rows.append(emit("guided_over_unguided", **ctx, goal="<= 1.05", ratio=paired_ratio(guide["guided"], guide["stylized"])))
+    rows.append(emit("embedded_guidance_over_unguided", **ctx, ratio=paired_ratio(embedded["embedded_guidance"],
+                                                                                embedded["stylized"]),
+                     note="the embedded augment job's guidance (style guidance through the decoded motion, foot-contact "
+                          "guidance: one VAE decode per step for each, one encode, and their backward) over none"))
     rows.append(emit("reference_way_over_tables", **ctx, ratio=paired_ratio(ref["reference_way"], ref["tables"]),
                      note="per-step low-rank update recomputed per sample vs FiLM tables computed once: our speed-up"))
 

@@ -26,11 +26,14 @@ def test_the_sampler_and_estimate_suites_print_every_figure():
     rows = [json.loads(line) for line in result.output.splitlines() if line.startswith("{")]
     figures = [r["figure"] for r in rows]
     assert figures == ["stylized_per_row_over_unstylized", "stylized_batch_over_unstylized_batch",
-                       "guided_over_unguided", "reference_way_over_tables", "flops_per_clip",
+                       "guided_over_unguided", "embedded_guidance_over_unguided", "reference_way_over_tables",
+                       "flops_per_clip",
                        "achieved_over_matmul_peak", "full_job_h100_estimate", "full_job_h100_estimate"]
-    flops = rows[4]
+    flops = rows[5]
     assert flops["guided"] > flops["stylized"] > 0, "guidance adds the style encoder's backward pass"
-    assert all(r["estimate"] is True and r["h100_hours"] > 0 for r in rows[6:])
+    assert all(r["estimate"] is True and r["h100_hours"] > 0 for r in rows[7:])
+    assert rows[3]["ratio"]["p25"] <= rows[3]["ratio"]["median"] <= rows[3]["ratio"]["p75"]
+    assert rows[3]["ratio"]["median"] > 1, "the VAE round trips and their backward cost time"
 
 
 def test_an_unknown_suite_is_refused_naming_the_choices():
