@@ -17,7 +17,8 @@ what an unstylized step costs and rows may carry different styles.
 Style-encoder guidance (rows with a style, ``cfg.style_guidance``, inside the guidance window):
 ẑ0 = α_t z_t − σ_t v̂ (v̂ detached), L = ‖f_θ(ẑ0) − s‖², g = ∇_{z_t} L,
 z_t ← z_t − λ g/(‖g‖+ε) with the norm per sample over real frames (``cfg.guidance_rule = "reference"``:
-style-salad's loss and unit-length move instead, see config.py); constraint guidance (rows with
+style-salad's loss and unit-length move instead, see config.py; ``cfg.guidance_space = "motion"``: L reads
+f_θ(E(D(ẑ0))), through the VAE of the constraint guide); constraint guidance (rows with
 constraints) adds its own normalised step computed at the same z_t; then the DDIM step runs with
 (z_t^guided, v̂). Padded latent frames stay exactly zero throughout and never enter a norm, the style
 encoder (masked) or a decoder (``decode_latents`` decodes each length on its own).
