@@ -15,14 +15,14 @@ EMBEDDED_DIR = Path(__file__).resolve().parent / "embedded"
 EMBEDDED_W_TEXT, EMBEDDED_W_STYLE = 3.0, 2.0
 # Foot-contact guidance (SamplerConfig.foot_lambda) at the step that brought the evaluation's stylized foot
 # skating from 0.432 to 0.067 with SRA top-5 within its interval (87.5 -> 85.9) and stylized walks at 0.75 m/s
-# against 1.00 unguided (docs/fidelity.md, "Foot-contact guidance on 3f963698"). Augment jobs only: the
-# transfer job's inversion was not measured with it.
+# against 1.00 unguided (docs/fidelity.md, "Foot-contact guidance on 3f963698"). The augment and transfer jobs'
+# embedded configs use it.
 EMBEDDED_FOOT_LAMBDA = 1.0
 # Style-encoder guidance through the decoded motion (SamplerConfig.guidance_space "motion") at step 3, chosen on
 # seen styles (docs/fidelity.md, "Style guidance through the decoded motion"): in latent space, at the paper's
 # 0.75 or any step up to 5, it moved f_theta's reading but not the joints (SRA top-5 85.9 with or without it);
 # through the motion it gives row 1 SRA top-1 / top-5 84.4 / 92.2 against 67.2 / 85.9 without guidance, and the
-# ladder's seen median 0.99 against 0.91. Augment jobs only, as the foot guidance.
+# ladder's seen median 0.99 against 0.91. Both embedded job configs use it, as the foot guidance.
 EMBEDDED_GUIDANCE_SPACE, EMBEDDED_GUIDANCE_LAMBDA = "motion", 3.0
 
 

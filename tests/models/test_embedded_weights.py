@@ -78,12 +78,12 @@ def test_the_embedded_job_configs_sample_with_the_bundles_measured_weights():
     for path in DEFAULT_CONFIGS.values():
         sampler = yaml.safe_load(path.read_text())["sampler"]
         assert (sampler["w_text"], sampler["w_style"]) == (EMBEDDED_W_TEXT, EMBEDDED_W_STYLE), path.name
-    # foot guidance was measured on augment rows only; the transfer job's inversion keeps it off
-    augment, transfer = (yaml.safe_load(p.read_text())["sampler"] for p in DEFAULT_CONFIGS.values())
-    assert augment["foot_lambda"] == EMBEDDED_FOOT_LAMBDA == 1.0 and "foot_lambda" not in transfer
-    assert (augment["guidance_space"], augment["guidance_lambda"]) == (EMBEDDED_GUIDANCE_SPACE, EMBEDDED_GUIDANCE_LAMBDA)
-    assert (EMBEDDED_GUIDANCE_SPACE, EMBEDDED_GUIDANCE_LAMBDA) == ("motion", 3.0)
-    assert "guidance_space" not in transfer and "guidance_lambda" not in transfer
+    # both jobs guide the feet and the style as measured (docs/fidelity.md)
+    assert (EMBEDDED_FOOT_LAMBDA, EMBEDDED_GUIDANCE_SPACE, EMBEDDED_GUIDANCE_LAMBDA) == (1.0, "motion", 3.0)
+    for path in DEFAULT_CONFIGS.values():
+        sampler = yaml.safe_load(path.read_text())["sampler"]
+        assert (sampler["foot_lambda"], sampler["guidance_space"], sampler["guidance_lambda"]) == \
+            (EMBEDDED_FOOT_LAMBDA, EMBEDDED_GUIDANCE_SPACE, EMBEDDED_GUIDANCE_LAMBDA), path.name
 
 
 def test_shipped_bundle_crouches_for_a_crouched_reference(bundle, tiny_corpus):
