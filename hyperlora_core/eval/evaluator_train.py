@@ -121,8 +121,10 @@ def evaluate_scorer(scorer: MotionTextScorer, pairs: Pairs, seed: int = 0,
 def train_evaluator(humanml3d_dir: str | os.PathLike, cfg: EvaluatorConfig | None = None,
                     steps: int = DEFAULT_STEPS, lr: float = DEFAULT_LR, seed: int = 0,
                     run_dir: str | os.PathLike | None = None, log: Callable[[str], None] = print,
-                    text_encoder: Any = None) -> tuple[MotionTextScorer, dict[str, Any]]:
-    """Train on the ``train`` split of ``humanml3d_dir``; return the scorer and a report dict.
+                    text_encoder: Any = None, extra_train: Pairs | None = None
+                    ) -> tuple[MotionTextScorer, dict[str, Any]]:
+    """Train on the ``train`` split of ``humanml3d_dir`` (plus ``extra_train``, e.g. stylized clips with their own
+    captions; the feature statistics stay the split's); return the scorer and a report dict.
 
     ``text_encoder`` (anything with ``encode(texts) -> (tokens, mask)``, ``name`` and ``dim``) defaults to
     the project's offline MiniLM, whose config is then saved with the weights. With ``run_dir`` the
@@ -140,6 +142,10 @@ def train_evaluator(humanml3d_dir: str | os.PathLike, cfg: EvaluatorConfig | Non
     root = Path(humanml3d_dir)
     mean, std = HumanML3D(root, split="train").mean_std()
     train = read_pairs(root, "train")
+    n_extra = len(extra_train) if extra_train is not None else 0
+    if n_extra:
+        train = Pairs(train.names + list(extra_train.names), train.motions + list(extra_train.motions),
+                      train.captions + [list(c) for c in extra_train.captions])
     if len(train) < 2:
         raise InputError(str(root / "train.txt"), "too few captioned clips to train the evaluator",
                          expected=">= 2", found=str(len(train)))
@@ -188,6 +194,7 @@ def train_evaluator(humanml3d_dir: str | os.PathLike, cfg: EvaluatorConfig | Non
     report: dict[str, Any] = {
         "steps": state.step, "train_loss": last.get("loss"), "train_acc": last.get("acc"),
         "train_pairs": len(train), "train": evaluate_scorer(scorer, train, seed),
+        **({"extra_train_pairs": n_extra} if n_extra else {}),
     }
     test = read_pairs(root, "test") if (root / "test.txt").is_file() else Pairs([], [], [])
     if len(test) >= 2:

@@ -116,8 +116,9 @@ def _retrieval(text_emb: np.ndarray, motion_emb: np.ndarray) -> dict[str, Any]:
 
 def score_clips(features: Sequence[np.ndarray], prompts: Sequence[str], style_labels: Sequence[str | None],
                 fsr: Sequence[float], classifier, scorer, real_motion_emb: np.ndarray,
-                rng_seed: int = 0) -> dict[str, Any]:
-    """Every metric of one row from its clips (denormalised (T, 263) features) and their prompts/labels."""
+                rng_seed: int = 0, style_aware=None) -> dict[str, Any]:
+    """Every metric of one row from its clips (denormalised (T, 263) features) and their prompts/labels; with a
+    ``style_aware`` scorer (:mod:`.style_aware`) also its R-Precision and MM Dist, as ``*_style_aware``."""
     motion_emb = scorer.motion_embeddings(list(features))
     text_emb = scorer.text_embeddings(list(prompts))
     out: dict[str, Any] = {"clips": len(features)}
@@ -128,6 +129,10 @@ def score_clips(features: Sequence[np.ndarray], prompts: Sequence[str], style_la
         out.update({f"sra_{k}": v for k, v in topk_accuracy(probs, labels, ks=(1, 3, 5)).items()})
         out["sra_n"] = len(styled)
     out.update(_retrieval(text_emb, motion_emb))
+    if style_aware is not None:
+        sa = _retrieval(np.asarray(style_aware.text_embeddings(list(prompts))),
+                        np.asarray(style_aware.motion_embeddings(list(features))))
+        out.update({f"{k}_style_aware": sa[k] for k in ("r_precision_top3", "mm_dist")})
     out["fid"] = fid_from_embeddings(motion_emb, real_motion_emb)
     pairs = min(300, len(motion_emb) - 1)
     out["diversity"] = diversity(motion_emb, pairs=pairs, rng=np.random.default_rng(rng_seed)) if pairs > 1 else None

@@ -41,6 +41,29 @@ def directions(results: dict[str, dict[str, Any]], ceiling: dict[str, Any] | Non
     return lines
 
 
+def style_aware_lines(results: dict[str, dict[str, Any]], ceiling: dict[str, Any] | None) -> list[str]:
+    """The section of the style-aware evaluator's R-Precision (rows scored with it), or nothing."""
+    rows = [(k, r) for k, r in results.items() if r.get("r_precision_top3_style_aware") is not None]
+    if not rows:
+        return []
+    lines = ["## R-Precision from the style-aware evaluator", "",
+             "The text–motion evaluator trained also on the seen styles performing gestures (`eval/style_aware.py`), "
+             "beside the evaluator of the table above.", "",
+             "| row | R-Prec top-3, style-aware | MM Dist, style-aware | R-Prec top-3, the table's |", "|---|---|---|---|"]
+    lines += [f"| {k} | {r['r_precision_top3_style_aware']:.3f} | {r['mm_dist_style_aware']:.3f} | "
+              f"{r['r_precision_top3']:.3f} |" for k, r in rows]
+    rp, base = _get(results, "1", "r_precision_top3_style_aware"), _get(results, "6", "r_precision_top3_style_aware")
+    sa = (ceiling or {}).get("style_aware")
+    lines.append("")
+    if rp is not None and base:
+        lines.append(f"Row 1 / row 6: {rp / base:.2f}×"
+                     + (f"; real styled gestures / real Neutral ones: {sa['ratio']:.2f}× (the ceiling on this evaluator)."
+                        if sa else "."))
+    elif sa:
+        lines.append(f"Real styled gestures / real Neutral ones: {sa['ratio']:.2f}× (the ceiling on this evaluator).")
+    return lines + [""]
+
+
 def write_report(out: str | Path, results: dict[str, dict[str, Any]], rows: Sequence[EvalRow],
                  sweep: Sequence[EvalRow], context: dict[str, Any],
                  ceiling: dict[str, Any] | None = None) -> dict[str, str]:
@@ -57,6 +80,7 @@ def write_report(out: str | Path, results: dict[str, dict[str, Any]], rows: Sequ
     if ceiling is not None:
         rp, base = _get(results, "1", "r_precision_top3"), _get(results, "6", "r_precision_top3")
         md += ceiling_lines(ceiling, rp / base if rp is not None and base else None)
+    md += style_aware_lines(results, ceiling)
     paths = {"markdown": str(out / "report.md"), "json": str(out / "report.json")}
     points = [(r["fid"], 100 * r["sra_top1"]) for r in (results.get(s.key, {}) for s in sweep)
               if r.get("fid") is not None and r.get("sra_top1") is not None]

@@ -17,6 +17,7 @@ from ..pipeline.sources import ensure_corpus, load_prompts
 from ..shards.read import read_output
 from .assets import AssetSettings, load_assets
 from .ceiling import judge_ceiling
+from .style_aware import style_aware_scorer
 from .protocol import CEILING, GROUND_TRUTH, TABLE_ROWS, EvalSettings, row_config, row_weights, score_clips, sweep_rows
 from .report import write_report
 
@@ -58,6 +59,9 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--sweep", default="0,0.5,1,1.5,2", help="style-guidance step sizes λ to sweep ('' for none)")
     p.add_argument("--classifier-steps", type=int, default=AssetSettings.classifier_steps)
     p.add_argument("--evaluator-steps", type=int, default=AssetSettings.evaluator_steps)
+    p.add_argument("--style-aware-evaluator", action="store_true",
+                   help="also score R-Precision with an evaluator trained on the seen styles' gesture clips too "
+                        "(trained under OUT/models/evaluator_style_aware the first time; docs/fidelity.md)")
     p.add_argument("--small-models", action="store_true", help="tiny classifier/evaluator (tests)")
     p.add_argument("--ray-address", default=None)
     return p
@@ -94,6 +98,10 @@ def main(argv: list[str] | None = None) -> int:
         assets = load_assets(corpus, out / "models", AssetSettings(args.classifier_steps, args.evaluator_steps,
                                                                    args.small_models), log)
         real_emb = assets.scorer.motion_embeddings(assets.real_features)
+        style_aware = None
+        if args.style_aware_evaluator:
+            style_aware, sa_report = style_aware_scorer(corpus / "humanml3d", out / "models", args.evaluator_steps,
+                                                        small=args.small_models, log=log)
         rows = [r for r in TABLE_ROWS if wanted is None or r.key in wanted]
         sweep_set = list(sweep_rows(sweep))
         results: dict[str, dict] = {}
@@ -111,7 +119,8 @@ def main(argv: list[str] | None = None) -> int:
             arrays = read_output(cfg.out)
             manifest = read_json(Path(cfg.out) / "manifest.json", missing_ok=False)
             scores = score_clips(arrays.features, arrays.prompts, arrays.style_labels,
-                                 arrays.metrics["foot_skating_ratio"], assets.classifier, assets.scorer, real_emb)
+                                 arrays.metrics["foot_skating_ratio"], assets.classifier, assets.scorer, real_emb,
+                                 style_aware=style_aware)
             cps = manifest.get("clips_per_actor_s")
             scores["ms_per_clip"] = 1000.0 / cps if cps else None
             device = manifest.get("cluster", {}).get("device", device)
@@ -125,7 +134,7 @@ def main(argv: list[str] | None = None) -> int:
             pairs = [(by_id[p.id.split("#")[0]], p.text) for p in prompts if p.id.split("#")[0] in by_id]
             gt = score_clips([f for f, _ in pairs], [t for _, t in pairs], [None] * len(pairs),
                              [foot_skating_ratio(features_to_joints(f)) for f, _ in pairs], assets.classifier,
-                             assets.scorer, real_emb)
+                             assets.scorer, real_emb, style_aware=style_aware)
             for k in ("top1", "top3", "top5"):  # SRA of real clips = the classifier's own held-out accuracy
                 if f"heldout_{k}" in assets.classifier_report:
                     gt[f"sra_{k}"] = assets.classifier_report[f"heldout_{k}"]
@@ -133,10 +142,13 @@ def main(argv: list[str] | None = None) -> int:
         ceiling = None
         if wanted is None or CEILING in wanted:
             ceiling = judge_ceiling(assets.scorer, assets.classifier, out / "style_contents", log=log)
+            if style_aware is not None:
+                ceiling["style_aware"] = judge_ceiling(style_aware, assets.classifier, out / "style_contents", log=log)
         context = {"corpus": str(corpus), "prompts": args.prompts, "steps": args.steps, "device": device,
                    "w_text": args.w_text, "w_style": args.w_style, "foot_lambda": args.foot_lambda, "guidance_space": args.guidance_space, "guidance_lambda": args.guidance_lambda,
                    "text_guidance_start": args.text_guidance_start,
                    "classifier": assets.classifier_report, "evaluator": assets.evaluator_report,
+                   **({"evaluator_style_aware": sa_report} if style_aware is not None else {}),
                    "classifier_heldout_top1": assets.classifier_report.get("heldout_top1"),
                    "weights": args.weights, "weights_nosupcon": args.weights_nosupcon,
                    "seconds": round(time.perf_counter() - started, 1)}

@@ -23,7 +23,7 @@ def test_eval_job_writes_a_report_with_the_rows_it_ran(tmp_path, tiny_corpus):
     env.pop("RAY_ADDRESS", None)
     cmd = [sys.executable, str(REPO / "jobs" / "eval.py"), "--out", str(tmp_path / "ev"), "--corpus", str(tiny_corpus),
            "--small-models", "--classifier-steps", "30", "--evaluator-steps", "30", "--prompts", "4", "--steps", "2",
-           "--rows", "1,3,7,ceiling", "--sweep", ""]
+           "--rows", "1,3,7,ceiling", "--sweep", "", "--style-aware-evaluator"]
     done = subprocess.run(cmd, capture_output=True, text=True, timeout=900, env=env)
     assert done.returncode == 0, done.stdout[-3000:] + done.stderr[-3000:]
     doc = json.loads((tmp_path / "ev" / "report.json").read_text())
@@ -50,3 +50,8 @@ def test_eval_job_writes_a_report_with_the_rows_it_ran(tmp_path, tiny_corpus):
     assert ceiling["clips_neutral"] == 32 and ceiling["clips_styled"] == 32 * 19
     assert (tmp_path / "ev" / "style_contents" / "style_contents.json").is_file()
     assert "## The judges on real stylized clips (the ceiling)" in md
+    # the style-aware evaluator scores the same clips beside the table's evaluator, and the ceiling too
+    assert 0.0 <= row["r_precision_top3_style_aware"] <= 1.0 and row["mm_dist_style_aware"] > 0
+    assert "r_precision_top3_style_aware" in real and 0.0 < ceiling["style_aware"]["ratio"]
+    assert doc["context"]["evaluator_style_aware"]["extra_train_pairs"] == 32 * 20
+    assert "## R-Precision from the style-aware evaluator" in md
