@@ -114,8 +114,8 @@ def run(model: str = "embedded", b: SamplerBench = SamplerBench()) -> list[dict]
     plain_cfg = SamplerConfig(steps=b.steps, w_text=3.0, w_style=2.0, style_guidance=False)
     guided_cfg = dataclasses.replace(plain_cfg, style_guidance=True, guidance_lambda=0.75)
     plain, guided = make_sampler(bundle, plain_cfg), make_sampler(bundle, guided_cfg)
-    # The embedded augment job's guidance (hyperlora_core/weights): style guidance through the decoded motion and
-    # foot-contact guidance, both needing the VAE (generate.make_sampler gives the sampler its constraint guide).
+    # The embedded augment job's guidance (hyperlora_core/weights): its style guidance and foot-contact guidance;
+    # the foot guidance (and motion-space style guidance) need the VAE, which generate.make_sampler passes.
     from ..diffusion.generate import make_sampler as make_sampler_with_vae
     from ..weights import EMBEDDED_FOOT_LAMBDA, EMBEDDED_GUIDANCE_LAMBDA, EMBEDDED_GUIDANCE_SPACE
 
@@ -150,8 +150,9 @@ def run(model: str = "embedded", b: SamplerBench = SamplerBench()) -> list[dict]
     rows.append(emit("guided_over_unguided", **ctx, goal="<= 1.05", ratio=paired_ratio(guide["guided"], guide["stylized"])))
     rows.append(emit("embedded_guidance_over_unguided", **ctx, ratio=paired_ratio(embedded["embedded_guidance"],
                                                                                 embedded["stylized"]),
-                     note="the embedded augment job's guidance (style guidance through the decoded motion, foot-contact "
-                          "guidance: one VAE decode per step for each, one encode, and their backward) over none"))
+                     note=f"the embedded augment job's guidance ({EMBEDDED_GUIDANCE_SPACE}-space style guidance λ "
+                          f"{EMBEDDED_GUIDANCE_LAMBDA:g}, foot-contact guidance λ {EMBEDDED_FOOT_LAMBDA:g}: one VAE decode "
+                          "per step and its backward for the feet) over none"))
     rows.append(emit("reference_way_over_tables", **ctx, ratio=paired_ratio(ref["reference_way"], ref["tables"]),
                      note="per-step low-rank update recomputed per sample vs FiLM tables computed once: our speed-up"))
 

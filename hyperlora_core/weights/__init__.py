@@ -18,12 +18,12 @@ EMBEDDED_W_TEXT, EMBEDDED_W_STYLE = 3.0, 2.0
 # against 1.00 unguided (docs/fidelity.md, "Foot-contact guidance on 3f963698"). The augment and transfer jobs'
 # embedded configs use it.
 EMBEDDED_FOOT_LAMBDA = 1.0
-# Style-encoder guidance through the decoded motion (SamplerConfig.guidance_space "motion") at step 3, chosen on
-# seen styles (docs/fidelity.md, "Style guidance through the decoded motion"): in latent space, at the paper's
-# 0.75 or any step up to 5, it moved f_theta's reading but not the joints (SRA top-5 85.9 with or without it);
-# through the motion it gives row 1 SRA top-1 / top-5 84.4 / 92.2 against 67.2 / 85.9 without guidance, and the
-# ladder's seen median 0.99 against 0.91. Both embedded job configs use it, as the foot guidance.
-EMBEDDED_GUIDANCE_SPACE, EMBEDDED_GUIDANCE_LAMBDA = "motion", 3.0
+# Style-encoder guidance stays the paper's (latent space, step 0.75). Through the decoded motion
+# (SamplerConfig.guidance_space "motion", opt-in) at step 3 it gives row 1 SRA top-1 / top-5 84.4 / 92.2 against
+# 73.4 / 85.9, but an evaluator that has seen styles puts its R-Precision at 0.53x the backbone's against 0.84x
+# here (real styled clips: 0.89x): it buys style with content (docs/fidelity.md, "Style guidance through the
+# decoded motion").
+EMBEDDED_GUIDANCE_SPACE, EMBEDDED_GUIDANCE_LAMBDA = "latent", 0.75
 
 
 def load_embedded_bundle(text_encoder=None):

@@ -78,12 +78,14 @@ def test_the_embedded_job_configs_sample_with_the_bundles_measured_weights():
     for path in DEFAULT_CONFIGS.values():
         sampler = yaml.safe_load(path.read_text())["sampler"]
         assert (sampler["w_text"], sampler["w_style"]) == (EMBEDDED_W_TEXT, EMBEDDED_W_STYLE), path.name
-    # both jobs guide the feet and the style as measured (docs/fidelity.md)
-    assert (EMBEDDED_FOOT_LAMBDA, EMBEDDED_GUIDANCE_SPACE, EMBEDDED_GUIDANCE_LAMBDA) == (1.0, "motion", 3.0)
+    # both jobs guide the feet as measured; style guidance is the paper's, which SamplerConfig's defaults are
+    assert (EMBEDDED_FOOT_LAMBDA, EMBEDDED_GUIDANCE_SPACE, EMBEDDED_GUIDANCE_LAMBDA) == (1.0, "latent", 0.75)
+    assert (SamplerConfig().guidance_space, SamplerConfig().guidance_lambda) == (EMBEDDED_GUIDANCE_SPACE,
+                                                                                EMBEDDED_GUIDANCE_LAMBDA)
     for path in DEFAULT_CONFIGS.values():
         sampler = yaml.safe_load(path.read_text())["sampler"]
-        assert (sampler["foot_lambda"], sampler["guidance_space"], sampler["guidance_lambda"]) == \
-            (EMBEDDED_FOOT_LAMBDA, EMBEDDED_GUIDANCE_SPACE, EMBEDDED_GUIDANCE_LAMBDA), path.name
+        assert sampler["foot_lambda"] == EMBEDDED_FOOT_LAMBDA, path.name
+        assert "guidance_space" not in sampler and "guidance_lambda" not in sampler, path.name
 
 
 def test_shipped_bundle_crouches_for_a_crouched_reference(bundle, tiny_corpus):

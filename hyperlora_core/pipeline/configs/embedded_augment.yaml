@@ -18,6 +18,3 @@ sampler:
   w_text: 3.0
   w_style: 2.0
   foot_lambda: 1.0
-  # Style guidance through the decoded motion at step 3: row 1 SRA top-5 85.9 -> 92.2 (docs/fidelity.md).
-  guidance_space: motion
-  guidance_lambda: 3.0
