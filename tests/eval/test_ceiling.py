@@ -168,3 +168,28 @@ def test_the_batchings_are_seeded_and_twenty_by_default(gestures):
     feats, texts, styles = styled_clips(gestures)
     t, m = scorer.text_embeddings(texts), scorer.motion_embeddings([f[:196] for f in feats])
     assert retrieval_hits(t, m, 5, 0) == retrieval_hits(t, m, 5, 0) != retrieval_hits(t, m, 5, 1)
+
+
+def test_a_folder_without_neutral_clips_is_refused_naming_it_and_the_styles_it_has(gestures, tmp_path):
+    copy = tmp_path / "no_neutral"
+    shutil.copytree(gestures, copy)
+    names = copy / "100STYLE_name_dict_Filter.txt"
+    neutral = [line.split()[0] for line in names.read_text().splitlines() if " Neutral_" in line]
+    names.write_text("".join(line + "\n" for line in names.read_text().splitlines() if " Neutral_" not in line))
+    index = json.loads((copy / "100style_smoodi.json").read_text())
+    del index[NEUTRAL]
+    (copy / "100style_smoodi.json").write_text(json.dumps(index))
+    for cid in neutral:
+        (copy / "new_joint_vecs" / f"{cid}.npy").unlink()
+        (copy / "texts" / f"{cid}.txt").unlink()
+    with pytest.raises(InputError) as err:
+        judge_ceiling(LookupScorer(gestures), OracleClassifier(gestures, []), copy, repeats=1, log=lambda _: None)
+    assert str(err.value) == (f"{copy}: no Neutral clips to compare the styled ones with; field styles; "
+                              f"expected Neutral; found {', '.join(s for s in SEEN if s != NEUTRAL)}")
+
+
+def test_the_default_seed_is_0(gestures):
+    scorer, clf = LookupScorer(gestures), OracleClassifier(gestures, [])
+    assert judge_ceiling(scorer, clf, gestures, repeats=3, log=lambda _: None) == \
+        judge_ceiling(scorer, clf, gestures, repeats=3, seed=0, log=lambda _: None) != \
+        judge_ceiling(scorer, clf, gestures, repeats=3, seed=5, log=lambda _: None)
