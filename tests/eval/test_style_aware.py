@@ -71,7 +71,16 @@ def test_the_report_shows_the_style_aware_r_precision_beside_the_table_s(tmp_pat
         "| 1 | 0.438 | 0.965 | 0.450 |", "| 6 | 0.609 | 0.512 | 0.750 |", "",
         "Row 1 / row 6: 0.72×; real styled gestures / real Neutral ones: 0.86× (the ceiling on this evaluator).", ""]
     assert style_aware_lines({"1": {"r_precision_top3": 0.45}}, None) == []
+    assert style_aware_lines(results, None)[-2] == "Row 1 / row 6: 0.72×."  # no ceiling run: the ratio alone
     assert style_aware_lines({k: v for k, v in results.items() if k == "1"}, ceiling)[-2] == \
         "Real styled gestures / real Neutral ones: 0.86× (the ceiling on this evaluator)."
     write_report(tmp_path, results, TABLE_ROWS, [], {"corpus": "c", "prompts": 4, "steps": 2})
     assert "## R-Precision from the style-aware evaluator" in (tmp_path / "report.md").read_text()
+
+
+def test_the_full_size_evaluator_is_the_default(tiny_corpus, tmp_path):
+    import json
+
+    style_aware_scorer(tiny_corpus / "humanml3d", tmp_path, steps=1, log=lambda _: None)
+    saved = json.loads((tmp_path / NAME / "evaluator.json").read_text())
+    assert saved["config"]["width"] == EvaluatorConfig().width != EvaluatorConfig(width=64).width

@@ -1,0 +1,87 @@
+"""The evaluation report as a reader sees it: report.md pinned line by line for a fixed set of rows, report.json's
+content, and each of the paper's directions in both outcomes."""
+from __future__ import annotations
+
+import json
+
+from hyperlora_core.eval.protocol import TABLE_ROWS, sweep_rows
+from hyperlora_core.eval.report import directions, write_report
+
+RESULTS = {
+    "1": {"sra_top1": 0.75, "sra_top3": 0.875, "sra_top5": 0.9375, "sra_n": 16, "r_precision_top3": 0.5, "mm_dist": 1.0,
+          "fid": 0.3, "diversity": 1.2, "fsr": 0.0625, "ms_per_clip": 480.0},
+    "2": {"sra_top1": 0.5, "sra_top3": 0.75, "sra_top5": 0.875, "sra_n": 16, "r_precision_top3": 0.5625, "mm_dist": 0.9,
+          "fid": 0.25, "diversity": 1.1, "fsr": 0.05, "ms_per_clip": 400.0},
+    "3": {"skipped": "no --weights-nosupcon bundle"},
+    "5a": {"sra_top1": 0.125, "sra_top3": 0.25, "sra_top5": 0.5, "sra_n": 16, "r_precision_top3": 0.5, "mm_dist": 1.0,
+           "fid": 0.5, "diversity": 1.0, "fsr": 0.05, "ms_per_clip": 450.0},
+    "6": {"r_precision_top3": 0.75, "mm_dist": 0.5, "fid": 0.2, "diversity": 1.3, "fsr": 0.04, "ms_per_clip": 300.0},
+    "sweep-0": {"sra_top1": 0.5, "fid": 0.25}, "sweep-1": {"sra_top1": 0.75, "fid": 0.3},
+}
+CONTEXT = {"corpus": "c", "prompts": 16, "steps": 20, "device": "cpu", "classifier_heldout_top1": 0.96}
+
+EXPECTED = """# Evaluation report
+
+Corpus `c`, 16 test prompts per row, each paired with a random style reference of the row's style set; 20 DDIM steps. \
+Metrics: SRA from the style classifier (held-out accuracy on real clips: top-1 0.96), R-Precision / MM Dist / FID / \
+Diversity from the text–motion evaluator trained on the corpus (its own scale: not comparable with the paper's T2M \
+numbers), FSR from the shards, ms/clip = sampling time per clip on cpu.
+
+| row | method | SRA top-1 % | SRA top-3 % | SRA top-5 % (95% CI) | R-Prec top-3 | MM Dist | FID | Diversity | FSR | ms/clip |
+|---|---|---|---|---|---|---|---|---|---|---|
+| 1 | HyperLoRA (full) | 75.0 | 87.5 | 93.8 ± 11.9 | 0.500 | 1.000 | 0.300 | 1.200 | 0.062 | 480 |
+| 2 | w/o style-encoder guidance | 50.0 | 75.0 | 87.5 ± 16.2 | 0.562 | 0.900 | 0.250 | 1.100 | 0.050 | 400 |
+| 3 | w/o SupCon | skipped: no --weights-nosupcon bundle ||||||||||
+| 5a | unseen styles: full | 12.5 | 25.0 | 50.0 ± 24.5 | 0.500 | 1.000 | 0.500 | 1.000 | 0.050 | 450 |
+| 6 | unstylized backbone (text only) | — | — | — | 0.750 | 0.500 | 0.200 | 1.300 | 0.040 | 300 |
+
+## The paper's directions, measured
+
+- style-encoder guidance raises SRA: sra_top1 0.750 (row 1) vs 0.500 (row 2) — holds here
+- guidance costs some FID: fid 0.300 (row 1) vs 0.250 (row 2) — holds here
+- SupCon helps on unseen styles: not measured (rows 5a/5c missing)
+- SupCon helps on seen styles too (the paper: less than on unseen): not measured (rows 1/3 missing)
+- stylized R-Precision stays near the backbone's: top-3 0.500 (row 1) vs 0.750 (row 6), ratio 0.67
+
+## SRA against FID as the style-guidance step size λ sweeps
+
+![sweep](sra_vs_fid.png)
+
+| λ | SRA top-1 % | FID |
+|---|---|---|
+| lambda = 0 | 50.0 | 0.250 |
+| lambda = 1 | 75.0 | 0.300 |
+"""
+
+
+def test_report_md_reads_exactly_so_and_json_holds_the_rows_and_the_context(tmp_path):
+    paths = write_report(tmp_path / "out", RESULTS, TABLE_ROWS, sweep_rows([0, 1]), CONTEXT)
+    assert (tmp_path / "out" / "report.md").read_text() == EXPECTED
+    assert paths == {"markdown": str(tmp_path / "out" / "report.md"), "json": str(tmp_path / "out" / "report.json"),
+                     "plot": str(tmp_path / "out" / "sra_vs_fid.png")}
+    doc = json.loads((tmp_path / "out" / "report.json").read_text())
+    assert doc == {"results": RESULTS, "context": CONTEXT}
+    assert (tmp_path / "out" / "sra_vs_fid.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_without_a_sweep_there_is_no_plot_and_no_sweep_section(tmp_path):
+    table_only = {k: v for k, v in RESULTS.items() if not k.startswith("sweep-")}
+    paths = write_report(tmp_path, table_only, TABLE_ROWS, [], CONTEXT)
+    md = (tmp_path / "report.md").read_text()
+    assert "plot" not in paths and not (tmp_path / "sra_vs_fid.png").exists()
+    assert md == EXPECTED[: EXPECTED.index("## SRA against FID")]
+    # the sweep rows never enter the table
+    assert "sweep" not in md
+
+
+def test_each_direction_says_when_it_does_not_hold():
+    worse = {**RESULTS, "1": {**RESULTS["1"], "sra_top1": 0.25, "fid": 0.1},
+             "3": {"sra_top1": 0.9}, "5c": {"sra_top1": 0.5}}
+    assert directions(worse) == [
+        "- style-encoder guidance raises SRA: sra_top1 0.250 (row 1) vs 0.500 (row 2) — does NOT hold here",
+        "- guidance costs some FID: fid 0.100 (row 1) vs 0.250 (row 2) — does NOT hold here",
+        "- SupCon helps on unseen styles: sra_top1 0.125 (row 5a) vs 0.500 (row 5c) — does NOT hold here",
+        "- SupCon helps on seen styles too (the paper: less than on unseen): sra_top1 0.250 (row 1) vs 0.900 (row 3) — "
+        "does NOT hold here",
+        "- stylized R-Precision stays near the backbone's: top-3 0.500 (row 1) vs 0.750 (row 6), ratio 0.67"]
+    assert [line for line in directions({}) if "R-Precision" in line] == []
