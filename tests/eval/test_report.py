@@ -55,13 +55,14 @@ numbers), FSR from the shards, ms/clip = sampling time per clip on cpu.
 
 
 def test_report_md_reads_exactly_so_and_json_holds_the_rows_and_the_context(tmp_path):
-    paths = write_report(tmp_path / "out", RESULTS, TABLE_ROWS, sweep_rows([0, 1]), CONTEXT)
-    assert (tmp_path / "out" / "report.md").read_text() == EXPECTED
-    assert paths == {"markdown": str(tmp_path / "out" / "report.md"), "json": str(tmp_path / "out" / "report.json"),
-                     "plot": str(tmp_path / "out" / "sra_vs_fid.png")}
-    doc = json.loads((tmp_path / "out" / "report.json").read_text())
+    out = tmp_path / "a" / "b"  # folders made as needed
+    paths = write_report(out, RESULTS, TABLE_ROWS, sweep_rows([0, 1]), CONTEXT)
+    assert (out / "report.md").read_text() == EXPECTED
+    assert paths == {"markdown": str(out / "report.md"), "json": str(out / "report.json"),
+                     "plot": str(out / "sra_vs_fid.png")}
+    doc = json.loads((out / "report.json").read_text())
     assert doc == {"results": RESULTS, "context": CONTEXT}
-    assert (tmp_path / "out" / "sra_vs_fid.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert (out / "sra_vs_fid.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
 def test_without_a_sweep_there_is_no_plot_and_no_sweep_section(tmp_path):
