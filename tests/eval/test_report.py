@@ -86,3 +86,18 @@ def test_each_direction_says_when_it_does_not_hold():
         "does NOT hold here",
         "- stylized R-Precision stays near the backbone's: top-3 0.500 (row 1) vs 0.750 (row 6), ratio 0.67"]
     assert [line for line in directions({}) if "R-Precision" in line] == []
+
+
+def test_ties_do_not_hold_a_zero_backbone_gives_nan_and_an_unknown_device_reads_this_machine(tmp_path):
+    tie = {"1": {"sra_top1": 0.5, "fid": 0.25, "r_precision_top3": 0.5}, "2": {"sra_top1": 0.5, "fid": 0.25},
+           "6": {"r_precision_top3": 0.0}}
+    lines = directions(tie)
+    assert lines[0] == "- style-encoder guidance raises SRA: sra_top1 0.500 (row 1) vs 0.500 (row 2) — does NOT hold here"
+    assert lines[1] == "- guidance costs some FID: fid 0.250 (row 1) vs 0.250 (row 2) — does NOT hold here"
+    assert lines[-1] == ("- stylized R-Precision stays near the backbone's: top-3 0.500 (row 1) vs 0.000 (row 6), "
+                         "ratio nan")
+    ceiling_line = directions({**tie, "6": {"r_precision_top3": 0.75}}, {"ratio": 0.54})[-1]
+    assert ceiling_line.endswith("ratio 0.67; real stylized clips score 0.54× real Neutral ones on this evaluator "
+                                 "(the ceiling, below)")
+    write_report(tmp_path, tie, TABLE_ROWS, [], {"corpus": "c", "prompts": 1, "steps": 2})
+    assert "ms/clip = sampling time per clip on this machine." in (tmp_path / "report.md").read_text()
