@@ -123,6 +123,7 @@ def test_the_report_puts_the_ceiling_beside_the_stylized_ratio(tmp_path):
     write_report(tmp_path, results, TABLE_ROWS, [], {"corpus": "c", "prompts": 4, "steps": 2}, ceiling=ceiling)
     md = (tmp_path / "report.md").read_text()
     assert md.startswith("# Evaluation report") and "## The paper's directions, measured" in md  # added, not replaced
+    assert "ratio 0.60; real stylized clips score 0.54× real Neutral ones on this evaluator (the ceiling, below)" in md
     assert "## The judges on real stylized clips (the ceiling)" in md
     assert "| styled | 0.506 | 0.870 |" in md and "would score 0.54× the Neutral R-Precision; row 1 scores 0.60×" in md
     assert md.index("| Neutral | 0.938 |") < md.index("| Crouched | 0.406 |")
