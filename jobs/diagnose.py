@@ -64,9 +64,8 @@ def main(argv: list[str] | None = None) -> int:
     if args.gait:
         _, neutral = corpus_style_clips(ensure_corpus(args.corpus, "100style"), ["Neutral"])
         captions = [CONTENT_CAPTIONS[c][0] for c in neutral.contents]
-        report = run_gait_probe(bundle, GaitConfig(steps=args.steps, sampler=SamplerConfig(foot_lambda=args.foot_lambda)),
-                                neutral.clips, captions,
-                                log=lambda m: print(m, flush=True))
+        gait = GaitConfig(steps=args.steps, sampler=SamplerConfig(foot_lambda=args.foot_lambda))
+        report = run_gait_probe(bundle, gait, neutral.clips, captions, log=lambda m: print(m, flush=True))
         report.update(weights=str(args.weights), model_hash=bundle.content_hash(),
                       seconds=round(time.perf_counter() - started, 1))
         write_text(args.out / "gait.json", json.dumps(report, indent=1))

@@ -13,11 +13,12 @@ import torch
 from torch.utils.flop_counter import FlopCounterMode
 
 from ..diffusion import SamplerConfig
-from ..diffusion.generate import latent_shape
+from ..diffusion.generate import latent_shape, make_sampler as make_sampler_with_vae
 from ..diffusion.sampler import StylizedSampler
 from ..diffusion.schedule import DDIMSchedule
 from ..models.bundle import ModelBundle
 from ..models.config import ModelConfig
+from ..weights import EMBEDDED_FOOT_LAMBDA, EMBEDDED_GUIDANCE_LAMBDA, EMBEDDED_GUIDANCE_SPACE
 from .timing import emit, interleaved, paired_ratio, spread
 
 
@@ -116,9 +117,6 @@ def run(model: str = "embedded", b: SamplerBench = SamplerBench()) -> list[dict]
     plain, guided = make_sampler(bundle, plain_cfg), make_sampler(bundle, guided_cfg)
     # The embedded augment job's guidance (hyperlora_core/weights): its style guidance and foot-contact guidance;
     # the foot guidance (and motion-space style guidance) need the VAE, which generate.make_sampler passes.
-    from ..diffusion.generate import make_sampler as make_sampler_with_vae
-    from ..weights import EMBEDDED_FOOT_LAMBDA, EMBEDDED_GUIDANCE_LAMBDA, EMBEDDED_GUIDANCE_SPACE
-
     defaults = make_sampler_with_vae(bundle, dataclasses.replace(
         guided_cfg, guidance_space=EMBEDDED_GUIDANCE_SPACE, guidance_lambda=EMBEDDED_GUIDANCE_LAMBDA,
         foot_lambda=EMBEDDED_FOOT_LAMBDA))

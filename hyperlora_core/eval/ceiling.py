@@ -23,26 +23,33 @@ from ..data.corpus.style_contents import write_style_contents
 from ..data.humanml3d import read_caption_file
 from ..data.report import ReadReport
 from ..errors import InputError
+from .evaluator_train import Pairs
 from .metrics import matching_score, r_precision, topk_accuracy
 from .protocol import R_BATCH
 
 NEUTRAL = "Neutral"
 
 
-def styled_clips(folder: str | Path) -> tuple[list[np.ndarray], list[str], list[str]]:
-    """Every clip of a style-contents folder: (features, first caption, style), in id order."""
+def style_content_pairs(folder: str | Path) -> Pairs:
+    """Every clip of a style-contents folder in id order, named ``<style>/<id>``, with all its captions."""
     folder = Path(folder)
-    feats, texts, styles = [], [], []
+    pairs = Pairs([], [], [])
     for clip in sorted(Style100(folder), key=lambda c: int(c.id)):
         path = folder / "texts" / f"{clip.id}.txt"
-        caps = read_caption_file(path, ReadReport(), strict=True) if path.is_file() else []
+        caps = [c.text for c in read_caption_file(path, ReadReport(), strict=True)] if path.is_file() else []
         if not caps:
             raise InputError(str(path), "a style-contents clip without a caption", expected="caption lines",
                              found="no file" if not path.is_file() else "no lines")
-        feats.append(clip.features)
-        texts.append(caps[0].text)
-        styles.append(clip.style)
-    return feats, texts, styles
+        pairs.names.append(f"{clip.style}/{clip.id}")
+        pairs.motions.append(clip.features)
+        pairs.captions.append(caps)
+    return pairs
+
+
+def styled_clips(folder: str | Path) -> tuple[list[np.ndarray], list[str], list[str]]:
+    """Every clip of a style-contents folder: (features, first caption, style), in id order."""
+    pairs = style_content_pairs(folder)
+    return pairs.motions, [caps[0] for caps in pairs.captions], [name.split("/")[0] for name in pairs.names]
 
 
 def retrieval_hits(text_emb: np.ndarray, motion_emb: np.ndarray, repeats: int, seed: int) -> float:
@@ -61,7 +68,8 @@ def judge_ceiling(scorer, classifier, folder: str | Path, per_style: int = R_BAT
 
     R-Precision needs a full batch per group, so ``per_style`` is at least 32: each style's clips form one
     batch (its own R-Precision), the Neutral clips one, and all non-Neutral clips are scored together over
-    ``repeats`` random batchings. SRA counts the classifier's classes only.
+    ``repeats`` random batchings. SRA counts the classifier's classes only; ``classifier=None`` skips it (a second
+    evaluator scored on the same clips needs no second classifier pass).
     """
     if per_style < R_BATCH:
         raise ValueError(f"per_style: expected at least {R_BATCH} (one R-Precision batch a style), found {per_style}")
@@ -84,7 +92,7 @@ def judge_ceiling(scorer, classifier, folder: str | Path, per_style: int = R_BAT
     out["mm_dist_styled"] = matching_score(text[~neutral], motion[~neutral])
     out["per_style"] = {s: retrieval_hits(text[style_arr == s], motion[style_arr == s], repeats, seed)
                         for s in sorted(set(styles))}
-    known = [i for i, s in enumerate(styles) if s in classifier.classes and s != NEUTRAL]
+    known = [] if classifier is None else [i for i, s in enumerate(styles) if s in classifier.classes and s != NEUTRAL]
     if known:
         probs = classifier.predict([feats[i] for i in known])
         labels = np.array([classifier.classes.index(styles[i]) for i in known])

@@ -143,9 +143,10 @@ def main(argv: list[str] | None = None) -> int:
         if wanted is None or CEILING in wanted:
             ceiling = judge_ceiling(assets.scorer, assets.classifier, out / "style_contents", log=log)
             if style_aware is not None:
-                ceiling["style_aware"] = judge_ceiling(style_aware, assets.classifier, out / "style_contents", log=log)
+                ceiling["style_aware"] = judge_ceiling(style_aware, None, out / "style_contents", log=log)
         context = {"corpus": str(corpus), "prompts": args.prompts, "steps": args.steps, "device": device,
-                   "w_text": args.w_text, "w_style": args.w_style, "foot_lambda": args.foot_lambda, "guidance_space": args.guidance_space, "guidance_lambda": args.guidance_lambda,
+                   "w_text": args.w_text, "w_style": args.w_style, "foot_lambda": args.foot_lambda,
+                   "guidance_space": args.guidance_space, "guidance_lambda": args.guidance_lambda,
                    "text_guidance_start": args.text_guidance_start,
                    "classifier": assets.classifier_report, "evaluator": assets.evaluator_report,
                    **({"evaluator_style_aware": sa_report} if style_aware is not None else {}),

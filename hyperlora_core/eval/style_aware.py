@@ -12,14 +12,11 @@ import json
 from pathlib import Path
 from typing import Any, Callable
 
-from ..data import Style100
 from ..data.corpus.style_contents import write_style_contents
-from ..data.humanml3d import read_caption_file
-from ..data.report import ReadReport
-from ..errors import InputError
 from ..fileio import read_json, write_text
 from ..judges.evaluator import EvaluatorConfig, MotionTextScorer
 from ..motion.skeleton import MAX_FRAMES
+from .ceiling import style_content_pairs
 from .evaluator_train import Pairs, train_evaluator
 
 NAME = "evaluator_style_aware"
@@ -28,19 +25,9 @@ PER_STYLE = 32
 
 
 def captioned_pairs(folder: str | Path, max_frames: int = MAX_FRAMES) -> Pairs:
-    """Every clip of a style-contents folder with all its captions, as evaluator training pairs."""
-    folder = Path(folder)
-    pairs = Pairs([], [], [])
-    for clip in sorted(Style100(folder), key=lambda c: int(c.id)):
-        path = folder / "texts" / f"{clip.id}.txt"
-        caps = [c.text for c in read_caption_file(path, ReadReport(), strict=True)] if path.is_file() else []
-        if not caps:
-            raise InputError(str(path), "a style-contents clip without a caption", expected="caption lines",
-                             found="no file" if not path.is_file() else "no lines")
-        pairs.names.append(f"{clip.style}/{clip.id}")
-        pairs.motions.append(clip.features[:max_frames])
-        pairs.captions.append(caps)
-    return pairs
+    """Every clip of a style-contents folder with all its captions, cut to ``max_frames``, as evaluator training pairs."""
+    pairs = style_content_pairs(folder)
+    return Pairs(pairs.names, [m[:max_frames] for m in pairs.motions], pairs.captions)
 
 
 def style_aware_scorer(humanml3d_dir: str | Path, models: str | Path, steps: int, seed: int = 0, small: bool = False,
