@@ -238,7 +238,6 @@ class StylizedSampler:
         tok_in = torch.cat([u_tok, text, text.index_select(0, sidx_d)])
         tmask_in = torch.cat([u_mask, text_mask, text_mask.index_select(0, sidx_d)])
         lm_in = torch.cat([lm, lm, lm.index_select(0, sidx_d)])
-        N = 2 * B + Bs
 
         out = SampleOutput(z0=z, trajectory=[] if return_trajectory else None)
         nan = torch.full((B,), float("nan"))
@@ -253,8 +252,8 @@ class StylizedSampler:
                 if Bs:
                     films.append(film_s[:, k])
                 z_in = torch.cat([z, z, z.index_select(0, sidx_d)])
-                v_all = sch.output_to_v(z_in, net(z_in, torch.full((N,), t, dtype=torch.long, device=dev), tok_in,
-                                                  tmask_in, lm_in, film=torch.cat(films)), t)
+                # The FiLM table carries the timestep (base rows and the style rows' tables), so no t is passed.
+                v_all = sch.output_to_v(z_in, net(z_in, None, tok_in, tmask_in, lm_in, film=torch.cat(films)), t)
                 v_u, v_t = v_all[:B], v_all[B:2 * B]
                 w_text = cfg.text_weight_at(k)
                 v = cfg_combine(v_u, v_t, w_text)
