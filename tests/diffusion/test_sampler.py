@@ -219,6 +219,9 @@ def test_style_guidance_lowers_style_loss(tiny):
     # a window over the second half only guides steps 5..9
     _, half = final_loss(True, guidance_start=0.5)
     assert [k for k, _ in half.style_losses] == [5, 6, 7, 8, 9]
+    # a step of size 0 is no guidance: nothing is scored and the clips are the unguided ones
+    zero, out_zero = final_loss(True, guidance_lambda=0.0)
+    assert out_zero.style_losses == [] and torch.equal(out_zero.z0, out_off.z0)
 
 
 def test_style_guidance_needs_embeddings_and_encoder(tiny):
