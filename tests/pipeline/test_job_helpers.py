@@ -1,0 +1,132 @@
+"""The job's bookkeeping around the plan: manifest.json as written (every count, rate and field), the config as
+Ray processes see it, the code version, the style labels a source resolves to, and rows counted from footers."""
+from __future__ import annotations
+
+import dataclasses
+import json
+import platform
+import re
+import shutil
+import subprocess
+from pathlib import Path
+
+import pytest
+
+from hyperlora_core.data import Style100
+from hyperlora_core.errors import InputError
+from hyperlora_core.pipeline.job import REPO, code_version, count_rows, for_cluster, prepare, style_labels, write_manifest
+from hyperlora_core.pipeline.worker import ShardWorker
+from schemas.clip_shard import CLIP_SHARD_VERSION
+from schemas.manifest import MANIFEST_VERSION
+
+from .conftest import augment_config, precomputed_settings
+
+pytestmark = pytest.mark.filterwarnings("ignore::DeprecationWarning")
+
+
+@pytest.fixture(scope="module")
+def half_written(tmp_path_factory, tiny_corpus):
+    """An 8-clip augment run (shards of 5 and 3) whose first shard was written by an earlier run and whose
+    second this run wrote: the manifest must tell the two apart."""
+    root = tmp_path_factory.mktemp("manifest")
+    cfg = augment_config(root, tiny_corpus, scorers="none")
+    first = prepare(cfg, log=lambda _: None)
+    worker = ShardWorker(first.plan, precomputed_settings(first))
+    worker.run_shard(0)
+    job = prepare(cfg, log=lambda _: None)
+    assert job.pending == [1] and job.finished == {0}
+    summary = ShardWorker(job.plan, precomputed_settings(job)).run_shard(1)
+    return job, summary
+
+
+def test_the_manifest_records_the_whole_output_and_this_run_apart(half_written):
+    job, summary = half_written
+    summary = {**summary, "seconds": 0.7, "device": "cpu"}
+    doc = write_manifest(job, [summary], {"plan_s": 0.12345, "sample_s": 0.7}, {"device": "cpu", "actors": 1})
+    assert json.loads((Path(job.cfg.out) / "manifest.json").read_text()) == doc
+    assert doc["schema_version"] == MANIFEST_VERSION and doc["clip_shard_version"] == CLIP_SHARD_VERSION
+    assert doc["job"] == "augment" and doc["config"] == job.cfg.to_dict()
+    assert (doc["model_hash"], doc["scorer_hash"]) == (job.model_hash, None)
+    assert doc["code_version"] == code_version() and doc["python"] == platform.python_version()
+    assert doc["counts"] == {"planned": 8, "written": 8, "errors": 0, "shards": 2, "shards_skipped": 1,
+                             "shards_run": 1, "clips_this_run": 3, "skipped_inputs": 0}
+    assert doc["timings"] == {"plan_s": 0.123, "sample_s": 0.7}
+    assert doc["clips_per_s"] == round(3 / 0.7, 3) == 4.286 and doc["clips_per_actor_s"] == 4.286
+    assert doc["cluster"] == {"device": "cpu", "actors": 1, "device_requested": "cpu"}
+    assert doc["shards_this_run"] == [summary] and doc["skipped_inputs"] == []
+    assert set(doc) == {"schema_version", "clip_shard_version", "job", "config", "model_hash", "scorer_hash",
+                        "code_version", "python", "counts", "timings", "clips_per_s", "clips_per_actor_s",
+                        "cluster", "shards_this_run", "skipped_inputs"}
+
+
+def test_a_run_that_sampled_nothing_has_no_rates_and_names_the_devices_that_ran(half_written):
+    job, summary = half_written
+    doc = write_manifest(job, [], {"sample_s": 0.0}, {"device": "auto"})
+    assert doc["clips_per_s"] is None and doc["clips_per_actor_s"] is None
+    assert doc["cluster"]["device"] == "auto" and doc["counts"]["clips_this_run"] == 0
+    two = [{**summary, "seconds": 1.0, "device": "cuda:0"}, {**summary, "seconds": 1.0, "device": "cpu"}]
+    doc = write_manifest(job, two, {"sample_s": 2.0}, {"device": "auto"})
+    assert doc["cluster"]["device"] == "cpu+cuda:0" and doc["cluster"]["device_requested"] == "auto"
+    assert doc["clips_per_actor_s"] == 3.0 and doc["counts"]["shards_run"] == 2
+
+
+def test_rows_are_counted_from_every_shard_file_and_a_missing_folder_has_none(half_written, tmp_path):
+    job, _ = half_written
+    assert count_rows(f"{job.cfg.out}/shards") == 8
+    assert count_rows(str(tmp_path / "absent")) == 0
+
+
+def test_ray_processes_get_absolute_paths_and_never_memory_urls(tmp_path, monkeypatch, tiny_corpus):
+    monkeypatch.chdir(tmp_path)
+    cfg = augment_config(tmp_path, tiny_corpus).replace(out="rel/out", weights="embedded", scorers="s3://b/scorers")
+    seen = for_cluster(cfg)
+    assert seen.out == str(tmp_path / "rel" / "out") and seen.weights == "embedded"
+    assert seen.scorers == "s3://b/scorers" and seen.corpus == str(tiny_corpus)
+    already = for_cluster(seen)
+    assert already == seen
+    with pytest.raises(InputError) as err:
+        for_cluster(cfg.replace(out="memory://run"))
+    assert err.value.field == "out" and err.value.problem == "memory:// cannot be shared between Ray processes"
+    assert err.value.found == "an in-process memory filesystem"
+
+
+def test_the_code_version_names_the_commit_and_whether_tracked_files_changed():
+    git = ["git", "-C", str(REPO)]
+    try:
+        sha = subprocess.run(git + ["rev-parse", "--short=12", "HEAD"], capture_output=True, text=True,
+                             check=True).stdout.strip()
+    except (OSError, subprocess.SubprocessError):
+        pytest.skip("not a git checkout: the version has no commit to name")
+    dirty = subprocess.run(git + ["status", "--porcelain", "--untracked-files=no"], capture_output=True, text=True,
+                           check=True).stdout.strip()
+    version = code_version()
+    assert re.fullmatch(r"[^+\s]+\+g" + sha + (r"\.dirty" if dirty else ""), version), version
+
+
+def test_style_labels_resolve_to_named_seen_or_unseen_styles(tiny_corpus, tmp_path):
+    cfg = augment_config(tmp_path, tiny_corpus)
+    data = Style100(Path(tiny_corpus) / "100style")
+    unseen = data.unseen_styles()
+    assert unseen, "the embedded corpus lists its held-out styles"
+    assert style_labels(cfg.replace(style_labels=None)) is None
+    assert style_labels(cfg.replace(style_labels=" Zombie, ,Old ")) == ["Zombie", "Old"]
+    assert style_labels(cfg.replace(style_labels="unseen")) == sorted(unseen)
+    seen = style_labels(cfg.replace(style_labels="seen"))
+    assert seen == [s for s in data.styles() if s not in set(unseen)] and not set(seen) & set(unseen)
+
+
+def test_style_labels_name_a_source_without_a_100style_folder_or_without_held_out_styles(tiny_corpus, tmp_path):
+    cfg = augment_config(tmp_path, tiny_corpus)
+    with pytest.raises(InputError) as err:
+        style_labels(cfg.replace(style_labels="seen", corpus=str(tmp_path / "nothing")))
+    assert err.value.source == str(tmp_path / "nothing" / "100style") and err.value.field == "style_labels"
+    assert err.value.found == "seen" and err.value.problem == "no 100STYLE directory for style_labels"
+    bare = tmp_path / "bare"
+    (bare / "100style").mkdir(parents=True)
+    for f in (Path(tiny_corpus) / "100style").iterdir():
+        if f.name != "unseen_styles.txt":
+            (shutil.copytree if f.is_dir() else shutil.copy)(f, bare / "100style" / f.name)
+    with pytest.raises(InputError) as err:
+        style_labels(dataclasses.replace(cfg, style_labels="unseen", corpus=str(bare)))
+    assert err.value.problem == "no unseen styles listed" and err.value.found == "none"
+    assert err.value.expected == "unseen_styles.txt naming the held-out styles"
