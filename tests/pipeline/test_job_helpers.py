@@ -9,12 +9,19 @@ import re
 import shutil
 import subprocess
 from pathlib import Path
+from types import SimpleNamespace
 
+import numpy as np
 import pytest
 
 from hyperlora_core.data import Style100
+from hyperlora_core.diffusion.config import SamplerConfig
 from hyperlora_core.errors import InputError
-from hyperlora_core.pipeline.job import REPO, code_version, count_rows, for_cluster, prepare, style_labels, write_manifest
+from hyperlora_core.models.config import DiffusionConfig
+from hyperlora_core.pipeline.config import TransferConfig, identity_diff
+from hyperlora_core.pipeline.job import (REPO, check_sampler_fits_schedule, code_version, count_rows, for_cluster,
+                                         prepare, style_labels, write_manifest)
+from hyperlora_core.pipeline.sources import load_prompts
 from hyperlora_core.pipeline.worker import ShardWorker
 from schemas.clip_shard import CLIP_SHARD_VERSION
 from schemas.manifest import MANIFEST_VERSION
@@ -130,3 +137,58 @@ def test_style_labels_name_a_source_without_a_100style_folder_or_without_held_ou
         style_labels(dataclasses.replace(cfg, style_labels="unseen", corpus=str(bare)))
     assert err.value.problem == "no unseen styles listed" and err.value.found == "none"
     assert err.value.expected == "unseen_styles.txt naming the held-out styles"
+
+
+def test_sampler_settings_the_schedule_cannot_take_are_refused_with_the_limit():
+    bundle = SimpleNamespace(config=SimpleNamespace(diffusion=DiffusionConfig()))
+    with pytest.raises(InputError) as err:
+        check_sampler_fits_schedule(SamplerConfig(steps=1001), bundle, "w")
+    assert str(err.value) == ("sampler.steps: more DDIM steps than the model's noise schedule has levels; "
+                              "expected 1..1000 (the schedule of w); found 1001")
+    check_sampler_fits_schedule(SamplerConfig(steps=50, steps_offset=19), bundle, "w")  # first step 999
+    with pytest.raises(InputError) as err:
+        check_sampler_fits_schedule(SamplerConfig(steps=50, steps_offset=20), bundle, "w")
+    assert str(err.value) == ("sampler.steps_offset: the offset pushes the first DDIM timestep past the last level; "
+                              "expected an offset <= 19 for 50 steps over 1000 levels; found 20")
+
+
+def test_the_prompt_split_decides_which_captions_are_planned(tiny_corpus, tmp_path):
+    cfg = augment_config(tmp_path, tiny_corpus, prompt_split="train", prompts=3, scorers="none")
+    job = prepare(cfg, log=lambda _: None)
+    want = load_prompts("embedded", "train", 3, corpus=str(tiny_corpus), log=lambda _: None)
+    test = load_prompts("embedded", "test", 3, corpus=str(tiny_corpus), log=lambda _: None)
+    assert [p.id for p in want] != [p.id for p in test]
+    assert sorted({t.prompt_id for t in job.plan.tasks()}) == sorted(p.id for p in want)
+
+
+def test_a_plan_json_without_an_identity_is_a_different_run(half_written):
+    job, _ = half_written
+    plan = Path(job.cfg.out) / "plan.json"
+    saved = plan.read_text()
+    try:
+        doc = json.loads(saved)
+        doc.pop("identity")
+        plan.write_text(json.dumps(doc))
+        with pytest.raises(InputError) as err:
+            prepare(job.cfg, log=lambda _: None)
+        assert err.value.problem == "the output already holds a different run"
+        assert err.value.found == "; ".join(identity_diff({}, json.loads(saved)["identity"]))
+        assert err.value.found.split("; ")[0].split(": ", 1)[1].startswith("<absent> -> ")
+    finally:
+        plan.write_text(saved)
+
+
+def test_a_transfer_records_its_sources_and_skips_a_bad_one_when_asked(tiny_corpus, tmp_path):
+    library = tmp_path / "library"
+    library.mkdir()
+    rng = np.random.default_rng(0)
+    np.save(library / "good.npy", rng.normal(size=(40, 263)).astype(np.float32))
+    np.save(library / "short.npy", rng.normal(size=(3, 263)).astype(np.float32))
+    cfg = TransferConfig(out=str(tmp_path / "out"), corpus=str(tiny_corpus), source=str(library), styles=1, steps=3,
+                         scorers="none", skip_bad_inputs=True)
+    job = prepare(cfg, log=lambda _: None)
+    assert job.record["sources"] == 1 and job.record["styles"] == 1
+    assert len(job.skipped_inputs) == 1 and "short.npy" in job.record["skipped_inputs"][0]
+    with pytest.raises(InputError) as err:
+        prepare(cfg.replace(out=str(tmp_path / "strict"), skip_bad_inputs=False), log=lambda _: None)
+    assert "short.npy" in str(err.value)
