@@ -172,7 +172,7 @@ def test_a_plan_json_without_an_identity_is_a_different_run(half_written):
         with pytest.raises(InputError) as err:
             prepare(job.cfg, log=lambda _: None)
         assert err.value.problem == "the output already holds a different run"
-        assert err.value.found == "; ".join(identity_diff({}, json.loads(saved)["identity"]))
+        assert err.value.found == "; ".join(identity_diff({}, job.cfg.identity()))
         assert err.value.found.split("; ")[0].split(": ", 1)[1].startswith("<absent> -> ")
     finally:
         plan.write_text(saved)
