@@ -22,6 +22,7 @@ from hyperlora_core.pipeline.config import TransferConfig, identity_diff
 from hyperlora_core.pipeline.job import (REPO, check_sampler_fits_schedule, code_version, count_rows, for_cluster,
                                          prepare, style_labels, write_manifest)
 from hyperlora_core.pipeline.sources import load_prompts
+from hyperlora_core.shards.write import shard_url
 from hyperlora_core.pipeline.worker import ShardWorker
 from schemas.clip_shard import CLIP_SHARD_VERSION
 from schemas.manifest import MANIFEST_VERSION
@@ -192,3 +193,20 @@ def test_a_transfer_records_its_sources_and_skips_a_bad_one_when_asked(tiny_corp
     with pytest.raises(InputError) as err:
         prepare(cfg.replace(out=str(tmp_path / "strict"), skip_bad_inputs=False), log=lambda _: None)
     assert "short.npy" in str(err.value)
+
+
+def test_a_resume_lists_the_first_five_damaged_shards_and_says_there_are_more(tiny_corpus, tmp_path):
+    cfg = augment_config(tmp_path, tiny_corpus, prompts=3, shard_size=1, scorers="none")
+    first = prepare(cfg, log=lambda _: None)
+    assert first.plan.n_shards == 12
+    for k in range(7):
+        url = shard_url(cfg.out, k)
+        Path(url).parent.mkdir(parents=True, exist_ok=True)
+        Path(url).write_bytes(b"not parquet")
+    lines: list[str] = []
+    job = prepare(cfg, log=lines.append)
+    assert job.pending == list(range(12)) and not any(Path(shard_url(cfg.out, k)).exists() for k in range(7))
+    (line,) = [x for x in lines if x.startswith("redoing")]
+    assert line.startswith("redoing 7 damaged shards (unreadable, or rows + error rows != planned clips): 0: ")
+    assert line.endswith(" ...") and [p.split(":")[0] for p in line.split(": ", 1)[1].split("; ")] == \
+        ["0", "1", "2", "3", "4"]
