@@ -152,6 +152,7 @@ def test_without_a_plan_the_first_shard_must_carry_this_runs_model(run):
     _rewrite(cfg, 0, [{**_row_dict(arrays, i), "model_hash": "other"} for i in range(len(arrays.names))])
     err = _refusal(cfg)
     assert err.problem == "the output holds shards of a different run and no plan.json"
+    assert err.expected == "the config and models that wrote them, or a new --out"
     assert err.found == f"model_hash: other -> {job.model_hash}"
     assert not (Path(cfg.out) / "plan.json").exists()
 
