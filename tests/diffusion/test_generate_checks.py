@@ -115,6 +115,11 @@ def test_a_row_without_a_reference_is_unstylized_even_with_a_precomputed_embeddi
     assert np.isnan(mixed.style_embeddings[1]).all()
     np.testing.assert_array_equal(mixed.joints[1], plain.joints[1])
     assert not np.allclose(mixed.joints[0], plain.joints[0])
+    # with a reference on every row, the style mask still decides: row 1 stays unstylized
+    masked = generate(tiny_bundle.bundle, ["x", "x"], [clip, clip], [16, 16], [0, 0], cfg, style_embeddings=emb,
+                      style_mask=torch.tensor([True, False]))
+    assert masked.has_style.tolist() == [True, False]
+    np.testing.assert_array_equal(masked.joints[1], plain.joints[1])
 
 
 def test_given_film_tables_and_text_features_are_what_the_clips_follow(tiny_bundle):
@@ -158,7 +163,7 @@ def test_a_noise_tensor_longer_than_every_clip_samples_as_the_trimmed_one(tiny_b
     (lambda m: generate(m, ["x", "y"], [None], [8, 8], [0, 1], SamplerConfig(steps=2)),
      r"^style_refs: 1 references for 2 prompts$"),
     (lambda m: generate(m, ["x"], None, [8], [0], SamplerConfig(steps=2), style_embeddings=np.zeros((1, 16)),
-                        film_tables=torch.zeros(2, 2, 3, 4)),
+                        film_tables=torch.zeros(2, 3, 3, 4)),
      r"^film_tables: 2 rows for 1 prompts$"),
 ])
 def test_each_refusal_of_the_generation_inputs_reads_as_written(tiny_bundle, call, message):
