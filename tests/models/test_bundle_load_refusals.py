@@ -123,3 +123,15 @@ def test_normalisation_takes_features_to_unit_scale_and_back(saved):
     assert z.dtype == torch.float64
     assert torch.allclose(z, (x - bundle.mean.double()) / bundle.std.double())
     assert torch.allclose(bundle.denormalize(z), x)
+
+
+def test_a_loaded_bundle_keeps_the_text_encoder_it_was_given(saved):
+    marker = object()
+    assert ModelBundle.load(saved, text_encoder=marker).text_encoder is marker
+
+
+def test_a_config_json_without_the_model_config_is_refused_by_the_first_part_that_differs(copy):
+    _edit(copy, lambda d: d.pop("config"))
+    with pytest.raises(InputError) as err:
+        ModelBundle.load(copy)
+    assert err.value.problem == "model config differs from the bundle config" and err.value.field == "vae"
