@@ -82,10 +82,12 @@ def write_report(out: str | Path, results: dict[str, dict[str, Any]], rows: Sequ
         md += ceiling_lines(ceiling, rp / base if rp is not None and base else None)
     md += style_aware_lines(results, ceiling)
     paths = {"markdown": str(out / "report.md"), "json": str(out / "report.json")}
-    points = [(r["fid"], 100 * r["sra_top1"]) for r in (results.get(s.key, {}) for s in sweep)
-              if r.get("fid") is not None and r.get("sra_top1") is not None]
+    # A sweep row missing either number is left out of both the plot and its labels, so the two stay aligned.
+    measured = [(s.title, results.get(s.key, {})) for s in sweep]
+    measured = [(title, r) for title, r in measured if r.get("fid") is not None and r.get("sra_top1") is not None]
+    points = [(r["fid"], 100 * r["sra_top1"]) for _, r in measured]
     if points:
-        labels = [s.title for s in sweep if results.get(s.key, {}).get("sra_top1") is not None]
+        labels = [title for title, _ in measured]
         scatter_plot(points, labels, out / "sra_vs_fid.png", xlabel="FID", ylabel="SRA top-1 %",
                      title="style guidance step size sweep")
         paths["plot"] = str(out / "sra_vs_fid.png")

@@ -101,3 +101,43 @@ def test_ties_do_not_hold_a_zero_backbone_gives_nan_and_an_unknown_device_reads_
                                  "(the ceiling, below)")
     write_report(tmp_path, tie, TABLE_ROWS, [], {"corpus": "c", "prompts": 1, "steps": 2})
     assert "ms/clip = sampling time per clip on this machine." in (tmp_path / "report.md").read_text()
+
+
+CEILING = {"clips_styled": 608, "clips_neutral": 32, "repeats": 20, "r_precision_top3_neutral": 0.938,
+           "mm_dist_neutral": 0.3, "r_precision_top3_styled": 0.506, "mm_dist_styled": 0.872, "ratio": 0.54,
+           "per_style": {"March": 0.969, "Aeroplane": 0.219}, "style_aware": {"ratio": 0.89}}
+
+
+def test_the_r_precision_direction_needs_both_row_1_and_the_backbone():
+    only_1 = {"1": {"r_precision_top3": 0.5}}
+    only_6 = {"6": {"r_precision_top3": 0.75}}
+    for results in (only_1, only_6):
+        assert not any("stylized R-Precision" in line for line in directions(results))
+
+
+def test_the_ceiling_section_gives_row_1s_ratio_only_when_the_backbone_was_scored(tmp_path):
+    with_both = {"1": {"r_precision_top3": 0.5}, "6": {"r_precision_top3": 0.75}}
+    write_report(tmp_path / "a", with_both, [], [], {}, ceiling=CEILING)
+    assert ("A stylizer whose clips were exactly these would score 0.54× the Neutral R-Precision; row 1 scores 0.67× "
+            "the backbone's.") in (tmp_path / "a" / "report.md").read_text()
+    for results in ({"1": {"r_precision_top3": 0.5}}, {"6": {"r_precision_top3": 0.75}}):
+        write_report(tmp_path / "b", results, [], [], {}, ceiling=CEILING)
+        assert "would score 0.54× the Neutral R-Precision.\n" in (tmp_path / "b" / "report.md").read_text()
+
+
+def test_the_style_aware_section_names_its_ceiling(tmp_path):
+    results = {"1": {"r_precision_top3": 0.5, "r_precision_top3_style_aware": 0.6, "mm_dist_style_aware": 0.8},
+               "6": {"r_precision_top3": 0.75, "r_precision_top3_style_aware": 0.75, "mm_dist_style_aware": 0.5}}
+    write_report(tmp_path, results, [], [], {}, ceiling=CEILING)
+    assert ("Row 1 / row 6: 0.80×; real styled gestures / real Neutral ones: 0.89× (the ceiling on this evaluator)."
+            in (tmp_path / "report.md").read_text())
+
+
+def test_a_sweep_point_missing_fid_or_sra_is_left_out_of_the_plot_and_its_table(tmp_path):
+    # it used to crash the report: the plot's labels counted the points with an SRA, the points needed both
+    sweep = sweep_rows([0.0, 1.0, 2.0])
+    results = {"sweep-0": {"sra_top1": 0.5, "fid": 0.25}, "sweep-1": {"sra_top1": 0.75}, "sweep-2": {"fid": 0.4}}
+    paths = write_report(tmp_path, results, [], sweep, {})
+    text = (tmp_path / "report.md").read_text()
+    assert "plot" in paths and "| lambda = 0 | 50.0 | 0.250 |" in text
+    assert "lambda = 1 |" not in text and "lambda = 2 |" not in text
