@@ -144,10 +144,11 @@ def test_sigterm_ends_the_writer_and_its_workers(tmp_path):
 
 
 def test_ctrl_c_kills_the_workers_at_once_and_removes_the_temporary_folder(tmp_path):
-    # Clips of 6 s each: ending within 3 s means the workers were killed, not waited for (a margin wide enough
-    # for a loaded machine: with 1.5 s clips and a 1 s limit it failed once beside an apt install).
+    # Clips of 12 s each: ending within 6 s means the workers were killed, not waited for (they had just begun a
+    # clip). The margin is for a loaded machine: 1.5 s clips with a 1 s limit failed once beside an apt install,
+    # and 6 s clips with a 3 s limit failed twice in full suite runs on this 2-core machine (passing alone).
     out = tmp_path / "corpus"
-    _kill_mid_write(tmp_path, out, signal.SIGINT, delay=6.0, limit=3.0)
+    _kill_mid_write(tmp_path, out, signal.SIGINT, delay=12.0, limit=6.0)
     assert not os.path.lexists(out)
     assert _temporaries(out) == []  # a KeyboardInterrupt: the writer removes its own copy on the way out
 
