@@ -27,7 +27,12 @@ DELAY_S = 0.3  # per clip, in the killed writers
 WORKERS = 2
 
 SCRIPT = '''
-import functools, json, os, sys, time
+import functools, json, os, signal, sys, time
+
+# Ctrl-C as a shell delivers it: a parent that ignores or blocks SIGINT (a test runner after Ray ran in-process
+# may) would otherwise hand that on, and the writer would never see its KeyboardInterrupt.
+signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
+signal.signal(signal.SIGINT, signal.default_int_handler)
 
 from hyperlora_core.data.corpus import writer
 
@@ -144,11 +149,10 @@ def test_sigterm_ends_the_writer_and_its_workers(tmp_path):
 
 
 def test_ctrl_c_kills_the_workers_at_once_and_removes_the_temporary_folder(tmp_path):
-    # Clips of 12 s each: ending within 6 s means the workers were killed, not waited for (they had just begun a
-    # clip). The margin is for a loaded machine: 1.5 s clips with a 1 s limit failed once beside an apt install,
-    # and 6 s clips with a 3 s limit failed twice in full suite runs on this 2-core machine (passing alone).
+    # Clips of 6 s each: ending within 3 s means the workers were killed, not waited for (a margin wide enough
+    # for a loaded machine: with 1.5 s clips and a 1 s limit it failed once beside an apt install).
     out = tmp_path / "corpus"
-    _kill_mid_write(tmp_path, out, signal.SIGINT, delay=12.0, limit=6.0)
+    _kill_mid_write(tmp_path, out, signal.SIGINT, delay=6.0, limit=3.0)
     assert not os.path.lexists(out)
     assert _temporaries(out) == []  # a KeyboardInterrupt: the writer removes its own copy on the way out
 
