@@ -210,3 +210,40 @@ def test_a_resume_lists_the_first_five_damaged_shards_and_says_there_are_more(ti
     assert line.startswith("redoing 7 damaged shards (unreadable, or rows + error rows != planned clips): 0: ")
     assert line.endswith(" ...") and [p.split(":")[0] for p in line.split(": ", 1)[1].split("; ")] == \
         ["0", "1", "2", "3", "4"]
+
+
+def test_a_retry_lists_the_first_ten_shards_with_failed_clips_and_says_there_are_more(tiny_corpus, tmp_path):
+    from hyperlora_core.shards.write import build_errors_table, build_shard_table, errors_url, write_table_atomic
+
+    cfg = augment_config(tmp_path, tiny_corpus, prompts=3, shard_size=1, scorers="none")
+    first = prepare(cfg, log=lambda _: None)
+    assert first.plan.n_shards == 12
+    # Shards 0-10 finished with their one clip failed (an empty shard file and one error row), 11 not written.
+    for k in range(11):
+        (task,) = first.plan.shard_tasks(k)
+        write_table_atomic(build_errors_table([{
+            "clip_id": task.clip_id, "name": task.name, "job": "augment", "prompt_id": task.prompt_id,
+            "style_id": task.style_id, "source_id": None, "variant": task.variant, "seed": task.seed,
+            "stage": "sample", "error": "boom"}]), errors_url(cfg.out, k))
+        write_table_atomic(build_shard_table([]), shard_url(cfg.out, k))
+    assert prepare(cfg, log=lambda _: None).pending == [11]  # finished with failures: not retried unasked
+    lines: list[str] = []
+    job = prepare(dataclasses.replace(cfg, retry_errors=True), log=lines.append)
+    assert job.pending == list(range(12)) and job.finished == set()
+    assert [x for x in lines if x.startswith("retrying")] == \
+        ["retrying 11 shards with failed clips: 0, 1, 2, 3, 4, 5, 6, 7, 8, 9 ..."]
+
+
+def test_what_the_prompt_reader_skips_reaches_the_jobs_log(tiny_corpus, tmp_path):
+    captions = tmp_path / "humanml3d"
+    shutil.copytree(tiny_corpus / "humanml3d", captions)
+    first = (captions / "test.txt").read_text().split()[0]
+    (captions / "texts" / f"{first}.txt").write_bytes(b"\xff\xfe not a caption")
+    cfg = augment_config(tmp_path, tiny_corpus, prompt_source=str(captions), prompt_split="test", prompts=2,
+                         scorers="none")
+    lines: list[str] = []
+    job = prepare(cfg, log=lines.append)
+    assert first not in {t.prompt_id.split("#")[0] for t in job.plan.tasks()}
+    assert f"prompts from {captions} (split test): 1 files skipped (caption file is not UTF-8: 1); first: " \
+           f"{captions}/texts/{first}.txt: caption file is not UTF-8; expected UTF-8 text; found byte 0xff at " \
+           "offset 0" in lines
