@@ -7,7 +7,9 @@ motion whose content and style are both right by construction. Scored as the pro
 
 - R-Precision of the styled clips against that of the Neutral clips of the same actions: their ratio is
   the highest a faithful stylizer can reach for the report's "stylized / backbone" ratio (row 1 / row 6);
-- SRA on content the classifier never saw.
+- SRA on content the classifier never saw;
+- FID of the styled clips against Neutral ones, beside that of other Neutral clips (:func:`fid_ceiling`): the
+  highest stylized / backbone FID ratio a faithful stylizer is held to on this evaluator.
 
 docs/design.md §6 ("The judges' ceiling").
 """
@@ -19,12 +21,12 @@ from typing import Any, Callable
 import numpy as np
 
 from ..data import Style100
-from ..data.corpus.style_contents import write_style_contents
+from ..data.corpus.style_contents import ID_OFFSET, write_style_contents
 from ..data.humanml3d import read_caption_file
 from ..data.report import ReadReport
 from ..errors import InputError
 from .evaluator_train import Pairs
-from .metrics import matching_score, r_precision, topk_accuracy
+from .metrics import fid_from_embeddings, matching_score, r_precision, topk_accuracy
 from .protocol import R_BATCH
 
 NEUTRAL = "Neutral"
@@ -104,7 +106,46 @@ def judge_ceiling(scorer, classifier, folder: str | Path, per_style: int = R_BAT
     return out
 
 
-def ceiling_lines(c: dict[str, Any], stylized_ratio: float | None) -> list[str]:
+def fid_ceiling(scorer, folder: str | Path, n_reference: int, n_generated: int, repeats: int = 10, seed: int = 0,
+                max_frames: int = 196, log: Callable[[str], None] = print) -> dict[str, Any]:
+    """FID of real styled clips against real Neutral ones, beside that of other Neutral clips of the same actions.
+
+    A row's FID compares its clips with the Neutral test set, so stylized / backbone asks how far style moves
+    clips from Neutral on this evaluator. Each of ``repeats`` draws takes ``n_reference`` Neutral clips as the
+    reference (the test set's size) and scores ``n_generated`` other Neutral clips and ``n_generated`` styled
+    ones against it (a row's size: FID's small-sample bias is then the same on both sides of the ratio). The
+    folder holds ``n_reference + n_generated`` clips of every seen style, Neutral included.
+    """
+    per_style = n_reference + n_generated
+    if n_reference < 2 or n_generated < 2 or repeats < 1 or per_style > ID_OFFSET:
+        raise ValueError(f"n_reference, n_generated, repeats: expected at least 2, 2 and 1, at most {ID_OFFSET} clips "
+                         f"together, found {n_reference}, {n_generated} and {repeats}")
+    write_style_contents(folder, per_style=per_style)
+    feats, _, styles = styled_clips(folder)
+    neutral_idx = [i for i, s in enumerate(styles) if s == NEUTRAL]
+    styled_idx = [i for i, s in enumerate(styles) if s != NEUTRAL]
+    rng = np.random.default_rng(seed)
+    draws = []
+    for _ in range(repeats):
+        order = rng.permutation(neutral_idx)
+        draws.append((order[:n_reference], order[n_reference:], rng.choice(styled_idx, n_generated, replace=False)))
+    # Only the clips some draw uses are embedded: the styled pool is 19 times the Neutral one.
+    used = sorted({int(i) for draw in draws for part in draw for i in part})
+    emb = dict(zip(used, np.asarray(scorer.motion_embeddings([feats[i][:max_frames] for i in used]),
+                                    dtype=np.float64)))
+    rows = lambda idx: np.stack([emb[int(i)] for i in idx])  # noqa: E731
+    neutral = [fid_from_embeddings(rows(ref), rows(other)) for ref, other, _ in draws]
+    styled = [fid_from_embeddings(rows(ref), rows(sty)) for ref, _, sty in draws]
+    out = {"fid_reference": n_reference, "fid_generated": n_generated, "fid_repeats": repeats,
+           "fid_neutral": float(np.mean(neutral)), "fid_neutral_sd": float(np.std(neutral)),
+           "fid_styled": float(np.mean(styled)), "fid_styled_sd": float(np.std(styled))}
+    out["fid_ratio"] = out["fid_styled"] / out["fid_neutral"] if out["fid_neutral"] > 0 else float("nan")
+    log(f"judges on real styled gestures: FID {out['fid_styled']:.3f} styled vs {out['fid_neutral']:.3f} Neutral "
+        f"against {n_reference} Neutral clips (ratio {out['fid_ratio']:.2f})")
+    return out
+
+
+def ceiling_lines(c: dict[str, Any], stylized_ratio: float | None, stylized_fid_ratio: float | None = None) -> list[str]:
     """The report's section on the judges' ceiling."""
     lines = ["## The judges on real stylized clips (the ceiling)", "",
              f"{c['clips_styled']} real clips of the seen styles on gesture content and {c['clips_neutral']} "
@@ -118,6 +159,13 @@ def ceiling_lines(c: dict[str, Any], stylized_ratio: float | None) -> list[str]:
     if "sra_top5" in c:
         lines.append(f"The classifier, trained on locomotion, recognises these styles on gestures: SRA top-1 "
                      f"{100 * c['sra_top1']:.1f} %, top-5 {100 * c['sra_top5']:.1f} % of {c['sra_n']} clips.")
+    if "fid_ratio" in c:
+        lines += ["", f"FID against {c['fid_reference']} other Neutral clips of the same actions (the test set's "
+                  f"size), {c['fid_generated']} clips a draw (a row's size), mean ± sd over {c['fid_repeats']} "
+                  f"draws: Neutral clips {c['fid_neutral']:.3f} ± {c['fid_neutral_sd']:.3f}, styled clips "
+                  f"{c['fid_styled']:.3f} ± {c['fid_styled_sd']:.3f}. A stylizer whose clips were exactly these "
+                  f"would score {c['fid_ratio']:.1f}× the backbone's FID"
+                  + (f"; row 1 scores {stylized_fid_ratio:.1f}×." if stylized_fid_ratio is not None else ".")]
     lines += ["", "| style | R-Prec top-3 |", "|---|---|"]
     lines += [f"| {s} | {v:.3f} |" for s, v in sorted(c["per_style"].items(), key=lambda kv: -kv[1])]
     return lines + [""]

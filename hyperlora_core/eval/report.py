@@ -38,6 +38,12 @@ def directions(results: dict[str, dict[str, Any]], ceiling: dict[str, Any] | Non
                      f"(row 6), ratio {rp / base if base else float('nan'):.2f}"
                      + (f"; real stylized clips score {ceiling['ratio']:.2f}× real Neutral ones on this evaluator "
                         "(the ceiling, below)" if ceiling else ""))
+    fid, base_fid = _get(results, "1", "fid"), _get(results, "6", "fid")
+    if fid is not None and base_fid:
+        lines.append(f"- stylized FID against the backbone's: {fid:.3f} (row 1) vs {base_fid:.3f} (row 6), ratio "
+                     f"{fid / base_fid:.1f}"
+                     + (f"; real styled clips score {ceiling['fid_ratio']:.1f}× real Neutral ones against Neutral "
+                        "clips on this evaluator (the ceiling, below)" if ceiling and "fid_ratio" in ceiling else ""))
     return lines
 
 
@@ -79,7 +85,9 @@ def write_report(out: str | Path, results: dict[str, dict[str, Any]], rows: Sequ
           format_table(table_rows, rows), "", "## The paper's directions, measured", "", *directions(results, ceiling), ""]
     if ceiling is not None:
         rp, base = _get(results, "1", "r_precision_top3"), _get(results, "6", "r_precision_top3")
-        md += ceiling_lines(ceiling, rp / base if rp is not None and base else None)
+        fid, base_fid = _get(results, "1", "fid"), _get(results, "6", "fid")
+        md += ceiling_lines(ceiling, rp / base if rp is not None and base else None,
+                            fid / base_fid if fid is not None and base_fid else None)
     md += style_aware_lines(results, ceiling)
     paths = {"markdown": str(out / "report.md"), "json": str(out / "report.json")}
     # A sweep row missing either number is left out of both the plot and its labels, so the two stay aligned.

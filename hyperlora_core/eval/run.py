@@ -16,7 +16,7 @@ from ..progress import Progress
 from ..pipeline.sources import ensure_corpus, load_prompts
 from ..shards.read import read_output
 from .assets import AssetSettings, load_assets
-from .ceiling import judge_ceiling
+from .ceiling import fid_ceiling, judge_ceiling
 from .style_aware import style_aware_scorer
 from .protocol import CEILING, GROUND_TRUTH, TABLE_ROWS, EvalSettings, row_config, row_weights, score_clips, sweep_rows
 from .report import write_report
@@ -142,6 +142,11 @@ def main(argv: list[str] | None = None) -> int:
         ceiling = None
         if wanted is None or CEILING in wanted:
             ceiling = judge_ceiling(assets.scorer, assets.classifier, out / "style_contents", log=log)
+            try:  # sized as the rows' FID is: the test set's clips as the reference, a row's clips a draw
+                ceiling.update(fid_ceiling(assets.scorer, out / "style_contents_fid", len(assets.real_features),
+                                           args.prompts, log=log))
+            except ValueError as err:
+                log(f"the FID ceiling is skipped: {err}")
             if style_aware is not None:
                 ceiling["style_aware"] = judge_ceiling(style_aware, None, out / "style_contents", log=log)
         context = {"corpus": str(corpus), "prompts": args.prompts, "steps": args.steps, "device": device,

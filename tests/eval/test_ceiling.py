@@ -195,3 +195,109 @@ def test_the_default_seed_is_0(gestures):
     assert judge_ceiling(scorer, clf, gestures, repeats=3, log=lambda _: None) == \
         judge_ceiling(scorer, clf, gestures, repeats=3, seed=0, log=lambda _: None) != \
         judge_ceiling(scorer, clf, gestures, repeats=3, seed=5, log=lambda _: None)
+
+
+class ShiftScorer:
+    """Motion embeddings drawn per clip from N(0, I) in 4 dimensions, styled clips shifted by ``shift`` along the
+    first axis; records every clip it was asked to embed."""
+
+    def __init__(self, folder, shift):
+        feats, _, styles = styled_clips(folder)
+        rng = np.random.default_rng(3)
+        self.vec = {f[:196].tobytes(): rng.normal(size=4) + (0.0 if s == NEUTRAL else shift) * np.eye(4)[0]
+                    for f, s in zip(feats, styles)}
+        self.asked: list[bytes] = []
+
+    def motion_embeddings(self, feats):
+        self.asked += [f.tobytes() for f in feats]
+        return np.stack([self.vec[f.tobytes()] for f in feats])
+
+
+@pytest.fixture(scope="module")
+def fid_gestures(tmp_path_factory):
+    """The folder for a 40-clip reference and 30-clip draws: 70 clips a seen style."""
+    folder = tmp_path_factory.mktemp("fid_ceiling") / "style_contents"
+    write_style_contents(folder, per_style=70)
+    return folder
+
+
+def test_the_fid_ceiling_writes_reference_and_draw_clips_of_every_seen_style(fid_gestures, tmp_path):
+    from hyperlora_core.eval.ceiling import fid_ceiling
+
+    # fid_gestures' folder is taken as it is (another per_style would be refused: "holds style contents of other
+    # arguments"), and a missing one is written with the same arguments.
+    shutil.copytree(fid_gestures, tmp_path / "copy")
+    fid_ceiling(ShiftScorer(fid_gestures, 1.0), tmp_path / "copy", 40, 30, repeats=1, log=lambda _: None)
+    with pytest.raises(InputError, match="holds style contents of other arguments"):
+        fid_ceiling(ShiftScorer(fid_gestures, 1.0), tmp_path / "copy", 40, 31, repeats=1, log=lambda _: None)
+
+
+def test_a_judge_blind_to_style_puts_the_fid_ceiling_near_1_and_a_style_shift_adds_its_square(fid_gestures):
+    from hyperlora_core.eval.ceiling import fid_ceiling
+
+    blind = fid_ceiling(ShiftScorer(fid_gestures, 0.0), fid_gestures, 40, 30, repeats=8, log=lambda _: None)
+    assert {k: blind[k] for k in ("fid_reference", "fid_generated", "fid_repeats")} == \
+        {"fid_reference": 40, "fid_generated": 30, "fid_repeats": 8}
+    assert 0.0 < blind["fid_neutral"] < 1.0 and 0.5 < blind["fid_ratio"] < 2.0
+    assert blind["fid_ratio"] == blind["fid_styled"] / blind["fid_neutral"]
+    shifted = fid_ceiling(ShiftScorer(fid_gestures, 3.0), fid_gestures, 40, 30, repeats=8, log=lambda _: None)
+    # the same draws (same seed): only the styled side moves, by about the squared mean shift of 9
+    assert shifted["fid_neutral"] == blind["fid_neutral"] and shifted["fid_neutral_sd"] == blind["fid_neutral_sd"]
+    assert shifted["fid_styled"] - blind["fid_styled"] == pytest.approx(9.0, rel=0.2)
+    assert shifted["fid_ratio"] > 10 and shifted["fid_styled_sd"] > 0
+
+
+def test_each_draw_scores_other_neutral_clips_than_its_reference_and_embeds_each_clip_once(fid_gestures):
+    from hyperlora_core.eval.ceiling import fid_ceiling
+
+    scorer = ShiftScorer(fid_gestures, 3.0)
+    lines: list[str] = []
+    one = fid_ceiling(scorer, fid_gestures, 40, 30, repeats=1, seed=2, log=lines.append)
+    feats, _, styles = styled_clips(fid_gestures)
+    neutral = {f[:196].tobytes() for f, s in zip(feats, styles) if s == NEUTRAL}
+    asked = scorer.asked
+    assert len(asked) == len(set(asked)) == 100  # 70 Neutral (40 + 30) and 30 styled
+    assert len(neutral & set(asked)) == 70
+    # Scoring the reference against itself would give a Neutral FID of 0.
+    assert one["fid_neutral"] > 0.05
+    assert lines == [f"judges on real styled gestures: FID {one['fid_styled']:.3f} styled vs "
+                     f"{one['fid_neutral']:.3f} Neutral against 40 Neutral clips (ratio {one['fid_ratio']:.2f})"]
+    assert fid_ceiling(scorer, fid_gestures, 40, 30, repeats=3, log=lambda _: None) == \
+        fid_ceiling(scorer, fid_gestures, 40, 30, repeats=3, seed=0, log=lambda _: None) != \
+        fid_ceiling(scorer, fid_gestures, 40, 30, repeats=3, seed=1, log=lambda _: None)
+    assert fid_ceiling(scorer, fid_gestures, 40, 30, log=lambda _: None)["fid_repeats"] == 10
+
+
+@pytest.mark.parametrize("sizes", [(1, 30, 1), (40, 1, 1), (4000, 1001, 1), (40, 30, 0)])
+def test_fid_ceiling_sizes_without_a_covariance_or_a_draw_or_past_the_folders_ids_are_refused(tmp_path, sizes):
+    from hyperlora_core.eval.ceiling import fid_ceiling
+
+    with pytest.raises(ValueError) as err:
+        fid_ceiling(None, tmp_path / "x", *sizes)
+    assert str(err.value) == ("n_reference, n_generated, repeats: expected at least 2, 2 and 1, at most 5000 clips "
+                              f"together, found {sizes[0]}, {sizes[1]} and {sizes[2]}")
+    assert not (tmp_path / "x").exists()
+
+
+def test_the_report_puts_the_fid_ceiling_beside_the_stylized_fid_ratio(tmp_path):
+    from hyperlora_core.eval.ceiling import ceiling_lines
+
+    results = {"1": {"fid": 0.264, "r_precision_top3": 0.45}, "6": {"fid": 0.055, "r_precision_top3": 0.75}}
+    ceiling = {"clips_styled": 608, "clips_neutral": 32, "repeats": 20, "r_precision_top3_neutral": 0.938,
+               "r_precision_top3_styled": 0.506, "ratio": 0.54, "mm_dist_neutral": 0.3, "mm_dist_styled": 0.87,
+               "per_style": {"Neutral": 0.938}, "fid_reference": 187, "fid_generated": 256, "fid_repeats": 10,
+               "fid_neutral": 0.0209, "fid_neutral_sd": 0.0048, "fid_styled": 0.1930, "fid_styled_sd": 0.013,
+               "fid_ratio": 9.23}
+    fid_line = ("FID against 187 other Neutral clips of the same actions (the test set's size), 256 clips a draw (a "
+                "row's size), mean ± sd over 10 draws: Neutral clips 0.021 ± 0.005, styled clips 0.193 ± 0.013. A "
+                "stylizer whose clips were exactly these would score 9.2× the backbone's FID")
+    assert fid_line + "; row 1 scores 4.8×." in ceiling_lines(ceiling, 0.6, 0.264 / 0.055)
+    assert fid_line + "." in ceiling_lines(ceiling, 0.6)
+    assert not any("FID" in line for line in ceiling_lines({k: v for k, v in ceiling.items()
+                                                             if not k.startswith("fid")}, 0.6, 4.8))
+    assert ("- stylized FID against the backbone's: 0.264 (row 1) vs 0.055 (row 6), ratio 4.8; real styled clips "
+            "score 9.2× real Neutral ones against Neutral clips on this evaluator (the ceiling, below)") \
+        in directions(results, ceiling)
+    assert "- stylized FID against the backbone's: 0.264 (row 1) vs 0.055 (row 6), ratio 4.8" in directions(results)
+    write_report(tmp_path, results, TABLE_ROWS, [], {"corpus": "c", "prompts": 4, "steps": 2}, ceiling=ceiling)
+    assert fid_line + "; row 1 scores 4.8×." in (tmp_path / "report.md").read_text()

@@ -42,6 +42,7 @@ numbers), FSR from the shards, ms/clip = sampling time per clip on cpu.
 - SupCon helps on unseen styles: not measured (rows 5a/5c missing)
 - SupCon helps on seen styles too (the paper: less than on unseen): not measured (rows 1/3 missing)
 - stylized R-Precision stays near the backbone's: top-3 0.500 (row 1) vs 0.750 (row 6), ratio 0.67
+- stylized FID against the backbone's: 0.300 (row 1) vs 0.200 (row 6), ratio 1.5
 
 ## SRA against FID as the style-guidance step size λ sweeps
 
@@ -84,8 +85,11 @@ def test_each_direction_says_when_it_does_not_hold():
         "- SupCon helps on unseen styles: sra_top1 0.125 (row 5a) vs 0.500 (row 5c) — does NOT hold here",
         "- SupCon helps on seen styles too (the paper: less than on unseen): sra_top1 0.250 (row 1) vs 0.900 (row 3) — "
         "does NOT hold here",
-        "- stylized R-Precision stays near the backbone's: top-3 0.500 (row 1) vs 0.750 (row 6), ratio 0.67"]
-    assert [line for line in directions({}) if "R-Precision" in line] == []
+        "- stylized R-Precision stays near the backbone's: top-3 0.500 (row 1) vs 0.750 (row 6), ratio 0.67",
+        "- stylized FID against the backbone's: 0.100 (row 1) vs 0.200 (row 6), ratio 0.5"]
+    assert [line for line in directions({}) if "R-Precision" in line or "stylized FID" in line] == []
+    # a backbone FID of 0 (or none) has no ratio to state
+    assert not any("stylized FID" in line for line in directions({"1": {"fid": 0.3}, "6": {"fid": 0.0}}))
 
 
 def test_ties_do_not_hold_a_zero_backbone_gives_nan_and_an_unknown_device_reads_this_machine(tmp_path):

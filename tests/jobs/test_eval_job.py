@@ -50,6 +50,14 @@ def test_eval_job_writes_a_report_with_the_rows_it_ran(tmp_path, tiny_corpus):
     assert ceiling["clips_neutral"] == 32 and ceiling["clips_styled"] == 32 * 19
     assert (tmp_path / "ev" / "style_contents" / "style_contents.json").is_file()
     assert "## The judges on real stylized clips (the ceiling)" in md
+    # its FID is sized as the rows' is: the test set's clip count as the reference, a row's clip count a draw
+    from hyperlora_core.eval.assets import real_test_clips
+
+    test_clips = len(real_test_clips(tiny_corpus / "humanml3d")[0])
+    assert ceiling["fid_generated"] == 4 and ceiling["fid_reference"] == test_clips
+    marker = json.loads((tmp_path / "ev" / "style_contents_fid" / "style_contents.json").read_text())
+    assert marker["per_style"] == 4 + test_clips and ceiling["fid_neutral"] > 0 and ceiling["fid_ratio"] > 0
+    assert f"FID against {test_clips} other Neutral clips of the same actions" in md
     # the style-aware evaluator scores the same clips beside the table's evaluator, and the ceiling too
     assert 0.0 <= row["r_precision_top3_style_aware"] <= 1.0 and row["mm_dist_style_aware"] > 0
     assert "r_precision_top3_style_aware" in real and 0.0 < ceiling["style_aware"]["ratio"]
