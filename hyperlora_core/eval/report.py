@@ -19,19 +19,20 @@ def directions(results: dict[str, dict[str, Any]], ceiling: dict[str, Any] | Non
     """The paper's claims, each stated with the measured numbers and whether it holds here."""
     lines = []
 
-    def claim(text: str, a_key: str, b_key: str, metric: str, higher: bool) -> None:
+    def claim(text: str, a_key: str, b_key: str, metric: str) -> None:
+        """The paper's claim that ``metric`` is higher in row ``a_key`` than in row ``b_key``."""
         a, b = _get(results, a_key, metric), _get(results, b_key, metric)
         if a is None or b is None:
             lines.append(f"- {text}: not measured (rows {a_key}/{b_key} missing)")
             return
-        holds = a > b if higher else a < b
+        holds = a > b
         lines.append(f"- {text}: {metric} {a:.3f} (row {a_key}) vs {b:.3f} (row {b_key}) — "
                      f"{'holds' if holds else 'does NOT hold'} here")
 
-    claim("style-encoder guidance raises SRA", "1", "2", "sra_top1", True)
-    claim("guidance costs some FID", "1", "2", "fid", True)
-    claim("SupCon helps on unseen styles", "5a", "5c", "sra_top1", True)
-    claim("SupCon helps on seen styles too (the paper: less than on unseen)", "1", "3", "sra_top1", True)
+    claim("style-encoder guidance raises SRA", "1", "2", "sra_top1")
+    claim("guidance costs some FID", "1", "2", "fid")
+    claim("SupCon helps on unseen styles", "5a", "5c", "sra_top1")
+    claim("SupCon helps on seen styles too (the paper: less than on unseen)", "1", "3", "sra_top1")
     rp, base = _get(results, "1", "r_precision_top3"), _get(results, "6", "r_precision_top3")
     if rp is not None and base is not None:
         lines.append(f"- stylized R-Precision stays near the backbone's: top-3 {rp:.3f} (row 1) vs {base:.3f} "
@@ -91,7 +92,7 @@ def write_report(out: str | Path, results: dict[str, dict[str, Any]], rows: Sequ
     md += style_aware_lines(results, ceiling)
     paths = {"markdown": str(out / "report.md"), "json": str(out / "report.json")}
     # A sweep row missing either number is left out of both the plot and its labels, so the two stay aligned.
-    measured = [(s.title, results.get(s.key, {})) for s in sweep]
+    measured = [(s.title, results.get(s.key) or {}) for s in sweep]
     measured = [(title, r) for title, r in measured if r.get("fid") is not None and r.get("sra_top1") is not None]
     points = [(r["fid"], 100 * r["sra_top1"]) for _, r in measured]
     if points:
@@ -102,7 +103,6 @@ def write_report(out: str | Path, results: dict[str, dict[str, Any]], rows: Sequ
         md += ["## SRA against FID as the style-guidance step size λ sweeps", "", "![sweep](sra_vs_fid.png)", ""]
         md += ["| λ | SRA top-1 % | FID |", "|---|---|---|"]
         md += [f"| {lab} | {y:.1f} | {x:.3f} |" for (x, y), lab in zip(points, labels)]
-    out.mkdir(parents=True, exist_ok=True)
     write_text(out / "report.md", "\n".join(md) + "\n")
     write_json(out / "report.json", {"results": results, "context": context, **({"ceiling": ceiling} if ceiling else {})})
     return paths

@@ -63,7 +63,12 @@ def test_report_md_reads_exactly_so_and_json_holds_the_rows_and_the_context(tmp_
                      "plot": str(out / "sra_vs_fid.png")}
     doc = json.loads((out / "report.json").read_text())
     assert doc == {"results": RESULTS, "context": CONTEXT}
-    assert (out / "sra_vs_fid.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    # the plot is the sweep's points under its labels, axes FID and SRA top-1 %, with its title, pixel for pixel
+    from hyperlora_core.viz.plot import scatter_plot
+
+    scatter_plot([(0.25, 50.0), (0.3, 75.0)], ["lambda = 0", "lambda = 1"], tmp_path / "want.png", xlabel="FID",
+                 ylabel="SRA top-1 %", title="style guidance step size sweep")
+    assert (out / "sra_vs_fid.png").read_bytes() == (tmp_path / "want.png").read_bytes()
 
 
 def test_without_a_sweep_there_is_no_plot_and_no_sweep_section(tmp_path):
@@ -145,3 +150,12 @@ def test_a_sweep_point_missing_fid_or_sra_is_left_out_of_the_plot_and_its_table(
     text = (tmp_path / "report.md").read_text()
     assert "plot" in paths and "| lambda = 0 | 50.0 | 0.250 |" in text
     assert "lambda = 1 |" not in text and "lambda = 2 |" not in text
+
+
+def test_a_sweep_row_without_results_is_left_out_rather_than_failing_the_report(tmp_path):
+    sweep = sweep_rows([0.0, 1.0])
+    paths = write_report(tmp_path, {"sweep-1": {"sra_top1": 0.75, "fid": 0.3}}, [], sweep, {})
+    text = (tmp_path / "report.md").read_text()
+    assert "plot" in paths and "| lambda = 1 | 75.0 | 0.300 |" in text and "lambda = 0 |" not in text
+    assert write_report(tmp_path / "none", {}, [], sweep, {}) == {
+        "markdown": str(tmp_path / "none" / "report.md"), "json": str(tmp_path / "none" / "report.json")}
