@@ -131,8 +131,8 @@ def fid_ceiling(scorer, folder: str | Path, n_reference: int, n_generated: int, 
         draws.append((order[:n_reference], order[n_reference:], rng.choice(styled_idx, n_generated, replace=False)))
     # Only the clips some draw uses are embedded: the styled pool is 19 times the Neutral one.
     used = sorted({int(i) for draw in draws for part in draw for i in part})
-    emb = dict(zip(used, np.asarray(scorer.motion_embeddings([feats[i][:max_frames] for i in used]),
-                                    dtype=np.float64)))
+    # (FID reads them as float64 whatever the scorer returns.)
+    emb = dict(zip(used, np.asarray(scorer.motion_embeddings([feats[i][:max_frames] for i in used]))))
     rows = lambda idx: np.stack([emb[int(i)] for i in idx])  # noqa: E731
     neutral = [fid_from_embeddings(rows(ref), rows(other)) for ref, other, _ in draws]
     styled = [fid_from_embeddings(rows(ref), rows(sty)) for ref, _, sty in draws]

@@ -279,6 +279,18 @@ def test_fid_ceiling_sizes_without_a_covariance_or_a_draw_or_past_the_folders_id
     assert not (tmp_path / "x").exists()
 
 
+@pytest.mark.parametrize("sizes", [(2, 2), (4000, 1000)], ids=["smallest", "largest"])
+def test_fid_ceiling_sizes_at_the_limits_are_taken(fid_gestures, tmp_path, sizes):
+    from hyperlora_core.eval.ceiling import fid_ceiling
+
+    # The folder holds 70 clips a style, so these sizes get as far as the folder's check, which names its arguments.
+    shutil.copytree(fid_gestures, tmp_path / "copy")
+    with pytest.raises(InputError) as err:
+        fid_ceiling(ShiftScorer(fid_gestures, 1.0), tmp_path / "copy", *sizes, repeats=1, log=lambda _: None)
+    assert err.value.problem == "holds style contents of other arguments"
+    assert json.loads(err.value.expected)["per_style"] == sum(sizes)
+
+
 def test_the_report_puts_the_fid_ceiling_beside_the_stylized_fid_ratio(tmp_path):
     from hyperlora_core.eval.ceiling import ceiling_lines
 
@@ -292,6 +304,11 @@ def test_the_report_puts_the_fid_ceiling_beside_the_stylized_fid_ratio(tmp_path)
                 "row's size), mean ± sd over 10 draws: Neutral clips 0.021 ± 0.005, styled clips 0.193 ± 0.013. A "
                 "stylizer whose clips were exactly these would score 9.2× the backbone's FID")
     assert fid_line + "; row 1 scores 4.8×." in ceiling_lines(ceiling, 0.6, 0.264 / 0.055)
+    # the FID paragraph goes between the R-Precision lines and the per-style table, after a blank line
+    without = ceiling_lines({k: v for k, v in ceiling.items() if not k.startswith("fid")}, 0.6)
+    table = without.index("| style | R-Prec top-3 |") - 1
+    assert ceiling_lines(ceiling, 0.6, 0.264 / 0.055) == \
+        without[:table] + ["", fid_line + "; row 1 scores 4.8×."] + without[table:]
     assert fid_line + "." in ceiling_lines(ceiling, 0.6)
     assert not any("FID" in line for line in ceiling_lines({k: v for k, v in ceiling.items()
                                                              if not k.startswith("fid")}, 0.6, 4.8))
