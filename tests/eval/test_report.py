@@ -159,3 +159,13 @@ def test_a_sweep_row_without_results_is_left_out_rather_than_failing_the_report(
     assert "plot" in paths and "| lambda = 1 | 75.0 | 0.300 |" in text and "lambda = 0 |" not in text
     assert write_report(tmp_path / "none", {}, [], sweep, {}) == {
         "markdown": str(tmp_path / "none" / "report.md"), "json": str(tmp_path / "none" / "report.json")}
+
+
+def test_the_fid_ceiling_gives_row_1s_fid_ratio_only_when_both_rows_have_an_fid(tmp_path):
+    ceiling = {**CEILING, "fid_reference": 187, "fid_generated": 256, "fid_repeats": 10, "fid_neutral": 0.02,
+               "fid_neutral_sd": 0.005, "fid_styled": 0.19, "fid_styled_sd": 0.014, "fid_ratio": 9.5}
+    write_report(tmp_path / "a", {"1": {"fid": 0.3}, "6": {"fid": 0.1}}, [], [], {}, ceiling=ceiling)
+    assert "would score 9.5× the backbone's FID; row 1 scores 3.0×.\n" in (tmp_path / "a" / "report.md").read_text()
+    for results in ({"1": {"fid": 0.3}}, {"6": {"fid": 0.1}}, {"1": {"fid": 0.3}, "6": {"fid": 0.0}}):
+        write_report(tmp_path / "b", results, [], [], {}, ceiling=ceiling)
+        assert "would score 9.5× the backbone's FID.\n" in (tmp_path / "b" / "report.md").read_text()
