@@ -318,3 +318,15 @@ def test_the_report_puts_the_fid_ceiling_beside_the_stylized_fid_ratio(tmp_path)
     assert "- stylized FID against the backbone's: 0.264 (row 1) vs 0.055 (row 6), ratio 4.8" in directions(results)
     write_report(tmp_path, results, TABLE_ROWS, [], {"corpus": "c", "prompts": 4, "steps": 2}, ceiling=ceiling)
     assert fid_line + "; row 1 scores 4.8×." in (tmp_path / "report.md").read_text()
+
+
+def test_a_judge_that_sees_every_neutral_clip_alike_gives_no_fid_ratio(fid_gestures):
+    from hyperlora_core.eval.ceiling import fid_ceiling
+
+    scorer = ShiftScorer(fid_gestures, 3.0)
+    feats, _, styles = styled_clips(fid_gestures)
+    for f, s in zip(feats, styles):
+        if s == NEUTRAL:
+            scorer.vec[f[:196].tobytes()] = np.zeros(4)
+    c = fid_ceiling(scorer, fid_gestures, 40, 30, repeats=2, log=lambda _: None)
+    assert c["fid_neutral"] == 0.0 and c["fid_styled"] > 9.0 and np.isnan(c["fid_ratio"])
