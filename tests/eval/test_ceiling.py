@@ -320,6 +320,7 @@ def test_the_report_puts_the_fid_ceiling_beside_the_stylized_fid_ratio(tmp_path)
     assert fid_line + "; row 1 scores 4.8×." in (tmp_path / "report.md").read_text()
 
 
+@pytest.mark.filterwarnings("ignore:Matrix is singular")  # a zero covariance, on purpose
 def test_a_judge_that_sees_every_neutral_clip_alike_gives_no_fid_ratio(fid_gestures):
     from hyperlora_core.eval.ceiling import fid_ceiling
 
