@@ -166,7 +166,13 @@ class OutputLock:
         self._made = missing
         doc = json_bytes(asdict(self._holder()))
         for _ in range(3):
-            if self._create(doc):
+            try:
+                created = self._create(doc)
+            except FileNotFoundError:
+                # A racing job's write probe removed the folder it found missing, after our makedirs.
+                self.fs.makedirs(self.path.rpartition("/")[0], exist_ok=True)
+                continue
+            if created:
                 self._held = True
                 self._start_heartbeat()
                 return
