@@ -133,7 +133,10 @@ def fid_ceiling(scorer, folder: str | Path, n_reference: int, n_generated: int, 
     used = sorted({int(i) for draw in draws for part in draw for i in part})
     # (FID reads them as float64 whatever the scorer returns.)
     emb = dict(zip(used, np.asarray(scorer.motion_embeddings([feats[i][:max_frames] for i in used]))))
-    rows = lambda idx: np.stack([emb[int(i)] for i in idx])  # noqa: E731
+
+    def rows(idx) -> np.ndarray:
+        return np.stack([emb[int(i)] for i in idx])
+
     neutral = [fid_from_embeddings(rows(ref), rows(other)) for ref, other, _ in draws]
     styled = [fid_from_embeddings(rows(ref), rows(sty)) for ref, _, sty in draws]
     out = {"fid_reference": n_reference, "fid_generated": n_generated, "fid_repeats": repeats,

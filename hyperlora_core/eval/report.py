@@ -15,6 +15,12 @@ def _get(results: dict, key: str, metric: str):
     return r.get(metric)
 
 
+def _over_backbone(results: dict, metric: str) -> float | None:
+    """Row 1's ``metric`` over row 6's (the backbone's), or None without both or with a zero backbone."""
+    a, b = _get(results, "1", metric), _get(results, "6", metric)
+    return a / b if a is not None and b else None
+
+
 def directions(results: dict[str, dict[str, Any]], ceiling: dict[str, Any] | None = None) -> list[str]:
     """The paper's claims, each stated with the measured numbers and whether it holds here."""
     lines = []
@@ -85,10 +91,7 @@ def write_report(out: str | Path, results: dict[str, dict[str, Any]], rows: Sequ
           f"clip on {context.get('device', 'this machine')}.", "",
           format_table(table_rows, rows), "", "## The paper's directions, measured", "", *directions(results, ceiling), ""]
     if ceiling is not None:
-        rp, base = _get(results, "1", "r_precision_top3"), _get(results, "6", "r_precision_top3")
-        fid, base_fid = _get(results, "1", "fid"), _get(results, "6", "fid")
-        md += ceiling_lines(ceiling, rp / base if rp is not None and base else None,
-                            fid / base_fid if fid is not None and base_fid else None)
+        md += ceiling_lines(ceiling, _over_backbone(results, "r_precision_top3"), _over_backbone(results, "fid"))
     md += style_aware_lines(results, ceiling)
     paths = {"markdown": str(out / "report.md"), "json": str(out / "report.json")}
     # A sweep row missing either number is left out of both the plot and its labels, so the two stay aligned.
