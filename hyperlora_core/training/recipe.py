@@ -18,6 +18,7 @@ import numpy as np
 import torch
 
 from ..data import Style100
+from ..data.corpus.mixtures import write_style_mixtures
 from ..data.corpus.style_contents import write_style_contents
 from ..diffusion.schedule import DDIMSchedule
 from ..errors import InputError
@@ -49,6 +50,10 @@ class Recipe:
     # Clips per seen style on non-locomotion content (data.corpus.style_contents) added to the adapter's style data;
     # 0: the corpus's 100STYLE-layout clips alone, all locomotion and idling as in 100STYLE.
     style_contents: int = 0
+    # Blended styles (data.corpus.mixtures: two seen styles' parameters combined) added to the adapter's style data,
+    # ``mixture_clips`` locomotion clips each; 0: none.
+    style_mixtures: int = 0
+    mixture_clips: int = 12
 
     def scaled(self, factor: float) -> "Recipe":
         """The same recipe with every stage's step count multiplied by ``factor`` (quick runs, tests)."""
@@ -66,6 +71,8 @@ class Recipe:
              "threads": self.threads, "standardise_latents": self.standardise_latents}
         if self.style_contents:  # written when set, so the recipes before it keep their recipe.json
             d["style_contents"] = self.style_contents
+        if self.style_mixtures:
+            d["style_mixtures"], d["mixture_clips"] = self.style_mixtures, self.mixture_clips
         for stage in ("vae", "denoiser", "adapter"):
             d[stage] = dataclasses.asdict(getattr(self, stage))
         return d
@@ -181,7 +188,14 @@ EMBEDDED_PRIOR = dataclasses.replace(EMBEDDED_V5, name="embedded-prior",
 # docs/fidelity.md): R-Precision 0.578 against 0.531 but row 1 SRA top-1 64.1 against 78.1 (the same exchange as
 # w_text 4 on the shipped adapter), unseen top-5 20.3 against 37.5.
 EMBEDDED_CONTENTS = dataclasses.replace(EMBEDDED_V5, name="embedded-contents", style_contents=10)
-RECIPES = {r.name: r for r in (EMBEDDED, EMBEDDED_V5, EMBEDDED_CONTENTS, EMBEDDED_PRIOR, EMBEDDED_ROPE, EMBEDDED_ROPE_A3K, EMBEDDED_X0_ROPE,
+# The shipped recipe's adapter trained also on 30 blends of two seen styles (data.corpus.mixtures, 12 locomotion clips
+# each: 50 training styles instead of 20), so the style encoder reads a style as a place in parameter space rather than
+# one of 20 classes: the paper's encoder carries over to held-out styles better the more styles it trains on. 1,500
+# adapter steps, since the 20 real styles now fill 40 % of a batch's 16 rather than all of it.
+EMBEDDED_MIX = dataclasses.replace(EMBEDDED, name="embedded-mix", style_mixtures=30, mixture_clips=12,
+                                   adapter=dataclasses.replace(EMBEDDED.adapter, loop=dataclasses.replace(
+                                       EMBEDDED.adapter.loop, steps=1500)))
+RECIPES = {r.name: r for r in (EMBEDDED, EMBEDDED_MIX, EMBEDDED_V5, EMBEDDED_CONTENTS, EMBEDDED_PRIOR, EMBEDDED_ROPE, EMBEDDED_ROPE_A3K, EMBEDDED_X0_ROPE,
                                EMBEDDED_LATNORM, EMBEDDED_WIDE, EMBEDDED_X0, EMBEDDED_X0_MIDT, EMBEDDED_FOOT,
                                EMBEDDED_NO_SUPCON, EMBEDDED_V4, EMBEDDED_V3, EMBEDDED_V2)}
 
@@ -209,12 +223,18 @@ def run_recipe(recipe: Recipe, corpus_dir: str | Path, run_dir: str | Path,
     unseen = Style100(corpus_dir / "100style").unseen_styles() if recipe.exclude_unseen else []
     styles = StyleSet(corpus_dir / "100style", content.mean, content.std, exclude=unseen)
     log(f"data: {len(content)} content clips, {len(styles.styles)} seen styles (kept out: {', '.join(unseen) or 'none'})")
-    adapter_styles = styles
+    adapter_styles, extra = styles, []
     if recipe.style_contents:
-        extra = run_dir / "style_contents"
-        write_style_contents(extra, per_style=recipe.style_contents)
-        adapter_styles = StyleSet(corpus_dir / "100style", content.mean, content.std, exclude=unseen, extra=(extra,))
-        log(f"adapter style data: + {recipe.style_contents} clips per seen style on other content ({extra})")
+        extra.append(run_dir / "style_contents")
+        write_style_contents(extra[-1], per_style=recipe.style_contents)
+        log(f"adapter style data: + {recipe.style_contents} clips per seen style on other content ({extra[-1]})")
+    if recipe.style_mixtures:
+        extra.append(run_dir / "style_mixtures")
+        write_style_mixtures(extra[-1], recipe.style_mixtures, per_style=recipe.mixture_clips)
+        log(f"adapter style data: + {recipe.style_mixtures} blends of two seen styles, {recipe.mixture_clips} clips "
+            f"each ({extra[-1]})")
+    if extra:
+        adapter_styles = StyleSet(corpus_dir / "100style", content.mean, content.std, exclude=unseen, extra=tuple(extra))
     bundle = ModelBundle.create(recipe.model, seed=0, mean=torch.from_numpy(content.mean), std=torch.from_numpy(content.std))
     vae, denoiser, style_encoder, hyperlora = bundle.vae, bundle.denoiser, bundle.style_encoder, bundle.hyperlora
     text_encoder = bundle.text_encoder

@@ -2,10 +2,13 @@
 from __future__ import annotations
 
 import dataclasses
+import json
 
 import pytest
 import torch
 
+from hyperlora_core.data import Style100
+from hyperlora_core.data.corpus.mixtures import plan_blends
 from hyperlora_core.errors import InputError
 from hyperlora_core.models.bundle import ModelBundle
 from hyperlora_core.models.config import (DenoiserConfig, HyperLoRAConfig, ModelConfig, StyleEncoderConfig,
@@ -321,6 +324,29 @@ def test_style_contents_reach_the_adapter_stage_only_and_leave_other_recipes_as_
     for module in ("vae", "denoiser"):
         sa, sb = getattr(a, module).state_dict(), getattr(b, module).state_dict()
         assert all(torch.equal(v, sb[k]) for k, v in sa.items())
+    sa, sb = a.hyperlora.state_dict(), b.hyperlora.state_dict()
+    assert any(not torch.equal(v, sb[k]) for k, v in sa.items())
+
+
+def test_style_mixtures_add_blended_styles_to_the_adapters_data_and_are_recorded_in_the_recipe(tiny_corpus, tmp_path):
+    """A recipe with style_mixtures writes the blends into its run and trains the adapter on them beside the seen
+    styles: the same backbone and seed give another adapter than without them."""
+    from hyperlora_core.training.recipe import RECIPES
+
+    assert "style_mixtures" not in EMBEDDED.to_dict() and EMBEDDED.style_mixtures == 0
+    mix = RECIPES["embedded-mix"]
+    assert (mix.to_dict()["style_mixtures"], mix.to_dict()["mixture_clips"], mix.adapter.loop.steps) == (30, 12, 1500)
+    assert dataclasses.replace(mix, name="embedded", style_mixtures=0, adapter=EMBEDDED.adapter) == EMBEDDED
+    plain = _tiny_recipe()
+    backbone, _ = run_recipe(plain, tiny_corpus, tmp_path / "backbone", log=lambda _: None)
+    lines = []
+    a, _ = run_recipe(plain, tiny_corpus, tmp_path / "plain", log=lambda _: None, backbone_from=backbone)
+    b, _ = run_recipe(dataclasses.replace(plain, style_mixtures=2, mixture_clips=2), tiny_corpus, tmp_path / "mix",
+                      log=lines.append, backbone_from=backbone)
+    assert json.loads((tmp_path / "mix" / "recipe.json").read_text())["style_mixtures"] == 2
+    folder = tmp_path / "mix" / "style_mixtures"
+    assert Style100(folder).styles() == [blend.name for blend in plan_blends(2)] and len(Style100(folder)) == 4
+    assert any("+ 2 blends of two seen styles, 2 clips each" in line for line in lines)
     sa, sb = a.hyperlora.state_dict(), b.hyperlora.state_dict()
     assert any(not torch.equal(v, sb[k]) for k, v in sa.items())
 

@@ -19,7 +19,7 @@ from .captions import make_captions
 from .compose import compose
 from .context import ClipContext
 from .kinematics import assemble
-from .styles import StyleParams, sample_style
+from .styles import StyleParams, sample_params, sample_style
 
 CONTENT_STREAM, STYLE_STREAM = 0, 1
 
@@ -60,12 +60,15 @@ class Clip:
 
 
 def generate_clip(action: str, style: str = "Neutral", seed: int | np.random.SeedSequence = 0,
-                  n_frames: int | None = None, n_captions: int = 3) -> Clip:
-    """Synthesise one clip of ``action`` in ``style``; ``n_frames`` defaults to a draw from the action's range."""
+                  n_frames: int | None = None, n_captions: int = 3, style_mean: StyleParams | None = None) -> Clip:
+    """Synthesise one clip of ``action`` in ``style``; ``n_frames`` defaults to a draw from the action's range.
+
+    ``style_mean``, when given, replaces the table's means (``style`` is then only the clip's name for it).
+    """
     spec = get_action(action)
     ss = seed if isinstance(seed, np.random.SeedSequence) else np.random.SeedSequence(int(seed))
     rng = np.random.Generator(np.random.PCG64(ss))
-    style_params = sample_style(style, rng)
+    style_params = sample_style(style, rng) if style_mean is None else sample_params(style_mean, rng)
     params = spec.sample(rng)
     if n_frames is None:
         lo, hi = spec.frames

@@ -25,6 +25,7 @@ import json
 import os
 import shutil
 from pathlib import Path
+from typing import Callable
 
 import numpy as np
 
@@ -90,41 +91,57 @@ def write_style_contents(out_dir: str | os.PathLike[str], per_style: int = 16, s
     unknown = [a for a in actions if a not in ACTIONS]
     if unknown or not actions:
         raise ValueError(f"actions: expected names from {', '.join(ACTIONS)}, found {list(actions)}")
+    wanted = _arguments(per_style, seed, tuple(actions))
+
+    def fill(tmp: Path) -> None:
+        for sub in ("new_joint_vecs", "texts"):
+            (tmp / sub).mkdir(parents=True)
+        jobs = [(str(tmp), seed, s, n, tuple(actions)) for s in seen_styles() for n in range(per_style)]
+        write_index(tmp, sorted(run_jobs(jobs, _job, workers), key=lambda p: p["id"]), seen_styles())
+
+    return write_marked_folder(out_dir, MARKER, wanted, fill)
+
+
+def write_index(root: Path, plans: list[dict], styles: tuple[str, ...]) -> None:
+    """The 100STYLE-layout index files of ``plans`` (each with id, style, code, take and label)."""
+    _write_text(root / "100STYLE_name_dict_Filter.txt",
+                [f"{p['id']} {p['style']}_{p['code']}_{p['take']:02d}.bvh {p['label']}" for p in plans])
+    by_style = {s: [p["id"] for p in plans if p["style"] == s] for s in styles}
+    codes = sorted({p["code"] for p in plans})
+    by_code = {c: [p["id"] for p in plans if p["code"] == c] for c in codes}
+    write_text(root / "100style_smoodi.json", json.dumps(by_style, indent=1) + "\n")
+    write_text(root / "10content_smoodi.json", json.dumps(by_code, indent=1) + "\n")
+
+
+def write_marked_folder(out_dir: str | os.PathLike[str], marker: str, wanted: dict,
+                        fill: Callable[[Path], None], what: str = "style contents") -> dict:
+    """Write a folder whole: ``fill`` a sibling temporary, write ``marker`` (``wanted``) last, rename it onto
+    ``out_dir``. A complete folder of the same arguments is used as it is; one of other arguments, or a non-empty
+    folder without the marker, is refused, never mixed. Of two racing writers the second uses the first's."""
     shown = str(out_dir)
     out = Path(os.path.realpath(out_dir))
-    wanted = _arguments(per_style, seed, tuple(actions))
-    if (out / MARKER).is_file():
-        have = json.loads((out / MARKER).read_text(encoding="utf-8"))
+    if (out / marker).is_file():
+        have = json.loads((out / marker).read_text(encoding="utf-8"))
         if have != wanted:
-            raise InputError(shown, "holds style contents of other arguments", field=MARKER,
+            raise InputError(shown, f"holds {what} of other arguments", field=marker,
                              expected=json.dumps(wanted), found=json.dumps(have))
         return have
     if out.exists() and any(out.iterdir()):
-        raise InputError(shown, f"not empty and no {MARKER}", expected="a missing or empty folder",
+        raise InputError(shown, f"not empty and no {marker}", expected="a missing or empty folder",
                          found=", ".join(sorted(os.listdir(out))[:6]))
     out.parent.mkdir(parents=True, exist_ok=True)
     remove_stale_temporaries(out)
     tmp = temporary_folder(out)
     try:
-        for sub in ("new_joint_vecs", "texts"):
-            (tmp / sub).mkdir(parents=True)
-        jobs = [(str(tmp), seed, s, n, tuple(actions)) for s in seen_styles() for n in range(per_style)]
-        plans = sorted(run_jobs(jobs, _job, workers), key=lambda p: p["id"])
-        _write_text(tmp / "100STYLE_name_dict_Filter.txt",
-                    [f"{p['id']} {p['style']}_{p['code']}_{p['take']:02d}.bvh {p['label']}" for p in plans])
-        by_style = {s: [p["id"] for p in plans if p["style"] == s] for s in seen_styles()}
-        codes = sorted({p["code"] for p in plans})
-        by_code = {c: [p["id"] for p in plans if p["code"] == c] for c in codes}
-        write_text(tmp / "100style_smoodi.json", json.dumps(by_style, indent=1) + "\n")
-        write_text(tmp / "10content_smoodi.json", json.dumps(by_code, indent=1) + "\n")
-        write_text(tmp / MARKER, json.dumps(wanted, indent=1) + "\n")  # last: the folder is complete
+        fill(tmp)
+        write_text(tmp / marker, json.dumps(wanted, indent=1) + "\n")  # last: the folder is complete
         try:
             os.rename(tmp, out)  # onto nothing or an empty folder; atomic
         except OSError as exc:
             if exc.errno not in (errno.ENOTEMPTY, errno.EEXIST):
                 raise
             shutil.rmtree(tmp, ignore_errors=True)  # another writer finished first
-            return write_style_contents(out_dir, per_style, seed, actions, workers)
+            return write_marked_folder(out_dir, marker, wanted, fill, what)
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise

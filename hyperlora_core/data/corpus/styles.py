@@ -148,7 +148,11 @@ def style_mean(name: str) -> StyleParams:
 
 def sample_style(name: str, rng: np.random.Generator, spread: float = 1.0) -> StyleParams:
     """One clip's parameters: the style's means plus natural and style-proportional variation."""
-    mean = style_mean(name)
+    return sample_params(style_mean(name), rng, spread)
+
+
+def sample_params(mean: StyleParams, rng: np.random.Generator, spread: float = 1.0) -> StyleParams:
+    """One clip's parameters around ``mean`` (a table style's or a :mod:`.mixtures` blend's)."""
     draws = rng.standard_normal(len(_NUMERIC))
     values = {}
     for z, key in zip(draws, _NUMERIC):
