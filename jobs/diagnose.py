@@ -3,6 +3,7 @@
     python jobs/diagnose.py                                   # shipped bundle, embedded corpus
     python jobs/diagnose.py --weights out/train/embedded/bundle --clips 4 --steps 10
     python jobs/diagnose.py --gait                            # the gait probe only (foot skating, speed)
+    python jobs/diagnose.py --blends 8                        # the ladder on 8 held-out blends of seen styles
 
 For each style with a physical defining statistic (pelvis height, wrists above the head, arms forward,
 trunk lean, forward bend, stance width, knee height, arm span, cadence), measures the effect against
@@ -31,11 +32,26 @@ from hyperlora_core.judges.classifier import load_classifier
 from hyperlora_core.judges.classifier import CLASSIFIER_NAME
 from hyperlora_core.judges.scorer import resolve_scorers
 from hyperlora_core.eval.gait import GaitConfig, gait_markdown, run_gait_probe
-from hyperlora_core.eval.ladder import LadderConfig, corpus_style_clips, ladder_markdown, run_ladder
+from hyperlora_core.data.corpus.mixtures import MAX_PER_STYLE, plan_blends, write_style_mixtures
+from hyperlora_core.data.corpus.style_contents import seen_styles
+from hyperlora_core.eval.ladder import (LadderConfig, blend_style_clips, corpus_style_clips, ladder_markdown,
+                                        run_ladder)
+from hyperlora_core.motion.style_stats import STYLE_STATISTIC
+from hyperlora_core.training.recipe import RECIPES
 from hyperlora_core.models.bundle import ModelBundle
 from hyperlora_core.training.data import CONTENT_CAPTIONS
 from hyperlora_core.pipeline.sources import ensure_corpus
 from hyperlora_core.weights import EMBEDDED_DIR
+
+
+def held_out_blends(folder: Path, n: int, clips: int) -> list:
+    """Ladder rows of ``n`` blends of two seen styles that both have a defining statistic, none of them a pair the
+    blends recipe trains on (``embedded-mix``'s): how far a style never trained on, between seen ones, comes through."""
+    training = plan_blends(RECIPES["embedded-mix"].style_mixtures)
+    blends = plan_blends(n, seed=1, styles=[s for s in STYLE_STATISTIC if s in seen_styles()], exclude=training)
+    # content codes cycle through 8, 3 of them walks: 3 clips a code give `clips` walks and a reference beside them
+    write_style_mixtures(folder, n, per_style=min(MAX_PER_STYLE, 8 * (clips // 3 + 1)), seed=1, blends=blends)
+    return blend_style_clips(folder, blends)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -57,6 +73,8 @@ def main(argv: list[str] | None = None) -> int:
                    help="foot-contact guidance step on every sampled clip (default 0: off; docs/fidelity.md)")
     p.add_argument("--threads", type=int, default=2)
     p.add_argument("--gait", action="store_true", help="run the gait probe instead of the ladder")
+    p.add_argument("--blends", type=int, default=0,
+                   help="run the ladder on N held-out blends of seen styles instead (pairs no training recipe uses)")
     args = p.parse_args(argv)
     torch.set_num_threads(args.threads)
     started = time.perf_counter()
@@ -74,8 +92,11 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     scorers = resolve_scorers(args.scorers)
     classifier = load_classifier(scorers, CLASSIFIER_NAME) if scorers is not None else None
-    styles, neutral = corpus_style_clips(ensure_corpus(args.corpus, "100style"),
-                                         args.styles.split(",") if args.styles else None)
+    corpus_styles = ensure_corpus(args.corpus, "100style")
+    styles, neutral = corpus_style_clips(corpus_styles, args.styles.split(",") if args.styles else None)
+    name = "ladder"
+    if args.blends:
+        styles, name = held_out_blends(args.out / "held_out_blends", args.blends, args.clips), "ladder_blends"
     sampler = SamplerConfig(w_text=args.w_text, w_style=args.w_style, guidance_lambda=args.guidance_lambda,
                             foot_lambda=args.foot_lambda, guidance_space=args.guidance_space)
     cfg = LadderConfig(clips_per_style=args.clips, steps=args.steps, sampler=sampler)
@@ -83,10 +104,10 @@ def main(argv: list[str] | None = None) -> int:
     report["weights"] = str(args.weights)
     report["model_hash"] = bundle.content_hash()
     report["seconds"] = round(time.perf_counter() - started, 1)
-    write_text(args.out / "ladder.json", json.dumps(report, indent=1))
-    write_text(args.out / "ladder.md", ladder_markdown(report))
+    write_text(args.out / f"{name}.json", json.dumps(report, indent=1))
+    write_text(args.out / f"{name}.md", ladder_markdown(report))
     print(ladder_markdown(report))
-    print(f"wrote {args.out / 'ladder.md'} in {report['seconds']} s")
+    print(f"wrote {args.out / (name + '.md')} in {report['seconds']} s")
     return 0
 
 

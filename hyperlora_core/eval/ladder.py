@@ -34,11 +34,12 @@ from ..diffusion.generate import encode_motion, encode_style_refs
 from ..diffusion.schedule import DDIMSchedule
 from ..diffusion.sampler import lengths_to_mask
 from ..motion.recover import features_to_joints
+from ..data.corpus.mixtures import Blend
 from ..motion.style_stats import STATISTICS, STYLE_STATISTIC
 from ..errors import InputError
 from ..training.data import CONTENT_CAPTIONS, GENERIC_CAPTION
 
-__all__ = ["LadderConfig", "StyleClips", "corpus_style_clips", "run_ladder", "ladder_markdown", "RUNGS"]
+__all__ = ["LadderConfig", "StyleClips", "corpus_style_clips", "blend_style_clips", "run_ladder", "ladder_markdown", "RUNGS"]
 
 RUNGS = ("real", "vae", "x0", "no_cfg", "cfg", "guided")
 WALK_CONTENTS = ("FW", "BW", "SW")
@@ -62,6 +63,8 @@ class StyleClips:
     clips: list[np.ndarray]
     contents: list[str]
     seen: bool
+    statistic: str | None = None  # default: the style's own (STYLE_STATISTIC); a blend's row names a parent's
+    group: str | None = None  # the summary's group; default "seen" or "unseen"
 
 
 def corpus_style_clips(style_dir, styles: Sequence[str] | None = None,
@@ -86,6 +89,25 @@ def corpus_style_clips(style_dir, styles: Sequence[str] | None = None,
         raise InputError(str(style_dir), "the style ladder needs Neutral clips", field="Neutral",
                          expected=f"clips of style Neutral with content in {list(contents)}", found="none")
     return [by[s] for s in wanted if s in by], by["Neutral"]
+
+
+def blend_style_clips(style_dir, blends: Sequence[Blend], contents: Sequence[str] = WALK_CONTENTS,
+                      group: str = "held-out blend") -> list[StyleClips]:
+    """The ladder's rows for blended styles (:mod:`~hyperlora_core.data.corpus.mixtures`) written in ``style_dir``:
+    one row per blend and parent with a defining statistic, measured on the blend's walks."""
+    ds = Style100(style_dir)
+    rows = []
+    for blend in blends:
+        ids = [i for i in ds.ids_for_style(blend.name) if ds.info(i).content in contents]
+        if len(ids) < 2:
+            raise InputError(str(style_dir), "a blend needs two walking clips (a target and a reference)",
+                             field=blend.name, expected=f"clips with content in {list(contents)}", found=str(len(ids)))
+        clips = [ds.get(i) for i in ids]
+        for parent in blend.parents:
+            if parent in STYLE_STATISTIC:
+                rows.append(StyleClips(blend.name, [c.features for c in clips], [c.content for c in clips], True,
+                                       statistic=STYLE_STATISTIC[parent], group=group))
+    return rows
 
 
 def _stat(name: str, feats: Sequence[np.ndarray]) -> np.ndarray:
@@ -157,14 +179,15 @@ def run_ladder(bundle, styles: Sequence[StyleClips], neutral: StyleClips, cfg: L
         "guided": cfg.sampler.replace(steps=cfg.steps, style_guidance=True),
     }
     for sc in styles:
-        stat = STYLE_STATISTIC[sc.style]
+        stat = sc.statistic or STYLE_STATISTIC[sc.style]
         clips = [_cut(c, cfg.frames) for c in sc.clips[:n]]
         texts = [_caption(c) for c in sc.contents[:n]]
         m = len(clips)
         # each clip's reference: the next clip of the same style (different content where the list has it)
         refs = [sc.clips[(i + 1) % len(sc.clips)] for i in range(m)]
         corpus = float(_stat(stat, clips).mean() - _stat(stat, neu).mean())
-        row = {"style": sc.style, "seen": sc.seen, "statistic": stat, "unit": STATISTICS[stat][1],
+        row = {"style": sc.style, "seen": sc.seen, "group": sc.group or ("seen" if sc.seen else "unseen"),
+               "statistic": stat, "unit": STATISTICS[stat][1],
                "corpus_effect": corpus, "clips": m, "ratio": {}, "effect": {}, "top1": {}, "top5": {}}
 
         def put(rung: str, effect: float, feats=None):
@@ -206,12 +229,17 @@ def _nanmean(values: Sequence[float]) -> float:
     return float(arr[~np.isnan(arr)].mean()) if (~np.isnan(arr)).any() else float("nan")
 
 
+def _group(row: dict) -> str:
+    return row.get("group") or ("seen" if row["seen"] else "unseen")  # reports written before groups: seen flag
+
+
 def _summary(rows: list[dict], timesteps: Sequence[int]) -> dict:
     rungs = ["vae"] + [f"x0@{t}/adapter" for t in timesteps] + [f"x0@{t}/backbone" for t in timesteps] \
         + ["no_cfg", "cfg", "guided"]
     out = {}
-    for group, seen in (("seen", True), ("unseen", False)):
-        sel = [r for r in rows if r["seen"] == seen]
+    groups = list(dict.fromkeys(["seen", "unseen"] + [_group(r) for r in rows]))
+    for group in groups:
+        sel = [r for r in rows if _group(r) == group]
         if not sel:
             continue
         med = {k: float(np.median([r["ratio"][k] for r in sel])) for k in rungs}
@@ -232,7 +260,7 @@ def ladder_markdown(report: dict) -> str:
     for r in report["rows"]:
         rec = "/".join("—" if np.isnan(r["top1"].get(k, np.nan)) else f"{100 * r['top1'][k]:.0f}%"
                        for k in ("real", "vae", "cfg", "guided"))
-        cells = [r["style"] + ("" if r["seen"] else " (unseen)"), r["statistic"],
+        cells = [r["style"] + ("" if _group(r) == "seen" else f" ({_group(r)})"), r["statistic"],
                  f"{r['corpus_effect']:+.3f} {r['unit']}"] + [f"{r['ratio'][c]:+.2f}" for c in cols] \
             + [f"{r['ratio'][f'x0@{ts[-1]}/backbone']:+.2f}", rec]
         lines.append("| " + " | ".join(cells) + " |")

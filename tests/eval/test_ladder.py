@@ -4,9 +4,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from hyperlora_core.data.corpus.mixtures import Blend, write_style_mixtures
 from hyperlora_core.data.corpus.styles import STYLE_NAMES
 from hyperlora_core.diffusion import SamplerConfig
-from hyperlora_core.eval.ladder import LadderConfig, corpus_style_clips, ladder_markdown, run_ladder
+from hyperlora_core.eval.ladder import (LadderConfig, blend_style_clips, corpus_style_clips, ladder_markdown,
+                                        run_ladder)
 from hyperlora_core.errors import InputError
 from hyperlora_core.models.bundle import ModelBundle
 from hyperlora_core.models.config import ModelConfig
@@ -54,3 +56,28 @@ def test_missing_styles_are_named(tiny_corpus):
     with pytest.raises(InputError, match="Zombie"):
         corpus_style_clips(tiny_corpus / "100style", ["Zombie"], contents=("XX",))
     assert "Neutral" in STYLE_NAMES
+
+
+def test_held_out_blends_get_one_row_per_parent_statistic_in_a_group_of_their_own(tiny_corpus, tmp_path):
+    blends = [Blend("MixCrouchedArmsAboveHead", 100, ("Crouched", "ArmsAboveHead"), (0.9, 0.9)),
+              Blend("MixCrouchedStiff", 101, ("Crouched", "Stiff"), (0.8, 0.8))]  # Stiff has no statistic
+    write_style_mixtures(tmp_path / "blends", 2, per_style=10, seed=1, blends=blends)
+    rows = blend_style_clips(tmp_path / "blends", blends)
+    assert [(r.style, r.statistic) for r in rows] == [("MixCrouchedArmsAboveHead", "pelvis_height"),
+                                                       ("MixCrouchedArmsAboveHead", "wrist_above_head"),
+                                                       ("MixCrouchedStiff", "pelvis_height")]
+    assert all(set(r.contents) <= {"FW", "BW", "SW"} and len(r.clips) == 4 for r in rows)
+    _, neutral = corpus_style_clips(tiny_corpus / "100style", ["Crouched"], ALL_CONTENTS)
+    bundle = ModelBundle.create(ModelConfig.embedded(), seed=0).eval()
+    cfg = LadderConfig(clips_per_style=2, frames=40, steps=2, timesteps=(999,))
+    report = run_ladder(bundle, rows[:2], neutral, cfg, classifier=None, log=lambda m: None)
+    assert list(report["summary"]) == ["held-out blend"]
+    pelvis, wrists = report["rows"]
+    assert pelvis["corpus_effect"] < -0.05 and wrists["corpus_effect"] > 0.3  # the blend's clips carry both parents
+    assert np.isnan(pelvis["top1"]["real"])  # no classifier knows a blend
+    md = ladder_markdown(report)
+    assert "| MixCrouchedArmsAboveHead (held-out blend) | wrist_above_head |" in md
+    assert "- held-out blend styles, median effect ratio:" in md
+    with pytest.raises(InputError, match="a blend needs two walking clips") as err:
+        blend_style_clips(tmp_path / "blends", blends, contents=("XX",))
+    assert err.value.field == "MixCrouchedArmsAboveHead"

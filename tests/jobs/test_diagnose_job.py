@@ -31,3 +31,22 @@ def test_the_gait_probe_runs_with_fewer_steps_than_its_renoise_levels_and_record
     assert foot["rows"]["w_text 3"]["clips"] != plain["rows"]["w_text 3"]["clips"]
     assert foot["rows"]["real walks"] == plain["rows"]["real walks"]
     assert "skipped: the sampler has 2 steps" in capsys.readouterr().out
+
+
+def test_the_blend_ladder_measures_held_out_blends_that_no_training_recipe_uses(tiny_corpus, tmp_path):
+    from hyperlora_core.data.corpus.mixtures import plan_blends
+    from hyperlora_core.training.recipe import RECIPES
+
+    out = tmp_path / "blends"
+    args = ["--blends", "1", "--clips", "2", "--steps", "2", "--scorers", "none", "--corpus", str(tiny_corpus),
+            "--threads", "1", "--out", str(out)]
+    assert _diagnose().main(args) == 0
+    report = json.loads((out / "ladder_blends.json").read_text())
+    assert not (out / "ladder.json").exists()
+    styles = {r["style"] for r in report["rows"]}
+    assert list(report["summary"]) == ["held-out blend"] and len(styles) == 1
+    training = {b.name for b in plan_blends(RECIPES["embedded-mix"].style_mixtures)}
+    assert not styles & training
+    marker = json.loads((out / "held_out_blends" / "mixtures.json").read_text())
+    assert [b["name"] for b in marker["blends"]] == sorted(styles)
+    assert all(r["clips"] == 2 and r["statistic"] for r in report["rows"])

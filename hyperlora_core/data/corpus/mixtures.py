@@ -24,6 +24,7 @@ from __future__ import annotations
 import os
 from dataclasses import dataclass, replace
 from pathlib import Path
+from typing import Iterable, Sequence
 
 import numpy as np
 
@@ -81,10 +82,19 @@ def blend_mean(parents: tuple[str, str], weights: tuple[float, float]) -> StyleP
     return replace(neutral, arm_mode=arm_mode, **values)
 
 
-def plan_blends(n_blends: int, seed: int = 0) -> list[Blend]:
-    """``n_blends`` distinct pairs of seen, non-Neutral styles (never two that both set the arms) with weights."""
-    pool = [s for s in seen_styles() if s != "Neutral"]
-    pairs = [(a, b) for i, a in enumerate(pool) for b in pool[i + 1:] if not (_sets_arms(a) and _sets_arms(b))]
+def plan_blends(n_blends: int, seed: int = 0, styles: Sequence[str] | None = None,
+                exclude: Iterable[Blend] = ()) -> list[Blend]:
+    """``n_blends`` distinct pairs of seen, non-Neutral styles (never two that both set the arms) with weights.
+
+    ``styles`` narrows the pool (to seen styles only); ``exclude`` leaves out the pairs of other blends (a probe's
+    held-out blends are then never a training blend)."""
+    unseen = sorted(set(styles or ()) - set(seen_styles()))
+    if unseen:
+        raise ValueError(f"styles: expected seen styles (the unseen ones stay out of every stage), found {unseen}")
+    pool = [s for s in seen_styles() if s != "Neutral" and (styles is None or s in styles)]
+    taken = {frozenset(b.parents) for b in exclude}
+    pairs = [(a, b) for i, a in enumerate(pool) for b in pool[i + 1:]
+             if not (_sets_arms(a) and _sets_arms(b)) and frozenset((a, b)) not in taken]
     if not 1 <= n_blends <= len(pairs):
         raise ValueError(f"n_blends: expected 1 to {len(pairs)} (the pairs of seen styles), found {n_blends}")
     rng = np.random.Generator(np.random.PCG64(clip_seed(seed, PLAN_STREAM, 0)))
@@ -116,15 +126,18 @@ def _job(args: tuple) -> dict:
 
 
 def write_style_mixtures(out_dir: str | os.PathLike[str], n_blends: int, per_style: int = 12, seed: int = 0,
-                         workers: int = 1) -> dict:
+                         workers: int = 1, blends: Sequence[Blend] | None = None) -> dict:
     """Write the blends' clips whole (a sibling temporary renamed onto ``out_dir``), or use the complete folder.
 
-    Returns the arguments marker. A folder of other arguments, or other files, is refused.
+    ``blends`` (default: :func:`plan_blends` of ``n_blends`` and ``seed``) gives the blends themselves. Returns the
+    arguments marker. A folder of other arguments, or other files, is refused.
     """
     if not 2 <= per_style <= MAX_PER_STYLE:
         raise ValueError(f"per_style: expected 2 to {MAX_PER_STYLE} (a target needs a reference of its style; ids "
                          f"have room for {MAX_PER_STYLE} clips a blend), found {per_style}")
-    blends = plan_blends(n_blends, seed)
+    blends = list(blends) if blends is not None else plan_blends(n_blends, seed)
+    if len(blends) != n_blends:
+        raise ValueError(f"blends: expected {n_blends} (n_blends), found {len(blends)}")
     wanted = {"n_blends": int(n_blends), "per_style": int(per_style), "seed": int(seed),
               "blends": [b.to_dict() for b in blends]}
 
