@@ -271,6 +271,8 @@ def ladder_markdown(report: dict) -> str:
             f"{k} {med[k]:+.2f}" for k in ["vae"] + [f"x0@{t}/adapter" for t in ts] + ["no_cfg", "cfg", "guided"])
             + f"; first rung below 0.5: {s['first_rung_below_half'] or 'none'}")
         for k in ("top1", "top5"):
+            if all(np.isnan(v) for v in s[k].values()):
+                continue  # no classifier, or one that does not know these styles (blends)
             lines.append(f"- {group} styles, classifier {k[:3]}-{k[3:]} of the reference style: " + ", ".join(
                 f"{r} {100 * v:.0f}%" for r, v in s[k].items()))
     lines.append("")

@@ -77,7 +77,7 @@ def test_held_out_blends_get_one_row_per_parent_statistic_in_a_group_of_their_ow
     assert np.isnan(pelvis["top1"]["real"])  # no classifier knows a blend
     md = ladder_markdown(report)
     assert "| MixCrouchedArmsAboveHead (held-out blend) | wrist_above_head |" in md
-    assert "- held-out blend styles, median effect ratio:" in md
+    assert "- held-out blend styles, median effect ratio:" in md and "classifier" not in md
     with pytest.raises(InputError, match="a blend needs two walking clips") as err:
         blend_style_clips(tmp_path / "blends", blends, contents=("XX",))
     assert err.value.field == "MixCrouchedArmsAboveHead"
