@@ -18,8 +18,9 @@ import numpy as np
 import torch
 
 from ..data import Style100
-from ..data.corpus.mixtures import write_style_mixtures
-from ..data.corpus.style_contents import write_style_contents
+from ..data.corpus.mixtures import plan_blends, write_style_mixtures
+from ..data.corpus.style_contents import seen_styles, write_style_contents
+from ..data.corpus.styles import VALIDATION_STYLES
 from ..diffusion.schedule import DDIMSchedule
 from ..errors import InputError
 from ..fileio import write_text
@@ -54,6 +55,9 @@ class Recipe:
     # ``mixture_clips`` locomotion clips each; 0: none.
     style_mixtures: int = 0
     mixture_clips: int = 12
+    # Seen styles also kept out of every stage (a validation recipe: data.corpus.styles.VALIDATION_STYLES), and out of
+    # the blends; the evaluation's row 5v reads them as the unseen rows read the unseen styles.
+    hold_out: tuple[str, ...] = ()
 
     def scaled(self, factor: float) -> "Recipe":
         """The same recipe with every stage's step count multiplied by ``factor`` (quick runs, tests)."""
@@ -73,6 +77,8 @@ class Recipe:
             d["style_contents"] = self.style_contents
         if self.style_mixtures:
             d["style_mixtures"], d["mixture_clips"] = self.style_mixtures, self.mixture_clips
+        if self.hold_out:
+            d["hold_out"] = list(self.hold_out)
         for stage in ("vae", "denoiser", "adapter"):
             d[stage] = dataclasses.asdict(getattr(self, stage))
         return d
@@ -188,6 +194,8 @@ EMBEDDED_PRIOR = dataclasses.replace(EMBEDDED_V5, name="embedded-prior",
 # docs/fidelity.md): R-Precision 0.578 against 0.531 but row 1 SRA top-1 64.1 against 78.1 (the same exchange as
 # w_text 4 on the shipped adapter), unseen top-5 20.3 against 37.5.
 EMBEDDED_CONTENTS = dataclasses.replace(EMBEDDED_V5, name="embedded-contents", style_contents=10)
+# Tried, not shipped (bundle 9b07058d, docs/fidelity.md, "Blended styles"): seen rows held (top-5 87.1, R-Prec 0.473
+# against 0.445), held-out blends kept more of their parents (ladder 0.64 against 0.55), unseen top-5 fell 41.8 -> 29.3.
 # The shipped recipe's adapter trained also on 30 blends of two seen styles (data.corpus.mixtures, 12 locomotion clips
 # each: 50 training styles instead of 20), so the style encoder reads a style as a place in parameter space rather than
 # one of 20 classes: the paper's encoder carries over to held-out styles better the more styles it trains on. 1,500
@@ -195,7 +203,11 @@ EMBEDDED_CONTENTS = dataclasses.replace(EMBEDDED_V5, name="embedded-contents", s
 EMBEDDED_MIX = dataclasses.replace(EMBEDDED, name="embedded-mix", style_mixtures=30, mixture_clips=12,
                                    adapter=dataclasses.replace(EMBEDDED.adapter, loop=dataclasses.replace(
                                        EMBEDDED.adapter.loop, steps=1500)))
-RECIPES = {r.name: r for r in (EMBEDDED, EMBEDDED_MIX, EMBEDDED_V5, EMBEDDED_CONTENTS, EMBEDDED_PRIOR, EMBEDDED_ROPE, EMBEDDED_ROPE_A3K, EMBEDDED_X0_ROPE,
+# Validation recipes: the same with VALIDATION_STYLES also kept out, for eval row 5v (docs/fidelity.md, "Validation
+# styles"). Trained with --backbone-from the shipped bundle, whose VAE saw those styles; the adapter never does.
+EMBEDDED_VAL = dataclasses.replace(EMBEDDED, name="embedded-val", hold_out=VALIDATION_STYLES)
+EMBEDDED_MIX_VAL = dataclasses.replace(EMBEDDED_MIX, name="embedded-mix-val", hold_out=VALIDATION_STYLES)
+RECIPES = {r.name: r for r in (EMBEDDED, EMBEDDED_MIX, EMBEDDED_VAL, EMBEDDED_MIX_VAL, EMBEDDED_V5, EMBEDDED_CONTENTS, EMBEDDED_PRIOR, EMBEDDED_ROPE, EMBEDDED_ROPE_A3K, EMBEDDED_X0_ROPE,
                                EMBEDDED_LATNORM, EMBEDDED_WIDE, EMBEDDED_X0, EMBEDDED_X0_MIDT, EMBEDDED_FOOT,
                                EMBEDDED_NO_SUPCON, EMBEDDED_V4, EMBEDDED_V3, EMBEDDED_V2)}
 
@@ -221,6 +233,7 @@ def run_recipe(recipe: Recipe, corpus_dir: str | Path, run_dir: str | Path,
     write_text(run_dir / "recipe.json", json.dumps(recipe.to_dict(), indent=1))
     content = ContentSet(corpus_dir / "humanml3d", split="train")
     unseen = Style100(corpus_dir / "100style").unseen_styles() if recipe.exclude_unseen else []
+    unseen = unseen + [s for s in recipe.hold_out if s not in unseen]
     styles = StyleSet(corpus_dir / "100style", content.mean, content.std, exclude=unseen)
     log(f"data: {len(content)} content clips, {len(styles.styles)} seen styles (kept out: {', '.join(unseen) or 'none'})")
     adapter_styles, extra = styles, []
@@ -230,7 +243,9 @@ def run_recipe(recipe: Recipe, corpus_dir: str | Path, run_dir: str | Path,
         log(f"adapter style data: + {recipe.style_contents} clips per seen style on other content ({extra[-1]})")
     if recipe.style_mixtures:
         extra.append(run_dir / "style_mixtures")
-        write_style_mixtures(extra[-1], recipe.style_mixtures, per_style=recipe.mixture_clips)
+        pool = [s for s in seen_styles() if s not in recipe.hold_out]
+        write_style_mixtures(extra[-1], recipe.style_mixtures, per_style=recipe.mixture_clips,
+                             blends=plan_blends(recipe.style_mixtures, styles=pool))
         log(f"adapter style data: + {recipe.style_mixtures} blends of two seen styles, {recipe.mixture_clips} clips "
             f"each ({extra[-1]})")
     if extra:

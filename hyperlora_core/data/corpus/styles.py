@@ -134,6 +134,11 @@ STYLE_NAMES = tuple(STYLE_TABLE)
 STYLE_LABELS = {name: i for i, name in enumerate(STYLE_NAMES)}
 # A fixed quarter of the styles, kept out of training for unseen-style experiments.
 UNSEEN_STYLES = ("Chicken", "Drunk", "LeanRight", "Old", "Penguin", "SwimmingArms", "Tiptoe")
+# Seen styles that a validation recipe (training.recipe, "embedded-val") also keeps out of training, so a change
+# meant to help unseen styles can be chosen on held-out styles without reading the unseen ones. One per family, as
+# the unseen set has: an arm mode (Aeroplane), a posture (Crouched), a leg pose (HighKnees), a rhythm (Rushed), and
+# one side of a left/right pair whose other side still trains (LimpLeft; LeanRight is the unseen one of its pair).
+VALIDATION_STYLES = ("Aeroplane", "Crouched", "HighKnees", "LimpLeft", "Rushed")
 
 _NEUTRAL = StyleParams()
 _NUMERIC = tuple(f.name for f in fields(StyleParams) if f.name != "arm_mode")
