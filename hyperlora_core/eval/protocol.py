@@ -24,6 +24,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
+from ..data.corpus.styles import VALIDATION_STYLES
 from ..diffusion.config import SamplerConfig
 from ..fileio import write_text
 from ..weights import (EMBEDDED_FOOT_LAMBDA, EMBEDDED_GUIDANCE_LAMBDA, EMBEDDED_GUIDANCE_SPACE, EMBEDDED_W_STYLE,
@@ -38,8 +39,10 @@ R_BATCH = 32
 class EvalRow:
     key: str
     title: str
-    adapter: str  # "supcon" (the shipped adapter) | "nosupcon" (the SupCon ablation) | "none" (backbone only)
-    styles: str  # "seen" | "unseen" | "none"
+    # "supcon" (the shipped adapter) | "nosupcon" (the SupCon ablation) | "validation" (a bundle trained with the
+    # validation styles held out) | "none" (backbone only)
+    adapter: str
+    styles: str  # "seen" | "unseen" | "none" | comma-separated style names
     guidance: bool = True
     guidance_lambda: float | None = None  # None: the settings' sampler's (EvalSettings: the embedded bundle's)
 
@@ -54,6 +57,11 @@ TABLE_ROWS: tuple[EvalRow, ...] = (
     EvalRow("5c", "unseen styles: w/o SupCon", "nosupcon", "unseen", True),
     EvalRow("5d", "unseen styles: w/o both", "nosupcon", "unseen", False),
     EvalRow("6", "unstylized backbone (text only)", "none", "none", False),
+)
+# Not a row of the paper's: the validation styles, each a seen style that a validation recipe (training.recipe
+# "embedded-val") keeps out of training, read as row 5a reads the unseen ones; run only with --weights-validation.
+VALIDATION_ROWS: tuple[EvalRow, ...] = (
+    EvalRow("5v", "validation styles (held out): full", "validation", ",".join(VALIDATION_STYLES), True),
 )
 GROUND_TRUTH = "7"
 CEILING = "ceiling"  # the judges on real stylized clips (eval.ceiling), not a table row
@@ -72,6 +80,7 @@ class EvalSettings:
     corpus: str = "out/corpus"
     weights: str = "embedded"
     weights_nosupcon: str | None = None  # a bundle trained with --recipe embedded-nosupcon; rows 3/4/5c/5d need it
+    weights_validation: str | None = None  # a bundle trained with --recipe embedded-val (or a variant); row 5v needs it
     prompts: int = 64
     steps: int = 20
     batch_size: int = 16
@@ -84,7 +93,8 @@ class EvalSettings:
 
 
 def row_weights(settings: EvalSettings, row: EvalRow) -> str | None:
-    return settings.weights_nosupcon if row.adapter == "nosupcon" else settings.weights
+    return {"nosupcon": settings.weights_nosupcon, "validation": settings.weights_validation}.get(row.adapter,
+                                                                                                settings.weights)
 
 
 def row_config(settings: EvalSettings, row: EvalRow) -> AugmentConfig:

@@ -18,7 +18,8 @@ from ..shards.read import read_output
 from .assets import AssetSettings, load_assets
 from .ceiling import fid_ceiling, judge_ceiling
 from .style_aware import style_aware_scorer
-from .protocol import CEILING, GROUND_TRUTH, TABLE_ROWS, EvalSettings, row_config, row_weights, score_clips, sweep_rows
+from .protocol import (CEILING, GROUND_TRUTH, TABLE_ROWS, VALIDATION_ROWS, EvalSettings, row_config, row_weights,
+                       score_clips, sweep_rows)
 from .report import write_report
 
 USAGE = """\
@@ -42,6 +43,8 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--weights", default=d.weights, help="model bundle of the full method (default: shipped)")
     p.add_argument("--weights-nosupcon", default=None, help="bundle trained with --recipe embedded-nosupcon "
                    "(rows 3, 4, 5c, 5d; skipped, saying so, without it)")
+    p.add_argument("--weights-validation", default=None, help="bundle trained with --recipe embedded-val (or a "
+                   "variant): adds row 5v, the validation styles it held out")
     p.add_argument("--prompts", type=int, default=d.prompts, help=f"test prompts per row (default {d.prompts})")
     p.add_argument("--steps", type=int, default=d.steps, help=f"DDIM steps (default {d.steps})")
     p.add_argument("--batch-size", type=int, default=d.batch_size)
@@ -76,7 +79,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"error: --sweep: expected comma-separated numbers, found {args.sweep!r}", file=sys.stderr)
         return 2
     wanted = None if args.rows == "all" else {k.strip() for k in args.rows.split(",") if k.strip()}
-    known = {r.key for r in TABLE_ROWS} | {GROUND_TRUTH, CEILING}
+    known = {r.key for r in TABLE_ROWS + VALIDATION_ROWS} | {GROUND_TRUTH, CEILING}
     if wanted is not None and wanted - known:
         print(f"error: --rows: unknown {sorted(wanted - known)}; expected some of {sorted(known)}", file=sys.stderr)
         return 2
@@ -84,6 +87,7 @@ def main(argv: list[str] | None = None) -> int:
     corpus = Path(args.corpus).resolve()
     settings = EvalSettings(out=str(out), corpus=str(corpus), weights=args.weights,
                             weights_nosupcon=args.weights_nosupcon and str(Path(args.weights_nosupcon).resolve()),
+                            weights_validation=args.weights_validation and str(Path(args.weights_validation).resolve()),
                             prompts=args.prompts, steps=args.steps, batch_size=args.batch_size,
                             sampler=SamplerConfig(w_text=args.w_text, w_style=args.w_style, foot_lambda=args.foot_lambda,
                                                   guidance_space=args.guidance_space,
@@ -103,14 +107,15 @@ def main(argv: list[str] | None = None) -> int:
             style_aware, sa_report = style_aware_scorer(corpus / "humanml3d", out / "models", args.evaluator_steps,
                                                         small=args.small_models, log=log)
         rows = [r for r in TABLE_ROWS if wanted is None or r.key in wanted]
+        rows += [r for r in VALIDATION_ROWS if (wanted is None and args.weights_validation) or r.key in (wanted or ())]
         sweep_set = list(sweep_rows(sweep))
         results: dict[str, dict] = {}
         device = None
         progress = Progress(len(rows) + len(sweep_set), "eval", "rows", log=log, every_s=0.0)
         for row in rows + sweep_set:
             if row_weights(settings, row) is None:
-                results[row.key] = {"skipped": "no --weights-nosupcon bundle"}
-                log(f"row {row.key} ({row.title}): skipped, no --weights-nosupcon bundle")
+                results[row.key] = {"skipped": f"no --weights-{row.adapter} bundle"}
+                log(f"row {row.key} ({row.title}): skipped, no --weights-{row.adapter} bundle")
                 progress.update(1)
                 continue
             cfg = row_config(settings, row)
@@ -157,6 +162,7 @@ def main(argv: list[str] | None = None) -> int:
                    **({"evaluator_style_aware": sa_report} if style_aware is not None else {}),
                    "classifier_heldout_top1": assets.classifier_report.get("heldout_top1"),
                    "weights": args.weights, "weights_nosupcon": args.weights_nosupcon,
+                   **({"weights_validation": args.weights_validation} if args.weights_validation else {}),
                    "seconds": round(time.perf_counter() - started, 1)}
         paths = write_report(out, results, rows, sweep_set, context, ceiling=ceiling)
     except InputError as err:

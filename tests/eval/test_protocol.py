@@ -1,7 +1,10 @@
 """The evaluation protocol: rows become augment jobs with the right settings; the report states the directions."""
 from __future__ import annotations
 
-from hyperlora_core.eval.protocol import TABLE_ROWS, EvalSettings, format_table, row_config, row_weights, sweep_rows
+from hyperlora_core.data.corpus.styles import UNSEEN_STYLES, VALIDATION_STYLES
+from hyperlora_core.eval.protocol import (TABLE_ROWS, VALIDATION_ROWS, EvalSettings, format_table, row_config, row_weights,
+                                         sweep_rows)
+from hyperlora_core.pipeline.job import style_labels
 from hyperlora_core.eval.report import directions, write_report
 
 
@@ -19,6 +22,16 @@ def test_each_row_is_an_augment_job_with_the_rows_settings():
     sweep = sweep_rows([0.0, 1.5])
     assert [r.guidance for r in sweep] == [False, True] and row_config(s, sweep[1]).sampler.guidance_lambda == 1.5
     assert row_weights(EvalSettings(), rows["3"]) is None  # no ablation bundle: the row is skipped
+
+
+def test_the_validation_row_reads_the_held_out_seen_styles_with_the_validation_bundle():
+    (row,) = VALIDATION_ROWS
+    assert row.key == "5v" and row.guidance and row.key not in {r.key for r in TABLE_ROWS}
+    assert row_weights(EvalSettings(weights_nosupcon="/tmp/nosup"), row) is None  # no validation bundle: skipped
+    cfg = row_config(EvalSettings(out="/tmp/e", weights_validation="/tmp/val"), row)
+    assert cfg.weights == "/tmp/val" and cfg.out == "/tmp/e/rows/5v"
+    assert style_labels(cfg) == list(VALIDATION_STYLES)  # the augment job's reading of the row's style set
+    assert not set(VALIDATION_STYLES) & set(UNSEEN_STYLES) and len(VALIDATION_STYLES) == 5
 
 
 def test_the_report_checks_the_papers_directions_with_numbers(tmp_path):

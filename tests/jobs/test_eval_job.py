@@ -11,6 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from hyperlora_core.data.corpus.styles import VALIDATION_STYLES
 from hyperlora_core.shards.read import read_output
 
 REPO = Path(__file__).resolve().parents[2]
@@ -23,12 +24,17 @@ def test_eval_job_writes_a_report_with_the_rows_it_ran(tmp_path, tiny_corpus):
     env.pop("RAY_ADDRESS", None)
     cmd = [sys.executable, str(REPO / "jobs" / "eval.py"), "--out", str(tmp_path / "ev"), "--corpus", str(tiny_corpus),
            "--small-models", "--classifier-steps", "30", "--evaluator-steps", "30", "--prompts", "4", "--steps", "2",
-           "--rows", "1,3,7,ceiling", "--sweep", "", "--style-aware-evaluator"]
+           "--rows", "1,3,5v,7,ceiling", "--sweep", "", "--style-aware-evaluator",
+           "--weights-validation", str(REPO / "hyperlora_core" / "weights" / "embedded")]
     done = subprocess.run(cmd, capture_output=True, text=True, timeout=900, env=env)
     assert done.returncode == 0, done.stdout[-3000:] + done.stderr[-3000:]
     doc = json.loads((tmp_path / "ev" / "report.json").read_text())
     report = doc["results"]
-    assert set(report) == {"1", "3", "7"} and report["3"] == {"skipped": "no --weights-nosupcon bundle"}
+    assert set(report) == {"1", "3", "5v", "7"} and report["3"] == {"skipped": "no --weights-nosupcon bundle"}
+    # row 5v: the validation bundle, references of the validation styles only
+    validation = read_output(str(tmp_path / "ev" / "rows" / "5v"))
+    assert set(validation.style_labels) <= set(VALIDATION_STYLES) and len(validation.clip_id) == 4
+    assert report["5v"]["sra_n"] == 4 and doc["context"]["weights_validation"].endswith("embedded")
     row = report["1"]
     for key in ("sra_top1", "r_precision_top3", "mm_dist", "fid", "fsr", "ms_per_clip"):
         assert row[key] is not None, key
