@@ -330,8 +330,14 @@ def test_style_contents_reach_the_adapter_stage_only_and_leave_other_recipes_as_
 
 def test_style_mixtures_add_blended_styles_to_the_adapters_data_and_are_recorded_in_the_recipe(tiny_corpus, tmp_path):
     """A recipe with style_mixtures writes the blends into its run and trains the adapter on them beside the seen
-    styles: the same backbone and seed give another adapter than without them."""
+    styles: the same backbone and seed give another adapter than without them. Held-out styles stay out of both."""
+    from hyperlora_core.data.corpus.styles import VALIDATION_STYLES
     from hyperlora_core.training.recipe import RECIPES
+
+    val, mix_val = RECIPES["embedded-val"], RECIPES["embedded-mix-val"]
+    assert val.hold_out == mix_val.hold_out == VALIDATION_STYLES and val.to_dict()["hold_out"] == list(VALIDATION_STYLES)
+    assert dataclasses.replace(val, name="embedded", hold_out=()) == EMBEDDED and "hold_out" not in EMBEDDED.to_dict()
+    assert dataclasses.replace(mix_val, name="embedded-mix", hold_out=()) == RECIPES["embedded-mix"]
 
     assert "style_mixtures" not in EMBEDDED.to_dict() and EMBEDDED.style_mixtures == 0
     mix = RECIPES["embedded-mix"]
@@ -341,11 +347,18 @@ def test_style_mixtures_add_blended_styles_to_the_adapters_data_and_are_recorded
     backbone, _ = run_recipe(plain, tiny_corpus, tmp_path / "backbone", log=lambda _: None)
     lines = []
     a, _ = run_recipe(plain, tiny_corpus, tmp_path / "plain", log=lambda _: None, backbone_from=backbone)
-    b, _ = run_recipe(dataclasses.replace(plain, style_mixtures=2, mixture_clips=2), tiny_corpus, tmp_path / "mix",
-                      log=lines.append, backbone_from=backbone)
-    assert json.loads((tmp_path / "mix" / "recipe.json").read_text())["style_mixtures"] == 2
+    held = ("Stiff", "LimpLeft", "ArmsAboveHead", "LeanLeft", "March")  # plan_blends(2)'s parents and more
+    assert {p for blend in plan_blends(2) for p in blend.parents} <= set(held)
+    b, _ = run_recipe(dataclasses.replace(plain, style_mixtures=2, mixture_clips=2, hold_out=held), tiny_corpus,
+                      tmp_path / "mix", log=lines.append, backbone_from=backbone)
+    recipe = json.loads((tmp_path / "mix" / "recipe.json").read_text())
+    assert recipe["style_mixtures"] == 2 and recipe["hold_out"] == list(held)
     folder = tmp_path / "mix" / "style_mixtures"
-    assert Style100(folder).styles() == [blend.name for blend in plan_blends(2)] and len(Style100(folder)) == 4
+    blends = json.loads((folder / "mixtures.json").read_text())["blends"]
+    assert Style100(folder).styles() == [blend["name"] for blend in blends] and len(Style100(folder)) == 4
+    assert not {p for blend in blends for p in blend["parents"]} & set(held)  # the held-out styles blend with nothing
+    kept_out = next(line for line in lines if line.startswith("data:"))
+    assert all(style in kept_out for style in held)
     assert any("+ 2 blends of two seen styles, 2 clips each" in line for line in lines)
     sa, sb = a.hyperlora.state_dict(), b.hyperlora.state_dict()
     assert any(not torch.equal(v, sb[k]) for k, v in sa.items())
