@@ -46,8 +46,9 @@ from hyperlora_core.weights import EMBEDDED_DIR
 
 def held_out_blends(folder: Path, n: int, clips: int) -> list:
     """Ladder rows of ``n`` blends of two seen styles that both have a defining statistic, none of them a pair the
-    blends recipe trains on (``embedded-mix``'s): how far a style never trained on, between seen ones, comes through."""
-    training = plan_blends(RECIPES["embedded-mix"].style_mixtures)
+    blends recipe ``embedded-mix`` trains on: how far a style never trained on, between seen ones, comes through.
+    (``embedded-mix-val`` draws its blends from fewer styles and may share a pair with these.)"""
+    training = RECIPES["embedded-mix"].blends()
     blends = plan_blends(n, seed=1, styles=[s for s in STYLE_STATISTIC if s in seen_styles()], exclude=training)
     # content codes cycle through 8, 3 of them walks: 3 clips a code give `clips` walks and a reference beside them
     write_style_mixtures(folder, n, per_style=min(MAX_PER_STYLE, 8 * (clips // 3 + 1)), seed=1, blends=blends)
@@ -74,7 +75,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--threads", type=int, default=2)
     p.add_argument("--gait", action="store_true", help="run the gait probe instead of the ladder")
     p.add_argument("--blends", type=int, default=0,
-                   help="run the ladder on N held-out blends of seen styles instead (pairs no training recipe uses)")
+                   help="run the ladder on N held-out blends of seen styles instead (pairs embedded-mix does not train on)")
     args = p.parse_args(argv)
     torch.set_num_threads(args.threads)
     started = time.perf_counter()

@@ -18,7 +18,7 @@ import numpy as np
 import torch
 
 from ..data import Style100
-from ..data.corpus.mixtures import plan_blends, write_style_mixtures
+from ..data.corpus.mixtures import Blend, plan_blends, write_style_mixtures
 from ..data.corpus.style_contents import seen_styles, write_style_contents
 from ..data.corpus.styles import VALIDATION_STYLES
 from ..diffusion.schedule import DDIMSchedule
@@ -58,6 +58,13 @@ class Recipe:
     # Seen styles also kept out of every stage (a validation recipe: data.corpus.styles.VALIDATION_STYLES), and out of
     # the blends; the evaluation's row 5v reads them as the unseen rows read the unseen styles.
     hold_out: tuple[str, ...] = ()
+
+    def blends(self) -> list[Blend]:
+        """The blended styles the adapter stage adds (none without ``style_mixtures``); held-out styles blend with
+        nothing."""
+        if not self.style_mixtures:
+            return []
+        return plan_blends(self.style_mixtures, styles=[s for s in seen_styles() if s not in self.hold_out])
 
     def scaled(self, factor: float) -> "Recipe":
         """The same recipe with every stage's step count multiplied by ``factor`` (quick runs, tests)."""
@@ -243,9 +250,7 @@ def run_recipe(recipe: Recipe, corpus_dir: str | Path, run_dir: str | Path,
         log(f"adapter style data: + {recipe.style_contents} clips per seen style on other content ({extra[-1]})")
     if recipe.style_mixtures:
         extra.append(run_dir / "style_mixtures")
-        pool = [s for s in seen_styles() if s not in recipe.hold_out]
-        write_style_mixtures(extra[-1], recipe.style_mixtures, per_style=recipe.mixture_clips,
-                             blends=plan_blends(recipe.style_mixtures, styles=pool))
+        write_style_mixtures(extra[-1], recipe.style_mixtures, per_style=recipe.mixture_clips, blends=recipe.blends())
         log(f"adapter style data: + {recipe.style_mixtures} blends of two seen styles, {recipe.mixture_clips} clips "
             f"each ({extra[-1]})")
     if extra:

@@ -33,7 +33,7 @@ def test_the_gait_probe_runs_with_fewer_steps_than_its_renoise_levels_and_record
     assert "skipped: the sampler has 2 steps" in capsys.readouterr().out
 
 
-def test_the_blend_ladder_measures_held_out_blends_that_no_training_recipe_uses(tiny_corpus, tmp_path):
+def test_the_blend_ladder_measures_held_out_blends_that_embedded_mix_does_not_train_on(tiny_corpus, tmp_path):
     from hyperlora_core.data.corpus.mixtures import plan_blends
     from hyperlora_core.training.recipe import RECIPES
 

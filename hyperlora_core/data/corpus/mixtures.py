@@ -104,14 +104,17 @@ def plan_blends(n_blends: int, seed: int = 0, styles: Sequence[str] | None = Non
             for k, (i, w) in enumerate(zip(order, weights))]
 
 
+def _clip_seed(seed: int, k: int, n: int) -> np.random.SeedSequence:
+    return clip_seed(seed, MIXTURE_STREAM, k * MAX_PER_STYLE + n)
+
+
 def clip_plan(blend: Blend, k: int, n: int, seed: int) -> dict:
     """Content code, action, take, id and length of clip ``n`` of blend ``k``."""
     code = CONTENT_CODES[n % len(CONTENT_CODES)]
     choices = CODE_ACTIONS[code]
     take = n // len(CONTENT_CODES)
     lo, hi = STYLE_FRAMES
-    ss = clip_seed(seed, MIXTURE_STREAM, k * MAX_PER_STYLE + n)
-    length = int(np.random.Generator(np.random.PCG64(ss.spawn(1)[0])).integers(lo, hi + 1))
+    length = int(np.random.Generator(np.random.PCG64(_clip_seed(seed, k, n).spawn(1)[0])).integers(lo, hi + 1))
     return {"style": blend.name, "code": code, "action": choices[take % len(choices)], "take": take,
             "label": blend.label, "id": f"{ID_BASE + MAX_PER_STYLE * k + n:06d}", "frames": length}
 
@@ -119,8 +122,8 @@ def clip_plan(blend: Blend, k: int, n: int, seed: int) -> dict:
 def _job(args: tuple) -> dict:
     root, seed, blend, k, n = args
     plan = clip_plan(blend, k, n, seed)
-    clip = generate_clip(plan["action"], blend.name, clip_seed(seed, MIXTURE_STREAM, k * MAX_PER_STYLE + n),
-                         n_frames=plan["frames"], style_mean=blend.mean)
+    clip = generate_clip(plan["action"], blend.name, _clip_seed(seed, k, n), n_frames=plan["frames"],
+                         style_mean=blend.mean)
     _save(Path(root) / "new_joint_vecs" / f"{plan['id']}.npy", joints_to_features(clip.raw).astype(np.float64))
     return plan
 
