@@ -135,10 +135,13 @@ STYLE_LABELS = {name: i for i, name in enumerate(STYLE_NAMES)}
 # A fixed quarter of the styles, kept out of training for unseen-style experiments.
 UNSEEN_STYLES = ("Chicken", "Drunk", "LeanRight", "Old", "Penguin", "SwimmingArms", "Tiptoe")
 # Seen styles that a validation recipe (training.recipe, "embedded-val") also keeps out of training, so a change
-# meant to help unseen styles can be chosen on held-out styles without reading the unseen ones. One per family, as
-# the unseen set has: an arm mode (Aeroplane), a posture (Crouched), a leg pose (HighKnees), a rhythm (Rushed), and
-# one side of a left/right pair whose other side still trains (LimpLeft; LeanRight is the unseen one of its pair).
-VALIDATION_STYLES = ("Aeroplane", "Crouched", "HighKnees", "LimpLeft", "Rushed")
+# meant to help unseen styles can be chosen on held-out styles without reading the unseen ones. Chosen from this
+# table to look like the unseen set (docs/fidelity.md, "Validation styles"; style_distance measures it): the unseen
+# set is 3 arm modes of 7, whose nearest seen style is 41-67 away, and 4 hanging-arm styles 17-34 away, one the
+# mirror of a seen style. So two arm modes 46-49 away (Robot, Zombie), two hanging-arm styles 22-28 away
+# (Depressed, WideLegs) and one mirror (LimpRight; LimpLeft still trains, as LeanLeft does). The first set
+# (Aeroplane, Crouched, HighKnees, LimpLeft, Rushed: one arm mode of 5) left two recipes' adapters at chance.
+VALIDATION_STYLES = ("Depressed", "LimpRight", "Robot", "WideLegs", "Zombie")
 
 _NEUTRAL = StyleParams()
 _NUMERIC = tuple(f.name for f in fields(StyleParams) if f.name != "arm_mode")
@@ -169,3 +172,21 @@ def sample_params(mean: StyleParams, rng: np.random.Generator, spread: float = 1
         lo, hi = BOUNDS.get(key, (-np.inf, np.inf))
         values[key] = float(np.clip(v, lo, hi))
     return replace(mean, **values)
+
+
+# What another arm mode adds to style_distance: more than any two hanging-arm styles' parameters differ, since the arms
+# then do something no parameter of the other style describes.
+ARM_MODE_DISTANCE = 30.0
+
+
+def style_distance(a: str, b: str) -> float:
+    """How far apart two table styles' means are: the Euclidean distance of their parameters, each in units of its
+    natural person-to-person spread, plus ARM_MODE_DISTANCE when their arm modes differ."""
+    ma, mb = style_mean(a), style_mean(b)
+    d = float(np.sqrt(sum(((getattr(ma, k) - getattr(mb, k)) / NATURAL_SPREAD[k]) ** 2 for k in _NUMERIC)))
+    return d + (ARM_MODE_DISTANCE if ma.arm_mode != mb.arm_mode else 0.0)
+
+
+def nearest_style(name: str, among: list[str] | tuple[str, ...]) -> tuple[str, float]:
+    """The style of ``among`` (other than ``name``) nearest to ``name`` by style_distance, and that distance."""
+    return min(((m, style_distance(name, m)) for m in among if m != name), key=lambda t: t[1])
