@@ -214,7 +214,15 @@ EMBEDDED_MIX = dataclasses.replace(EMBEDDED, name="embedded-mix", style_mixtures
 # styles"). Trained with --backbone-from the shipped bundle, whose VAE saw those styles; the adapter never does.
 EMBEDDED_VAL = dataclasses.replace(EMBEDDED, name="embedded-val", hold_out=VALIDATION_STYLES)
 EMBEDDED_MIX_VAL = dataclasses.replace(EMBEDDED_MIX, name="embedded-mix-val", hold_out=VALIDATION_STYLES)
-RECIPES = {r.name: r for r in (EMBEDDED, EMBEDDED_MIX, EMBEDDED_VAL, EMBEDDED_MIX_VAL, EMBEDDED_V5, EMBEDDED_CONTENTS, EMBEDDED_PRIOR, EMBEDDED_ROPE, EMBEDDED_ROPE_A3K, EMBEDDED_X0_ROPE,
+# The blends without SupCon. SupCon gives each blend a class of its own, as far from both its parents as from any
+# other style, so the encoder cannot place a blend between them; without it L_vel alone decides where a blend's
+# embedding goes, and a reference the adapter never saw may land where its parameters put it, not on one class.
+EMBEDDED_MIX_NOSUPCON = dataclasses.replace(EMBEDDED_MIX, name="embedded-mix-nosupcon",
+                                            adapter=dataclasses.replace(EMBEDDED_MIX.adapter, supcon=False))
+EMBEDDED_MIX_NOSUPCON_VAL = dataclasses.replace(EMBEDDED_MIX_NOSUPCON, name="embedded-mix-nosupcon-val",
+                                                hold_out=VALIDATION_STYLES)
+RECIPES = {r.name: r for r in (EMBEDDED, EMBEDDED_MIX, EMBEDDED_VAL, EMBEDDED_MIX_VAL, EMBEDDED_MIX_NOSUPCON,
+                               EMBEDDED_MIX_NOSUPCON_VAL, EMBEDDED_V5, EMBEDDED_CONTENTS, EMBEDDED_PRIOR, EMBEDDED_ROPE, EMBEDDED_ROPE_A3K, EMBEDDED_X0_ROPE,
                                EMBEDDED_LATNORM, EMBEDDED_WIDE, EMBEDDED_X0, EMBEDDED_X0_MIDT, EMBEDDED_FOOT,
                                EMBEDDED_NO_SUPCON, EMBEDDED_V4, EMBEDDED_V3, EMBEDDED_V2)}
 

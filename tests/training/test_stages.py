@@ -338,6 +338,10 @@ def test_style_mixtures_add_blended_styles_to_the_adapters_data_and_are_recorded
     assert val.hold_out == mix_val.hold_out == VALIDATION_STYLES and val.to_dict()["hold_out"] == list(VALIDATION_STYLES)
     assert dataclasses.replace(val, name="embedded", hold_out=()) == EMBEDDED and "hold_out" not in EMBEDDED.to_dict()
     assert dataclasses.replace(mix_val, name="embedded-mix", hold_out=()) == RECIPES["embedded-mix"]
+    mix_nosup, mix_nosup_val = RECIPES["embedded-mix-nosupcon"], RECIPES["embedded-mix-nosupcon-val"]
+    assert not mix_nosup.adapter.supcon and mix_nosup_val.hold_out == VALIDATION_STYLES
+    assert dataclasses.replace(mix_nosup, name="embedded-mix", adapter=RECIPES["embedded-mix"].adapter) == RECIPES["embedded-mix"]
+    assert dataclasses.replace(mix_nosup_val, name="embedded-mix-nosupcon", hold_out=()) == mix_nosup
 
     assert "style_mixtures" not in EMBEDDED.to_dict() and EMBEDDED.style_mixtures == 0
     mix = RECIPES["embedded-mix"]
