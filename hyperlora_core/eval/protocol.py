@@ -138,6 +138,7 @@ def score_clips(features: Sequence[np.ndarray], prompts: Sequence[str], style_la
         labels = np.array([classifier.classes.index(style_labels[i]) for i in styled])
         out.update({f"sra_{k}": v for k, v in topk_accuracy(probs, labels, ks=(1, 3, 5)).items()})
         out["sra_n"] = len(styled)
+        out["sra_by_style"] = sra_by_style(probs, labels, classifier.classes)
     out.update(_retrieval(text_emb, motion_emb))
     if style_aware is not None:
         sa = _retrieval(np.asarray(style_aware.text_embeddings(list(prompts))),
@@ -148,6 +149,35 @@ def score_clips(features: Sequence[np.ndarray], prompts: Sequence[str], style_la
     out["diversity"] = diversity(motion_emb, pairs=pairs, rng=np.random.default_rng(rng_seed)) if pairs > 1 else None
     out["fsr"] = float(np.nanmean(np.asarray(fsr, dtype=np.float64)))
     return out
+
+
+def sra_by_style(probs: np.ndarray, labels: np.ndarray, classes: Sequence[str]) -> dict[str, dict[str, Any]]:
+    """SRA per reference style: its clips, top-1 / top-5, and the style the classifier most often ranks first for
+    them, so a row's mean can be read as which styles come through and which become another."""
+    out = {}
+    for lab in sorted(set(labels.tolist())):
+        rows = labels == lab
+        acc = topk_accuracy(probs[rows], labels[rows], ks=(1, 5))
+        picks = np.bincount(np.argmax(probs[rows], axis=1), minlength=len(classes))
+        out[classes[lab]] = {"n": int(rows.sum()), "top1": acc["top1"], "top5": acc["top5"],
+                             "most_picked": classes[int(np.argmax(picks))],
+                             "most_picked_share": float(picks.max() / rows.sum())}
+    return out
+
+
+def format_by_style(results: dict[str, dict[str, Any]]) -> str:
+    """The per-style SRA of every row that has one, as Markdown (empty when none has)."""
+    lines = []
+    for key, r in results.items():
+        by = r.get("sra_by_style")
+        if not by:
+            continue
+        lines += [f"Row {key}:", "", "| reference style | clips | SRA top-1 % | SRA top-5 % | ranked first most often |",
+                  "|---|---|---|---|---|"]
+        lines += [f"| {name} | {v['n']} | {100 * v['top1']:.1f} | {100 * v['top5']:.1f} | {v['most_picked']} "
+                  f"({100 * v['most_picked_share']:.0f} %) |" for name, v in by.items()]
+        lines.append("")
+    return "\n".join(lines)
 
 
 def _with_interval(p: float | None, n: int | None) -> str:

@@ -7,7 +7,7 @@ from typing import Any, Sequence
 from ..viz.plot import scatter_plot
 from ..fileio import write_text
 from .ceiling import ceiling_lines
-from .protocol import EvalRow, format_table, write_json
+from .protocol import EvalRow, format_by_style, format_table, write_json
 
 
 def _get(results: dict, key: str, metric: str):
@@ -93,6 +93,9 @@ def write_report(out: str | Path, results: dict[str, dict[str, Any]], rows: Sequ
     if ceiling is not None:
         md += ceiling_lines(ceiling, _over_backbone(results, "r_precision_top3"), _over_backbone(results, "fid"))
     md += style_aware_lines(results, ceiling)
+    by_style = format_by_style(table_rows)
+    if by_style:
+        md += ["## SRA by reference style", "", by_style]
     paths = {"markdown": str(out / "report.md"), "json": str(out / "report.json")}
     # A sweep row missing either number is left out of both the plot and its labels, so the two stay aligned.
     measured = [(s.title, results.get(s.key) or {}) for s in sweep]

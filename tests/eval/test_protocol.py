@@ -56,3 +56,22 @@ def test_the_table_reports_sra_top5_with_its_95_percent_interval():
     assert "SRA top-5 % (95% CI)" in table
     assert "| 75.0 ± 10.6 |" in table  # 1.96 * sqrt(0.75 * 0.25 / 64) = 0.106
     assert table.splitlines()[0].count("|") == table.splitlines()[2].count("|")
+
+
+def test_sra_by_style_says_per_reference_style_how_often_it_is_recognised_and_what_it_becomes_instead():
+    import numpy as np
+    from hyperlora_core.eval.protocol import format_by_style, sra_by_style
+
+    classes = ["Neutral", "Crouched", "Robot", "Zombie", "Stiff", "Proud", "March"]
+    # Robot's two clips: one ranked first, one ranked second behind Stiff; Zombie's three: all ranked first as Stiff,
+    # Zombie last of all in one of them.
+    probs = np.array([[0, 0, .9, 0, .1, 0, 0], [0, 0, .3, 0, .7, 0, 0],
+                      [0, .1, 0, .2, .7, 0, 0], [0, .1, 0, .2, .7, 0, 0], [.2, .2, .1, 0, .3, .1, .1]])
+    labels = np.array([2, 2, 3, 3, 3])
+    by = sra_by_style(probs, labels, classes)
+    assert list(by) == ["Robot", "Zombie"]
+    assert by["Robot"] == {"n": 2, "top1": 0.5, "top5": 1.0, "most_picked": "Robot", "most_picked_share": 0.5}
+    assert by["Zombie"]["top1"] == 0.0 and by["Zombie"]["top5"] == 2 / 3
+    assert by["Zombie"]["most_picked"] == "Stiff" and by["Zombie"]["most_picked_share"] == 1.0
+    md = format_by_style({"5v": {"sra_by_style": by}, "6": {"r_precision_top3": 0.5}})
+    assert md.startswith("Row 5v:") and "| Zombie | 3 | 0.0 | 66.7 | Stiff (100 %) |" in md and "Row 6" not in md
