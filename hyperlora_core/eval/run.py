@@ -56,6 +56,9 @@ def _parser() -> argparse.ArgumentParser:
                    help="style-guidance step λ of the guided rows (default: the embedded bundle's)")
     p.add_argument("--guidance-space", default=d.sampler.guidance_space, choices=("latent", "motion"),
                    help="where the style-guidance loss reads ẑ0: latent (the paper's) or motion (through the VAE)")
+    p.add_argument("--guidance-window", default=f"{d.sampler.guidance_start},{d.sampler.guidance_end}",
+                   help="START,END: the fractions of the reverse process where style and foot guidance run "
+                        "(step k of K iff START <= k/K < END; default: every step)")
     p.add_argument("--text-guidance-start", type=float, default=d.sampler.text_guidance_start,
                    help="fraction of the reverse process before which text CFG is off (default: the bundle's)")
     p.add_argument("--rows", default="all", help="comma-separated row keys (1,2,3,4,5a..5d,6,7; ceiling: the judges on real stylized clips) or 'all'")
@@ -70,6 +73,17 @@ def _parser() -> argparse.ArgumentParser:
     return p
 
 
+def guidance_window(text: str) -> tuple[float, float]:
+    """``"START,END"`` as the sampler's guidance window; ValueError naming what was found otherwise."""
+    try:
+        start, end = (float(x) for x in text.split(","))
+    except ValueError:
+        raise ValueError(f"expected START,END (two numbers), found {text!r}") from None
+    if not 0.0 <= start <= end <= 1.0:
+        raise ValueError(f"expected 0 <= START <= END <= 1, found {text!r}")
+    return start, end
+
+
 def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
     log = lambda line: print(line, flush=True)  # noqa: E731
@@ -77,6 +91,11 @@ def main(argv: list[str] | None = None) -> int:
         sweep = [float(x) for x in args.sweep.split(",") if x.strip()]
     except ValueError:
         print(f"error: --sweep: expected comma-separated numbers, found {args.sweep!r}", file=sys.stderr)
+        return 2
+    try:
+        window = guidance_window(args.guidance_window)
+    except ValueError as err:
+        print(f"error: --guidance-window: {err}", file=sys.stderr)
         return 2
     wanted = None if args.rows == "all" else {k.strip() for k in args.rows.split(",") if k.strip()}
     known = {r.key for r in TABLE_ROWS + VALIDATION_ROWS} | {GROUND_TRUTH, CEILING}
@@ -92,6 +111,7 @@ def main(argv: list[str] | None = None) -> int:
                             sampler=SamplerConfig(w_text=args.w_text, w_style=args.w_style, foot_lambda=args.foot_lambda,
                                                   guidance_space=args.guidance_space,
                                                   guidance_lambda=args.guidance_lambda,
+                                                  guidance_start=window[0], guidance_end=window[1],
                                                   text_guidance_start=args.text_guidance_start),
                             ray_address=args.ray_address)
     from ..pipeline.ray_runner import run  # Ray is imported only once rows really run
@@ -157,7 +177,7 @@ def main(argv: list[str] | None = None) -> int:
         context = {"corpus": str(corpus), "prompts": args.prompts, "steps": args.steps, "device": device,
                    "w_text": args.w_text, "w_style": args.w_style, "foot_lambda": args.foot_lambda,
                    "guidance_space": args.guidance_space, "guidance_lambda": args.guidance_lambda,
-                   "text_guidance_start": args.text_guidance_start,
+                   "text_guidance_start": args.text_guidance_start, "guidance_window": list(window),
                    "classifier": assets.classifier_report, "evaluator": assets.evaluator_report,
                    **({"evaluator_style_aware": sa_report} if style_aware is not None else {}),
                    "classifier_heldout_top1": assets.classifier_report.get("heldout_top1"),
