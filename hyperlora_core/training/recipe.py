@@ -217,6 +217,8 @@ EMBEDDED_MIX_VAL = dataclasses.replace(EMBEDDED_MIX, name="embedded-mix-val", ho
 # The blends without SupCon. SupCon gives each blend a class of its own, as far from both its parents as from any
 # other style, so the encoder cannot place a blend between them; without it L_vel alone decides where a blend's
 # embedding goes, and a reference the adapter never saw may land where its parameters put it, not on one class.
+# Read on row 5v only (docs/fidelity.md, "The second validation set"): 33.2 ± 5.8 top-5 against embedded-val's 28.1 ±
+# 5.5, under the 36.1 its rule asked for, so it was not trained on all seen styles.
 EMBEDDED_MIX_NOSUPCON = dataclasses.replace(EMBEDDED_MIX, name="embedded-mix-nosupcon",
                                             adapter=dataclasses.replace(EMBEDDED_MIX.adapter, supcon=False))
 EMBEDDED_MIX_NOSUPCON_VAL = dataclasses.replace(EMBEDDED_MIX_NOSUPCON, name="embedded-mix-nosupcon-val",
