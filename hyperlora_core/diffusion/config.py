@@ -27,7 +27,8 @@ class SamplerConfig(TypedConfig):
     guidance_start,
     guidance_end     the window, as fractions of the reverse process, where style and constraint
                      guidance are on: step k of K (k = 0 is the noisiest) is guided iff
-                     start ≤ k/K < end. (0, 1) means every step.
+                     start ≤ k/K < end. (0, 1) means every step. Foot-contact guidance is not
+                     windowed: it runs at every step.
     text_guidance_start  the fraction of the reverse process (as ``guidance_start``) before which text CFG is
                      off (w_text taken as 1, the style term kept): step k of K uses ``w_text`` iff
                      k/K ≥ text_guidance_start. 0 (the default, the paper's) guides every step. Guidance
@@ -37,8 +38,9 @@ class SamplerConfig(TypedConfig):
     constraint_lambda  step size of the normalised constraint-guidance step (same scheme, own weight)
     root_weight      weight of the root-trajectory loss inside the constraint loss
     keyframe_weight  weight of the keyframe loss inside the constraint loss
-    foot_lambda      step size of the normalised foot-contact guidance step on every row (planted toes
-                     held still, constraints.foot_contact_loss); 0 (the default) turns it off
+    foot_lambda      step size of the normalised foot-contact guidance step on every row and at every
+                     step (planted toes held still, constraints.foot_contact_loss); 0 (the default) turns
+                     it off
     steps_offset     added to the "leading" timestep spacing (diffusers ``steps_offset``): 0, the
                      reference's, gives 980, 960, …, 0 for 50 steps over 1000 train steps
     inversion_condition  "uncond" (the paper's transfer: invert with the unconditional prediction) or

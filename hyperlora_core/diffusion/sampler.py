@@ -19,7 +19,9 @@ Style-encoder guidance (rows with a style, ``cfg.style_guidance``, inside the gu
 z_t ← z_t − λ g/(‖g‖+ε) with the norm per sample over real frames (``cfg.guidance_rule = "reference"``:
 style-salad's loss and unit-length move instead, see config.py; ``cfg.guidance_space = "motion"``: L reads
 f_θ(E(D(ẑ0))), through the VAE of the constraint guide); constraint guidance (rows with
-constraints) adds its own normalised step computed at the same z_t; then the DDIM step runs with
+constraints) adds its own normalised step computed at the same z_t, in the same window; foot-contact
+guidance (``cfg.foot_lambda``) adds its step at every step, because a planted foot must stay planted in the
+clean steps whatever window the style has; then the DDIM step runs with
 (z_t^guided, v̂). Padded latent frames stay exactly zero throughout and never enter a norm, the style
 encoder (masked) or a decoder (``decode_latents`` decodes each length on its own).
 
@@ -262,9 +264,10 @@ class StylizedSampler:
                                                              v_all[2 * B:], w_text, cfg.w_style))
                 v = v * m
 
-            if cfg.guided_at(k) and (guide_style or cidx is not None or guide_feet):
+            in_window = cfg.guided_at(k)
+            if (in_window and (guide_style or cidx is not None)) or guide_feet:
                 move = torch.zeros_like(z)
-                if guide_style:
+                if guide_style and in_window:
                     g, loss = style_guidance_grad(self.style_encoder, sch, z.index_select(0, sidx_d),
                                                   v.index_select(0, sidx_d), t, lm_s, s_ref, cfg.guidance_rule,
                                                   reencode)
@@ -272,7 +275,7 @@ class StylizedSampler:
                             else normalized_step(g, lm_s, cfg.guidance_lambda, cfg.eps))
                     move = move.index_add(0, sidx_d, step)
                     out.style_losses.append((k, nan.clone().index_copy(0, sidx, loss.float().cpu())))
-                if cidx is not None:
+                if cidx is not None and in_window:
                     g, loss = self.constraint_guide.grad(sch, z.index_select(0, cidx_d), v.index_select(0, cidx_d),
                                                          t, len_c, c_sel)
                     move = move.index_add(0, cidx_d, normalized_step(g, lm_c, cfg.constraint_lambda, cfg.eps))

@@ -57,8 +57,8 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--guidance-space", default=d.sampler.guidance_space, choices=("latent", "motion"),
                    help="where the style-guidance loss reads ẑ0: latent (the paper's) or motion (through the VAE)")
     p.add_argument("--guidance-window", default=f"{d.sampler.guidance_start},{d.sampler.guidance_end}",
-                   help="START,END: the fractions of the reverse process where style and foot guidance run "
-                        "(step k of K iff START <= k/K < END; default: every step)")
+                   help="START,END: the fractions of the reverse process where style guidance runs "
+                        "(step k of K iff START <= k/K < END; default: every step; foot guidance runs at every step)")
     p.add_argument("--text-guidance-start", type=float, default=d.sampler.text_guidance_start,
                    help="fraction of the reverse process before which text CFG is off (default: the bundle's)")
     p.add_argument("--rows", default="all", help="comma-separated row keys (1,2,3,4,5a..5d,6,7; ceiling: the judges on real stylized clips) or 'all'")

@@ -54,11 +54,20 @@ def test_constraints_that_touch_no_row_and_a_constraint_step_of_0_leave_the_samp
         assert out.constraint_losses == [] and torch.equal(out.z0, free.z0)
 
 
-def test_foot_guidance_records_each_guided_steps_index_and_every_rows_loss(tiny):
-    out = _run(_sampler(tiny, foot_lambda=0.5, guidance_start=0.5), tiny)
-    assert [k for k, _ in out.foot_losses] == [2, 3]
+def test_foot_guidance_records_every_steps_index_and_every_rows_loss(tiny):
+    out = _run(_sampler(tiny, foot_lambda=0.5), tiny)
+    assert [k for k, _ in out.foot_losses] == [0, 1, 2, 3]
     for _, loss in out.foot_losses:
         assert loss.shape == (3,) and bool(torch.isfinite(loss).all())
+
+
+def test_the_guidance_window_limits_style_and_constraint_guidance_but_not_the_feet(tiny):
+    styles = random_styles(3, tiny.S, 5)
+    out = _run(_sampler(tiny, foot_lambda=0.5, guidance_end=0.5), tiny, style=styles,
+               constraints=_root_only([True, True, True]))
+    assert [k for k, _ in out.style_losses] == [0, 1]
+    assert [k for k, _ in out.constraint_losses] == [0, 1]
+    assert [k for k, _ in out.foot_losses] == [0, 1, 2, 3]
 
 
 def test_the_trajectory_holds_the_latent_entering_each_step_then_z0(tiny):
