@@ -77,6 +77,18 @@ def style_aware_lines(results: dict[str, dict[str, Any]], ceiling: dict[str, Any
     return lines + [""]
 
 
+def sampler_sentence(context: dict[str, Any]) -> str:
+    """The sampler the rows ran with, as one sentence (empty when the context does not record it), so a report
+    copied out of its folder still says which dials produced it."""
+    if "w_text" not in context:
+        return ""
+    start, end = context.get("guidance_window", (0.0, 1.0))
+    window = "every step" if (start, end) == (0.0, 1.0) else f"steps {start:g}-{end:g} of the reverse process"
+    return (f" Sampler: w_text {context['w_text']:g}, w_style {context['w_style']:g}; style guidance in "
+            f"{context['guidance_space']} space, λ {context['guidance_lambda']:g}, {window}; foot guidance λ "
+            f"{context['foot_lambda']:g}; text CFG from {context['text_guidance_start']:g} of the process.")
+
+
 def write_report(out: str | Path, results: dict[str, dict[str, Any]], rows: Sequence[EvalRow],
                  sweep: Sequence[EvalRow], context: dict[str, Any],
                  ceiling: dict[str, Any] | None = None) -> dict[str, str]:
@@ -88,7 +100,7 @@ def write_report(out: str | Path, results: dict[str, dict[str, Any]], rows: Sequ
           f"style classifier (held-out accuracy on real clips: top-1 {context.get('classifier_heldout_top1')}), "
           f"R-Precision / MM Dist / FID / Diversity from the text–motion evaluator trained on the corpus (its own "
           f"scale: not comparable with the paper's T2M numbers), FSR from the shards, ms/clip = sampling time per "
-          f"clip on {context.get('device', 'this machine')}.", "",
+          f"clip on {context.get('device', 'this machine')}.{sampler_sentence(context)}", "",
           format_table(table_rows, rows), "", "## The paper's directions, measured", "", *directions(results, ceiling), ""]
     if ceiling is not None:
         md += ceiling_lines(ceiling, _over_backbone(results, "r_precision_top3"), _over_backbone(results, "fid"))

@@ -71,6 +71,17 @@ def test_report_md_reads_exactly_so_and_json_holds_the_rows_and_the_context(tmp_
     assert (out / "sra_vs_fid.png").read_bytes() == (tmp_path / "want.png").read_bytes()
 
 
+def test_the_header_names_the_sampler_the_rows_ran_with_when_the_context_records_it(tmp_path):
+    sampler = {"w_text": 3.0, "w_style": 2.0, "foot_lambda": 1.0, "guidance_space": "motion",
+               "guidance_lambda": 3.0, "text_guidance_start": 0.0, "guidance_window": [0.0, 0.5]}
+    write_report(tmp_path / "w", RESULTS, TABLE_ROWS, [], {**CONTEXT, **sampler})
+    header = (tmp_path / "w" / "report.md").read_text().splitlines()[2]
+    assert header.endswith("on cpu. Sampler: w_text 3, w_style 2; style guidance in motion space, λ 3, steps 0-0.5 "
+                           "of the reverse process; foot guidance λ 1; text CFG from 0 of the process.")
+    write_report(tmp_path / "e", RESULTS, TABLE_ROWS, [], {**CONTEXT, **sampler, "guidance_window": [0.0, 1.0]})
+    assert "λ 3, every step; foot" in (tmp_path / "e" / "report.md").read_text()
+
+
 def test_without_a_sweep_there_is_no_plot_and_no_sweep_section(tmp_path):
     table_only = {k: v for k, v in RESULTS.items() if not k.startswith("sweep-")}
     paths = write_report(tmp_path, table_only, TABLE_ROWS, [], CONTEXT)
