@@ -223,8 +223,14 @@ EMBEDDED_MIX_NOSUPCON = dataclasses.replace(EMBEDDED_MIX, name="embedded-mix-nos
                                             adapter=dataclasses.replace(EMBEDDED_MIX.adapter, supcon=False))
 EMBEDDED_MIX_NOSUPCON_VAL = dataclasses.replace(EMBEDDED_MIX_NOSUPCON, name="embedded-mix-nosupcon-val",
                                                 hold_out=VALIDATION_STYLES)
+# Embedding noise on f_ψ's input (AdapterTrainConfig.style_noise; σ 0.08 moves a unit 64-d embedding by 0.64 on
+# average, cosine about 0.84 to its own, about the gap to a seen style's nearest neighbour). Chosen on row 5v
+# (docs/fidelity.md, "Where an unseen style is lost").
+EMBEDDED_SNOISE = dataclasses.replace(EMBEDDED, name="embedded-snoise",
+                                      adapter=dataclasses.replace(EMBEDDED.adapter, style_noise=0.08))
+EMBEDDED_SNOISE_VAL = dataclasses.replace(EMBEDDED_SNOISE, name="embedded-snoise-val", hold_out=VALIDATION_STYLES)
 RECIPES = {r.name: r for r in (EMBEDDED, EMBEDDED_MIX, EMBEDDED_VAL, EMBEDDED_MIX_VAL, EMBEDDED_MIX_NOSUPCON,
-                               EMBEDDED_MIX_NOSUPCON_VAL, EMBEDDED_V5, EMBEDDED_CONTENTS, EMBEDDED_PRIOR, EMBEDDED_ROPE, EMBEDDED_ROPE_A3K, EMBEDDED_X0_ROPE,
+                               EMBEDDED_MIX_NOSUPCON_VAL, EMBEDDED_SNOISE, EMBEDDED_SNOISE_VAL, EMBEDDED_V5, EMBEDDED_CONTENTS, EMBEDDED_PRIOR, EMBEDDED_ROPE, EMBEDDED_ROPE_A3K, EMBEDDED_X0_ROPE,
                                EMBEDDED_LATNORM, EMBEDDED_WIDE, EMBEDDED_X0, EMBEDDED_X0_MIDT, EMBEDDED_FOOT,
                                EMBEDDED_NO_SUPCON, EMBEDDED_V4, EMBEDDED_V3, EMBEDDED_V2)}
 

@@ -114,6 +114,16 @@ class AdapterTrainConfig(TypedConfig):
     # walking (stylized R-Precision 0.72x the backbone's, docs/fidelity.md). 0 (the default, the paper's) is off.
     prior_clips: int = 0
     prior_weight: float = 1.0
+    # Embedding noise: f_ψ reads normalize(s + style_noise · ε), ε ~ N(0, I), while SupCon reads s itself. SupCon
+    # packs each seen style into a tight cluster on the unit sphere, so f_ψ is trained on a few points only and a
+    # new style's embedding, which falls between them, meets a function never fitted there. The encoder's embedding
+    # of an unseen style still carries its statistics linearly (docs/fidelity.md, "Where an unseen style is lost");
+    # the noise asks f_ψ to be smooth around each cluster. 0 (the default, the paper's) is off.
+    style_noise: float = 0.0
+
+    def __post_init__(self) -> None:
+        if self.style_noise < 0:
+            raise ValueError(f"AdapterTrainConfig.style_noise: expected >= 0, found {self.style_noise!r}")
 
 
 def _tensor(batch: Batch) -> tuple[torch.Tensor, torch.Tensor]:
@@ -325,7 +335,11 @@ def train_adapter(style_encoder, hyperlora, denoiser, vae, text_encoder, styles:
     def step(rng: np.random.Generator, _: int) -> dict[str, torch.Tensor]:
         batch = styles.sample(rng, cfg.n_styles, cfg.per_style, cfg.text_dropout)
         s = style_encoder(*encode_latents(vae, *_tensor(batch.reference)))
-        l_vel = stylized_mse(rng, batch, s)
+        s_film = s
+        if cfg.style_noise > 0:  # drawn only when on, so runs without it draw exactly as before
+            noise = torch.from_numpy(rng.standard_normal(tuple(s.shape)).astype(np.float32)).to(s)
+            s_film = torch.nn.functional.normalize(s + cfg.style_noise * noise, dim=-1)
+        l_vel = stylized_mse(rng, batch, s_film)
         out = {"l_vel": l_vel}
         loss = l_vel
         if cfg.supcon:
