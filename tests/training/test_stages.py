@@ -388,3 +388,36 @@ def test_a_recipe_can_take_another_bundles_backbone_and_train_the_adapter_alone(
     with pytest.raises(InputError, match="give the VAE's source once"):
         run_recipe(recipe, tiny_corpus, tmp_path / "third", log=lambda _: None, vae_from=source, backbone_from=source)
     assert not (tmp_path / "third").exists() or not any((tmp_path / "third").glob("*/last"))
+
+
+def test_style_noise_feeds_the_hypernetwork_a_noised_unit_embedding_and_supcon_the_clean_one(data, bundle, tmp_path):
+    """With style_noise f_ψ reads normalize(s + σε), a unit vector other than s, drawn from the run's own generator
+    (two runs agree bit for bit); without it f_ψ reads s itself. A negative σ is refused naming the field."""
+    _, styles = data
+    args = (bundle.style_encoder, bundle.hyperlora, bundle.denoiser, bundle.vae, bundle.text_encoder, styles)
+    base = AdapterTrainConfig(loop=_loop(2), n_styles=3, per_style=2)
+    assert base.style_noise == 0.0
+    with pytest.raises(ValueError, match=r"^AdapterTrainConfig.style_noise: expected >= 0, found -0.1$"):
+        dataclasses.replace(base, style_noise=-0.1)
+    start = [{k: v.clone() for k, v in m.state_dict().items()} for m in (bundle.hyperlora, bundle.style_encoder)]
+    seen = {}
+    for name, sigma in (("off", 0.0), ("on", 0.3), ("on_again", 0.3)):
+        bundle.hyperlora.load_state_dict(start[0])
+        bundle.style_encoder.load_state_dict(start[1])
+        encoded, read = [], []
+        hook = bundle.style_encoder.register_forward_hook(lambda _m, _i, out: encoded.append(out.detach().clone()))
+        film = bundle.hyperlora.stylized_film
+        bundle.hyperlora.stylized_film = lambda s, *a, **k: (read.append(s.detach().clone()), film(s, *a, **k))[1]
+        try:
+            train_adapter(*args, dataclasses.replace(base, style_noise=sigma), tmp_path / name, log=lambda _: None)
+        finally:
+            hook.remove()
+            del bundle.hyperlora.stylized_film
+        seen[name] = (encoded, read)
+    for clean, fed in zip(*seen["off"]):
+        assert torch.equal(clean, fed)
+    for clean, fed in zip(*seen["on"]):
+        assert torch.allclose(fed.norm(dim=-1), torch.ones(len(fed)), atol=1e-5)
+        cos = (clean * fed).sum(-1)
+        assert bool((cos < 0.999).all()) and bool((cos > 0).all()), cos
+    assert all(torch.equal(a, b) for a, b in zip(seen["on"][1], seen["on_again"][1]))
