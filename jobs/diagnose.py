@@ -4,6 +4,7 @@
     python jobs/diagnose.py --weights out/train/embedded/bundle --clips 4 --steps 10
     python jobs/diagnose.py --gait                            # the gait probe only (foot skating, speed)
     python jobs/diagnose.py --blends 8                        # the ladder on 8 held-out blends of seen styles
+    python jobs/diagnose.py --encoder-probe                   # does f_θ's embedding carry the unseen styles?
 
 For each style with a physical defining statistic (pelvis height, wrists above the head, arms forward,
 trunk lean, forward bend, stance width, knee height, arm span, cadence), measures the effect against
@@ -13,7 +14,9 @@ Writes OUT/ladder.json and OUT/ladder.md. ``--gait`` runs the gait probe instead
 locomotion prompts at w_text 3 and 1 beside the corpus's Neutral walks, measured for foot skating, root
 speed, stance-foot speed, toe lift, plant ratio and the latents' power in the gait band; and the Neutral walks
 renoised to several sampler steps and denoised back, which says at which noise level the gait is lost
-(OUT/gait.json, OUT/gait.md).
+(OUT/gait.json, OUT/gait.md). ``--encoder-probe`` reads the style encoder alone: a linear read-out from its
+embedding to the style statistics, fitted on the styles the bundle trained on, predicts the held-out ones
+(OUT/encoder_probe.json, OUT/encoder_probe.md; eval/encoder_probe.py).
 """
 from __future__ import annotations
 
@@ -32,6 +35,9 @@ from hyperlora_core.judges.classifier import load_classifier
 from hyperlora_core.judges.classifier import CLASSIFIER_NAME
 from hyperlora_core.judges.scorer import resolve_scorers
 from hyperlora_core.eval.gait import GaitConfig, gait_markdown, run_gait_probe
+from hyperlora_core.eval.encoder_probe import encoder_probe, encoder_probe_markdown
+from hyperlora_core.data import Style100
+from hyperlora_core.diffusion.generate import encode_style_refs
 from hyperlora_core.data.corpus.mixtures import MAX_PER_STYLE, plan_blends, write_style_mixtures
 from hyperlora_core.data.corpus.style_contents import seen_styles
 from hyperlora_core.eval.ladder import (LadderConfig, blend_style_clips, corpus_style_clips, ladder_markdown,
@@ -55,6 +61,31 @@ def held_out_blends(folder: Path, n: int, clips: int) -> list:
     return blend_style_clips(folder, blends)
 
 
+def bundle_held_out(weights: Path, style_dir: Path) -> list[str]:
+    """The styles a bundle never trained on: the corpus's unseen ones and those its recipe (training_report.json's
+    ``recipe``, when it is a known one) held out besides."""
+    held = list(Style100(style_dir).unseen_styles())
+    report = weights / "training_report.json"
+    recipe = json.loads(report.read_text()).get("recipe") if report.exists() else None
+    if isinstance(recipe, str) and recipe in RECIPES:
+        held += [s for s in RECIPES[recipe].hold_out if s not in held]
+    return held
+
+
+def _encoder_probe(args, bundle, started: float) -> int:
+    style_dir = ensure_corpus(args.corpus, "100style")
+    held = args.held_out.split(",") if args.held_out else bundle_held_out(args.weights, style_dir)
+    with torch.no_grad():
+        report = encoder_probe(lambda clips: encode_style_refs(bundle, list(clips)).numpy(), style_dir, held)
+    report.update(weights=str(args.weights), model_hash=bundle.content_hash(),
+                  seconds=round(time.perf_counter() - started, 1))
+    write_text(args.out / "encoder_probe.json", json.dumps(report, indent=1))
+    write_text(args.out / "encoder_probe.md", encoder_probe_markdown(report))
+    print(encoder_probe_markdown(report))
+    print(f"wrote {args.out / 'encoder_probe.md'} in {report['seconds']} s")
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--weights", type=Path, default=EMBEDDED_DIR, help="model bundle directory")
@@ -76,10 +107,16 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--gait", action="store_true", help="run the gait probe instead of the ladder")
     p.add_argument("--blends", type=int, default=0,
                    help="run the ladder on N held-out blends of seen styles instead (pairs embedded-mix does not train on)")
+    p.add_argument("--encoder-probe", action="store_true", help="run the encoder probe instead of the ladder")
+    p.add_argument("--held-out", default=None,
+                   help="comma-separated styles the encoder probe predicts (default: the bundle's recipe's held-out "
+                        "styles and the corpus's unseen ones)")
     args = p.parse_args(argv)
     torch.set_num_threads(args.threads)
     started = time.perf_counter()
     bundle = ModelBundle.load(args.weights)
+    if args.encoder_probe:
+        return _encoder_probe(args, bundle, started)
     if args.gait:
         _, neutral = corpus_style_clips(ensure_corpus(args.corpus, "100style"), ["Neutral"])
         captions = [CONTENT_CAPTIONS[c][0] for c in neutral.contents]

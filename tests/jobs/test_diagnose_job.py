@@ -50,3 +50,27 @@ def test_the_blend_ladder_measures_held_out_blends_that_embedded_mix_does_not_tr
     marker = json.loads((out / "held_out_blends" / "mixtures.json").read_text())
     assert [b["name"] for b in marker["blends"]] == sorted(styles)
     assert all(r["clips"] == 2 and r["statistic"] for r in report["rows"])
+
+
+def test_the_encoder_probe_holds_out_the_bundles_own_unseen_styles_by_default(tiny_corpus, tmp_path):
+    from hyperlora_core.models.bundle import ModelBundle
+    from hyperlora_core.models.config import ModelConfig
+
+    weights = tmp_path / "bundle"
+    ModelBundle.create(ModelConfig.embedded(), seed=0).save(weights)
+    (weights / "training_report.json").write_text(json.dumps({"recipe": "embedded-val"}))
+    out = tmp_path / "probe"
+    args = ["--encoder-probe", "--weights", str(weights), "--corpus", str(tiny_corpus), "--threads", "1",
+            "--out", str(out)]
+    assert _diagnose().main(args) == 0
+    report = json.loads((out / "encoder_probe.json").read_text())
+    from hyperlora_core.data import Style100
+    from hyperlora_core.data.corpus.styles import VALIDATION_STYLES
+
+    unseen = Style100(tiny_corpus / "100style").unseen_styles()
+    assert unseen
+    assert report["held_out"] == sorted(set(unseen) | set(VALIDATION_STYLES))
+    assert {r["style"] for r in report["rows"] if r["held_out"]} <= set(report["held_out"])
+    assert "(held out)" in (out / "encoder_probe.md").read_text()
+    assert _diagnose().main(args[:-1] + [str(tmp_path / "two"), "--held-out", "Crouched"]) == 0
+    assert json.loads((tmp_path / "two" / "encoder_probe.json").read_text())["held_out"] == ["Crouched"]
