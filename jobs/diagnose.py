@@ -16,7 +16,8 @@ speed, stance-foot speed, toe lift, plant ratio and the latents' power in the ga
 renoised to several sampler steps and denoised back, which says at which noise level the gait is lost
 (OUT/gait.json, OUT/gait.md). ``--encoder-probe`` reads the style encoder alone: a linear read-out from its
 embedding to the style statistics, fitted on the styles the bundle trained on, predicts the held-out ones
-(OUT/encoder_probe.json, OUT/encoder_probe.md; eval/encoder_probe.py).
+(eval/encoder_probe.py); then f_ψ against a linear map from the embedding to its FiLM update, fitted on the same
+styles, on the teacher-forced x̂0 (eval/film_probe.py). OUT/encoder_probe.json, OUT/encoder_probe.md.
 """
 from __future__ import annotations
 
@@ -36,12 +37,13 @@ from hyperlora_core.judges.classifier import CLASSIFIER_NAME
 from hyperlora_core.judges.scorer import resolve_scorers
 from hyperlora_core.eval.gait import GaitConfig, gait_markdown, run_gait_probe
 from hyperlora_core.eval.encoder_probe import encoder_probe, encoder_probe_markdown
+from hyperlora_core.eval.film_probe import film_probe_markdown, linear_film_probe
 from hyperlora_core.data import Style100
 from hyperlora_core.diffusion.generate import encode_style_refs
 from hyperlora_core.data.corpus.mixtures import MAX_PER_STYLE, plan_blends, write_style_mixtures
 from hyperlora_core.data.corpus.style_contents import seen_styles
-from hyperlora_core.eval.ladder import (LadderConfig, blend_style_clips, corpus_style_clips, ladder_markdown,
-                                        run_ladder)
+from hyperlora_core.eval.ladder import (WALK_CONTENTS, LadderConfig, blend_style_clips, corpus_style_clips,
+                                        ladder_markdown, run_ladder)
 from hyperlora_core.motion.style_stats import STYLE_STATISTIC
 from hyperlora_core.training.recipe import RECIPES
 from hyperlora_core.models.bundle import ModelBundle
@@ -77,11 +79,20 @@ def _encoder_probe(args, bundle, started: float) -> int:
     held = args.held_out.split(",") if args.held_out else bundle_held_out(args.weights, style_dir)
     with torch.no_grad():
         report = encoder_probe(lambda clips: encode_style_refs(bundle, list(clips)).numpy(), style_dir, held)
+    styles, neutral = corpus_style_clips(style_dir, None)
+    references: dict[str, list] = {}
+    for clip in Style100(style_dir):
+        if clip.content in WALK_CONTENTS:
+            references.setdefault(clip.style, []).append(clip.features)
+    report["linear_film"] = linear_film_probe(bundle, styles, neutral, references, held, t=args.probe_t,
+                                              clips=args.clips, log=lambda m: print(m, flush=True))
     report.update(weights=str(args.weights), model_hash=bundle.content_hash(),
                   seconds=round(time.perf_counter() - started, 1))
+    md = ("## The encoder: is the held-out style in f_θ's embedding?\n\n" + encoder_probe_markdown(report)
+          + "\n## The hypernetwork: would a linear f_ψ carry it?\n\n" + film_probe_markdown(report["linear_film"]))
     write_text(args.out / "encoder_probe.json", json.dumps(report, indent=1))
-    write_text(args.out / "encoder_probe.md", encoder_probe_markdown(report))
-    print(encoder_probe_markdown(report))
+    write_text(args.out / "encoder_probe.md", md)
+    print(md)
     print(f"wrote {args.out / 'encoder_probe.md'} in {report['seconds']} s")
     return 0
 
@@ -108,6 +119,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--blends", type=int, default=0,
                    help="run the ladder on N held-out blends of seen styles instead (pairs embedded-mix does not train on)")
     p.add_argument("--encoder-probe", action="store_true", help="run the encoder probe instead of the ladder")
+    p.add_argument("--probe-t", type=int, default=800, help="the noise level of the encoder probe's linear-f_ψ rung")
     p.add_argument("--held-out", default=None,
                    help="comma-separated styles the encoder probe predicts (default: the bundle's recipe's held-out "
                         "styles and the corpus's unseen ones)")

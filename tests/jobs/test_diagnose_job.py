@@ -60,7 +60,7 @@ def test_the_encoder_probe_holds_out_the_bundles_own_unseen_styles_by_default(ti
     ModelBundle.create(ModelConfig.embedded(), seed=0).save(weights)
     (weights / "training_report.json").write_text(json.dumps({"recipe": "embedded-val"}))
     out = tmp_path / "probe"
-    args = ["--encoder-probe", "--weights", str(weights), "--corpus", str(tiny_corpus), "--threads", "1",
+    args = ["--encoder-probe", "--clips", "2", "--weights", str(weights), "--corpus", str(tiny_corpus), "--threads", "1",
             "--out", str(out)]
     assert _diagnose().main(args) == 0
     report = json.loads((out / "encoder_probe.json").read_text())
