@@ -224,8 +224,9 @@ EMBEDDED_MIX_NOSUPCON = dataclasses.replace(EMBEDDED_MIX, name="embedded-mix-nos
 EMBEDDED_MIX_NOSUPCON_VAL = dataclasses.replace(EMBEDDED_MIX_NOSUPCON, name="embedded-mix-nosupcon-val",
                                                 hold_out=VALIDATION_STYLES)
 # Embedding noise on f_ψ's input (AdapterTrainConfig.style_noise; σ 0.08 moves a unit 64-d embedding by 0.64 on
-# average, cosine about 0.84 to its own, about the gap to a seen style's nearest neighbour). Chosen on row 5v
-# (docs/fidelity.md, "Where an unseen style is lost").
+# average, cosine about 0.84 to its own, about the gap to a seen style's nearest neighbour). Read on row 5v only
+# (docs/fidelity.md, "Where an unseen style is lost"): 25.4 ± 5.3 top-5 against embedded-val's 28.1 ± 5.5, under
+# the 36.1 its rule asked for, so it was not trained on all seen styles.
 EMBEDDED_SNOISE = dataclasses.replace(EMBEDDED, name="embedded-snoise",
                                       adapter=dataclasses.replace(EMBEDDED.adapter, style_noise=0.08))
 EMBEDDED_SNOISE_VAL = dataclasses.replace(EMBEDDED_SNOISE, name="embedded-snoise-val", hold_out=VALIDATION_STYLES)
