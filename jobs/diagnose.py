@@ -5,6 +5,7 @@
     python jobs/diagnose.py --gait                            # the gait probe only (foot skating, speed)
     python jobs/diagnose.py --blends 8                        # the ladder on 8 held-out blends of seen styles
     python jobs/diagnose.py --encoder-probe                   # does f_θ's embedding carry the unseen styles?
+    python jobs/diagnose.py --film-oracle WideLegs --weights out/train/embedded-val/bundle   # can FiLM carry it?
 
 For each style with a physical defining statistic (pelvis height, wrists above the head, arms forward,
 trunk lean, forward bend, stance width, knee height, arm span, cadence), measures the effect against
@@ -18,6 +19,8 @@ renoised to several sampler steps and denoised back, which says at which noise l
 embedding to the style statistics, fitted on the styles the bundle trained on, predicts the held-out ones
 (eval/encoder_probe.py); then f_ψ against a linear map from the embedding to its FiLM update, fitted on the same
 styles, on the teacher-forced x̂0 (eval/film_probe.py). OUT/encoder_probe.json, OUT/encoder_probe.md.
+``--film-oracle STYLE`` fits the best embedding through f_ψ and free FiLM factors on the style's own clips and
+measures them on its walks (eval/film_oracle.py; a validation style only: it fits on the style). OUT/film_oracle_STYLE.md.
 """
 from __future__ import annotations
 
@@ -38,6 +41,7 @@ from hyperlora_core.judges.scorer import resolve_scorers
 from hyperlora_core.eval.gait import GaitConfig, gait_markdown, run_gait_probe
 from hyperlora_core.eval.encoder_probe import encoder_probe, encoder_probe_markdown
 from hyperlora_core.eval.film_probe import film_probe_markdown, linear_film_probe
+from hyperlora_core.eval.film_oracle import OracleConfig, film_oracle, film_oracle_markdown
 from hyperlora_core.data import Style100
 from hyperlora_core.diffusion.generate import encode_style_refs
 from hyperlora_core.data.corpus.mixtures import MAX_PER_STYLE, plan_blends, write_style_mixtures
@@ -97,6 +101,37 @@ def _encoder_probe(args, bundle, started: float) -> int:
     return 0
 
 
+def _film_oracle(args, bundle, started: float) -> int:
+    style = args.film_oracle
+    if style not in STYLE_STATISTIC:
+        print(f"error: --film-oracle: {style!r} has no defining statistic; expected one of {sorted(STYLE_STATISTIC)}")
+        return 2
+    walks: dict[str, list] = {}
+    others = []
+    for clip in Style100(ensure_corpus(args.corpus, "100style")):
+        if clip.style not in (style, "Neutral"):
+            continue
+        item = (clip.features, clip.content)
+        if clip.content in WALK_CONTENTS:
+            walks.setdefault(clip.style, []).append(item)
+        elif clip.style == style:
+            others.append(item)
+    # the measured walks are the ladder's; the fit sees the style's other clips (runs, turns, idles, ...)
+    measured, fit = walks.get(style, [])[: args.clips], walks.get(style, [])[args.clips:] + others
+    fit = fit[: args.fit_clips] if args.fit_clips else fit
+    cfg = OracleConfig(steps=args.oracle_steps, t=args.probe_t)
+    report = film_oracle(bundle, style, fit, measured, walks.get("Neutral", [])[: args.clips], cfg,
+                         log=lambda m: print(m, flush=True))
+    report.update(weights=str(args.weights), model_hash=bundle.content_hash(),
+                  seconds=round(time.perf_counter() - started, 1))
+    name = f"film_oracle_{style}" + (f"_fit{args.fit_clips}" if args.fit_clips else "")
+    write_text(args.out / f"{name}.json", json.dumps(report, indent=1))
+    write_text(args.out / f"{name}.md", film_oracle_markdown(report))
+    print(film_oracle_markdown(report))
+    print(f"wrote {args.out / (name + '.md')} in {report['seconds']} s")
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--weights", type=Path, default=EMBEDDED_DIR, help="model bundle directory")
@@ -119,6 +154,11 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--blends", type=int, default=0,
                    help="run the ladder on N held-out blends of seen styles instead (pairs embedded-mix does not train on)")
     p.add_argument("--encoder-probe", action="store_true", help="run the encoder probe instead of the ladder")
+    p.add_argument("--film-oracle", default=None, metavar="STYLE",
+                   help="run the FiLM oracle on one style with a defining statistic instead of the ladder")
+    p.add_argument("--oracle-steps", type=int, default=OracleConfig.steps)
+    p.add_argument("--fit-clips", type=int, default=0,
+                   help="the FiLM oracle fits on this many of the style's other clips (0: all; 1: one reference)")
     p.add_argument("--probe-t", type=int, default=800, help="the noise level of the encoder probe's linear-f_ψ rung")
     p.add_argument("--held-out", default=None,
                    help="comma-separated styles the encoder probe predicts (default: the bundle's recipe's held-out "
@@ -129,6 +169,8 @@ def main(argv: list[str] | None = None) -> int:
     bundle = ModelBundle.load(args.weights)
     if args.encoder_probe:
         return _encoder_probe(args, bundle, started)
+    if args.film_oracle:
+        return _film_oracle(args, bundle, started)
     if args.gait:
         _, neutral = corpus_style_clips(ensure_corpus(args.corpus, "100style"), ["Neutral"])
         captions = [CONTENT_CAPTIONS[c][0] for c in neutral.contents]

@@ -74,3 +74,11 @@ def test_the_encoder_probe_holds_out_the_bundles_own_unseen_styles_by_default(ti
     assert "(held out)" in (out / "encoder_probe.md").read_text()
     assert _diagnose().main(args[:-1] + [str(tmp_path / "two"), "--held-out", "Crouched"]) == 0
     assert json.loads((tmp_path / "two" / "encoder_probe.json").read_text())["held_out"] == ["Crouched"]
+
+
+def test_the_film_oracle_refuses_a_style_without_a_defining_statistic_naming_the_choices(tiny_corpus, tmp_path,
+                                                                                        capsys):
+    args = ["--film-oracle", "Robot", "--corpus", str(tiny_corpus), "--threads", "1", "--out", str(tmp_path)]
+    assert _diagnose().main(args) == 2
+    out = capsys.readouterr().out
+    assert "error: --film-oracle: 'Robot' has no defining statistic; expected one of [" in out and "'WideLegs'" in out

@@ -1,0 +1,34 @@
+"""The FiLM oracle on an adapter that does nothing (B(s) = 0 for every s): no embedding can move the x̂0 through
+f_ψ, while free factors, which may leave zero, do. Too few clips are refused naming what was found."""
+from __future__ import annotations
+
+import pytest
+
+from hyperlora_core.data import Style100
+from hyperlora_core.eval.film_oracle import OracleConfig, film_oracle, film_oracle_markdown
+from hyperlora_core.models.bundle import ModelBundle
+from hyperlora_core.models.config import ModelConfig
+
+
+def _clips(tiny_corpus, style):
+    return [(c.features, c.content) for c in Style100(tiny_corpus / "100style") if c.style == style]
+
+
+def test_a_zero_adapter_is_out_of_reach_of_every_embedding_but_not_of_free_factors(tiny_corpus):
+    bundle = ModelBundle.create(ModelConfig.embedded(), seed=0).eval()
+    crouched, neutral = _clips(tiny_corpus, "Crouched"), _clips(tiny_corpus, "Neutral")
+    report = film_oracle(bundle, "Crouched", crouched[:1], crouched[:2], neutral[:2],
+                         OracleConfig(steps=3, batch=1, frames=40, lr_factors=1e-1), log=lambda m: None)
+    q = report["ratio"]
+    assert q["f_psi"] == pytest.approx(q["none"], abs=1e-5)
+    assert q["embedding"] == pytest.approx(q["none"], abs=1e-5)
+    assert q["factors"] != pytest.approx(q["none"], abs=1e-4)
+    assert report["statistic"] == "pelvis_height" and report["fit_clips"] == 1
+    assert "| free factors A, B |" in film_oracle_markdown(report)
+
+
+def test_too_few_clips_are_refused_naming_the_counts(tiny_corpus):
+    bundle = ModelBundle.create(ModelConfig.embedded(), seed=0).eval()
+    crouched = _clips(tiny_corpus, "Crouched")
+    with pytest.raises(ValueError, match=r"Crouched needs .* \(found 0, 2, 1\)"):
+        film_oracle(bundle, "Crouched", [], crouched[:2], crouched[:1], OracleConfig(steps=1), log=lambda m: None)
