@@ -120,8 +120,13 @@ def _film_oracle(args, bundle, started: float) -> int:
     measured, fit = walks.get(style, [])[: args.clips], walks.get(style, [])[args.clips:] + others
     fit = fit[: args.fit_clips] if args.fit_clips else fit
     cfg = OracleConfig(steps=args.oracle_steps, t=args.probe_t)
+    sampler = None
+    if args.oracle_sampled:
+        sampler = SamplerConfig(steps=args.steps, w_text=args.w_text, w_style=args.w_style,
+                                guidance_lambda=args.guidance_lambda, foot_lambda=args.foot_lambda,
+                                guidance_space=args.guidance_space)
     report = film_oracle(bundle, style, fit, measured, walks.get("Neutral", [])[: args.clips], cfg,
-                         log=lambda m: print(m, flush=True))
+                         log=lambda m: print(m, flush=True), sampler=sampler)
     report.update(weights=str(args.weights), model_hash=bundle.content_hash(),
                   seconds=round(time.perf_counter() - started, 1))
     name = f"film_oracle_{style}" + (f"_fit{args.fit_clips}" if args.fit_clips else "")
@@ -157,6 +162,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--film-oracle", default=None, metavar="STYLE",
                    help="run the FiLM oracle on one style with a defining statistic instead of the ladder")
     p.add_argument("--oracle-steps", type=int, default=OracleConfig.steps)
+    p.add_argument("--oracle-sampled", action="store_true",
+                   help="the FiLM oracle also samples the walks' captions (the sampler flags above, --steps)")
     p.add_argument("--fit-clips", type=int, default=0,
                    help="the FiLM oracle fits on this many of the style's other clips (0: all; 1: one reference)")
     p.add_argument("--probe-t", type=int, default=800, help="the noise level of the encoder probe's linear-f_ψ rung")

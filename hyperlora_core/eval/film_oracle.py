@@ -23,7 +23,8 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-from ..diffusion.generate import encode_motion, encode_style_refs
+from ..diffusion.config import SamplerConfig
+from ..diffusion.generate import encode_motion, encode_style_refs, generate, make_sampler
 from ..diffusion.sampler import lengths_to_mask
 from ..diffusion.schedule import DDIMSchedule
 from ..motion.style_stats import STYLE_STATISTIC
@@ -31,7 +32,7 @@ from ..training.losses import masked_mse
 from ..training.stages import diffusion_inputs
 from .ladder import _caption, _cut, _decode, _latents, _noised, _stat
 
-__all__ = ["OracleConfig", "film_oracle", "film_oracle_markdown"]
+__all__ = ["OracleConfig", "factor_tables", "film_oracle", "film_oracle_markdown"]
 
 Clip = tuple[np.ndarray, str]  # denormalised (T, 263) features and the content code (its caption)
 
@@ -47,8 +48,21 @@ class OracleConfig:
     seed: int = 0
 
 
+def factor_tables(bundle, a: torch.Tensor, b: torch.Tensor, timesteps: torch.Tensor) -> torch.Tensor:
+    """The stylized FiLM table ``[1, K, F, 2W]`` of free factors ``a [1, F, r, W]``, ``b [1, F, 2W, r]`` at the
+    sampler's ``timesteps``, as ``HyperLoRA.film_table`` builds it from f_ψ's factors."""
+    den = bundle.denoiser
+    phi = den.film_inputs(den.time_embedding(timesteps))
+    low = torch.einsum("nfrw,kw->nkfr", a, phi)
+    return den.film_from_phi(phi)[None] + bundle.hyperlora.scale * torch.einsum("nfor,nkfr->nkfo", b, low)
+
+
 def film_oracle(bundle, style: str, fit: Sequence[Clip], measured: Sequence[Clip], neutral: Sequence[Clip],
-                cfg: OracleConfig = OracleConfig(), log: Callable[[str], None] = print) -> dict:
+                cfg: OracleConfig = OracleConfig(), log: Callable[[str], None] = print,
+                sampler: SamplerConfig | None = None) -> dict:
+    """See the module docstring. With ``sampler``, also full samples of the measured walks' captions (their
+    lengths, seeds 0..n-1) under f_ψ's update and under the free factors, each against the unstylized sample of
+    the same prompt and seed (the ladder's sampled rungs)."""
     if not fit or len(measured) < 2 or not neutral:
         raise ValueError(f"film_oracle: {style} needs clips to fit, two or more walks to measure and Neutral walks "
                          f"(found {len(fit)}, {len(measured)}, {len(neutral)})")
@@ -117,7 +131,21 @@ def film_oracle(bundle, style: str, fit: Sequence[Clip], measured: Sequence[Clip
                "factors": via_factors}
     ratio = {k: (x0_stat(measured, u) - base) / corpus if corpus else float("nan") for k, u in updates.items()}
     cos = float(F.normalize(s_free.detach(), dim=-1)[0] @ s0[0])
-    return {"style": style, "statistic": stat, "corpus_effect": corpus, "t": cfg.t, "steps": cfg.steps,
+    sampled = None
+    if sampler is not None:
+        texts = [_caption(c) for _, c in measured]
+        lengths = [len(f) for f, _ in measured]
+        seeds = list(range(len(measured)))
+        refs_clips = [measured[(i + 1) % len(measured)][0] for i in range(len(measured))]
+        with torch.no_grad():
+            steps = make_sampler(bundle, sampler).timesteps
+            tables = factor_tables(bundle, a_free.detach(), b_free.detach(), steps).expand(len(measured), -1, -1, -1)
+            plain = _stat(stat, generate(bundle, texts, None, lengths, seeds, sampler).features).mean()
+            psi = _stat(stat, generate(bundle, texts, refs_clips, lengths, seeds, sampler).features).mean()
+            free = _stat(stat, generate(bundle, texts, refs_clips, lengths, seeds, sampler, style_embeddings=refs,
+                                        film_tables=tables).features).mean()
+        sampled = {"f_psi": float((psi - plain) / corpus), "factors": float((free - plain) / corpus)}
+    return {"style": style, "sampled": sampled, "sampler": None if sampler is None else sampler.to_dict(), "statistic": stat, "corpus_effect": corpus, "t": cfg.t, "steps": cfg.steps,
             "fit_clips": len(fit), "fit_contents": sorted({c for _, c in fit}), "measured_walks": len(measured),
             "ratio": ratio, "embedding_cosine_to_start": cos,
             "final_loss": {"embedding": loss_e[-1] if loss_e else None, "factors": loss_f[-1] if loss_f else None}}
@@ -130,6 +158,8 @@ def film_oracle_markdown(report: dict) -> str:
         f"({report['corpus_effect']:+.3f}) |", "|---|---|",
         f"| no update | {q['none']:+.2f} |", f"| f_ψ from a reference | {q['f_psi']:+.2f} |",
         f"| best embedding s* through f_ψ | {q['embedding']:+.2f} |", f"| free factors A, B | {q['factors']:+.2f} |",
+        *([f"| sampled: f_ψ from a reference | {report['sampled']['f_psi']:+.2f} |",
+           f"| sampled: free factors A, B | {report['sampled']['factors']:+.2f} |"] if report.get("sampled") else []),
         "", f"Fitted {report['steps']} Adam steps on {report['fit_clips']} clips of the style "
         f"({', '.join(report['fit_contents'])}), measured on {report['measured_walks']} other walks; s* ends at "
         f"cosine {report['embedding_cosine_to_start']:.2f} to the embedding it started from."]) + "\n"
