@@ -30,9 +30,10 @@ from ..diffusion.schedule import DDIMSchedule
 from ..motion.style_stats import STYLE_STATISTIC
 from ..training.losses import masked_mse
 from ..training.stages import diffusion_inputs
-from .ladder import _caption, _cut, _decode, _latents, _noised, _stat
+from .film_probe import x0_statistic
+from .ladder import _caption, _cut, _stat
 
-__all__ = ["OracleConfig", "factor_tables", "film_oracle", "film_oracle_markdown"]
+__all__ = ["OracleConfig", "film_oracle", "film_oracle_markdown"]
 
 Clip = tuple[np.ndarray, str]  # denormalised (T, 263) features and the content code (its caption)
 
@@ -46,15 +47,6 @@ class OracleConfig:
     lr_embedding: float = 1e-2
     lr_factors: float = 1e-3
     seed: int = 0
-
-
-def factor_tables(bundle, a: torch.Tensor, b: torch.Tensor, timesteps: torch.Tensor) -> torch.Tensor:
-    """The stylized FiLM table ``[1, K, F, 2W]`` of free factors ``a [1, F, r, W]``, ``b [1, F, 2W, r]`` at the
-    sampler's ``timesteps``, as ``HyperLoRA.film_table`` builds it from f_ψ's factors."""
-    den = bundle.denoiser
-    phi = den.film_inputs(den.time_embedding(timesteps))
-    low = torch.einsum("nfrw,kw->nkfr", a, phi)
-    return den.film_from_phi(phi)[None] + bundle.hyperlora.scale * torch.einsum("nfor,nkfr->nkfo", b, low)
 
 
 def film_oracle(bundle, style: str, fit: Sequence[Clip], measured: Sequence[Clip], neutral: Sequence[Clip],
@@ -105,23 +97,14 @@ def film_oracle(bundle, style: str, fit: Sequence[Clip], measured: Sequence[Clip
         return hyper.delta(F.normalize(s_free, dim=-1).expand(phi.shape[0], -1), phi)
 
     def via_factors(phi: torch.Tensor) -> torch.Tensor:
-        low = torch.einsum("nfrw,bw->bfr", a_free, phi)
-        return hyper.scale * torch.einsum("nfor,bfr->bfo", b_free, low)
+        return hyper.factor_delta(a_free, b_free, phi)
 
     loss_e = train(via_embedding, [s_free], cfg.lr_embedding, "embedding")
     loss_f = train(via_factors, [a_free, b_free], cfg.lr_factors, "factors")
 
-    @torch.no_grad()
     def x0_stat(clips: Sequence[Clip], update) -> float:
-        z0, lat_len, lmask = _latents(bundle, [f for f, _ in clips])
-        z_t = _noised(schedule, z0, cfg.t, cfg.seed)
-        tt = torch.full((len(clips),), cfg.t, dtype=torch.long)
-        tokens, tmask = bundle.text_encoder.encode([_caption(c) for _, c in clips])
-        phi = den.film_inputs(den.time_embedding(tt))
-        film = None if update is None else den.film_from_phi(phi) + update(phi)
-        v = schedule.output_to_v(z_t, den(z_t, tt, tokens, tmask, lmask, film=film), tt)
-        x0 = schedule.predict_x0(z_t, v, tt) * lmask[:, :, None, None]
-        return float(_stat(stat, _decode(bundle, x0, lat_len)).mean())
+        return x0_statistic(bundle, schedule, [f for f, _ in clips], [_caption(c) for _, c in clips], stat, cfg.t,
+                            cfg.seed, update)
 
     corpus = float(_stat(stat, [f for f, _ in measured]).mean() - _stat(stat, [f for f, _ in neutral]).mean())
     base = x0_stat(neutral, None)
@@ -139,7 +122,7 @@ def film_oracle(bundle, style: str, fit: Sequence[Clip], measured: Sequence[Clip
         refs_clips = [measured[(i + 1) % len(measured)][0] for i in range(len(measured))]
         with torch.no_grad():
             steps = make_sampler(bundle, sampler).timesteps
-            tables = factor_tables(bundle, a_free.detach(), b_free.detach(), steps).expand(len(measured), -1, -1, -1)
+            tables = hyper.factor_table(a_free.detach(), b_free.detach(), den, steps).expand(len(measured), -1, -1, -1)
             plain = _stat(stat, generate(bundle, texts, None, lengths, seeds, sampler).features).mean()
             psi = _stat(stat, generate(bundle, texts, refs_clips, lengths, seeds, sampler).features).mean()
             free = _stat(stat, generate(bundle, texts, refs_clips, lengths, seeds, sampler, style_embeddings=refs,

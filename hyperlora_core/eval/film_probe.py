@@ -21,7 +21,24 @@ from ..diffusion.schedule import DDIMSchedule
 from ..motion.style_stats import STYLE_STATISTIC
 from .ladder import StyleClips, _caption, _cut, _decode, _latents, _noised, _stat
 
-__all__ = ["linear_film_probe", "film_probe_markdown"]
+__all__ = ["linear_film_probe", "film_probe_markdown", "x0_statistic"]
+
+
+@torch.no_grad()
+def x0_statistic(bundle, schedule: DDIMSchedule, feats: Sequence[np.ndarray], texts: Sequence[str], stat: str,
+                 t: int, seed: int, update: Callable[[torch.Tensor], torch.Tensor] | None) -> float:
+    """The mean ``stat`` of the decoded teacher-forced x̂0 of ``feats`` noised to ``t`` (the ladder's rung 3), under
+    the base FiLM plus ``update(φ(e_t))`` (``[N, F, 2W]``), or the unadapted denoiser when ``update`` is None."""
+    den = bundle.denoiser
+    z0, lat_len, lmask = _latents(bundle, list(feats))
+    z_t = _noised(schedule, z0, t, seed)
+    tt = torch.full((len(feats),), t, dtype=torch.long)
+    tokens, tmask = bundle.text_encoder.encode(list(texts))
+    phi = den.film_inputs(den.time_embedding(tt))
+    film = None if update is None else den.film_from_phi(phi) + update(phi)
+    v = schedule.output_to_v(z_t, den(z_t, tt, tokens, tmask, lmask, film=film), tt)
+    x0 = schedule.predict_x0(z_t, v, tt) * lmask[:, :, None, None]
+    return float(_stat(stat, _decode(bundle, x0, lat_len)).mean())
 
 
 @torch.no_grad()
@@ -54,16 +71,6 @@ def linear_film_probe(bundle, styles: Sequence[StyleClips], neutral: StyleClips,
         out = np.c_[s.double().numpy(), np.ones(s.shape[0])] @ w
         return torch.as_tensor(out, dtype=torch.float32).reshape(s.shape[0], *delta(s[:1]).shape[1:])
 
-    def x0_stat(feats, texts, stat: str, update: torch.Tensor | None) -> float:
-        z0, lat_len, lmask = _latents(bundle, feats)
-        z_t = _noised(schedule, z0, t, seed)
-        tt = torch.full((len(feats),), t, dtype=torch.long)
-        tokens, tmask = bundle.text_encoder.encode(list(texts))
-        film = None if update is None else den.film_from_phi(phi).expand(len(feats), -1, -1) + update
-        v = schedule.output_to_v(z_t, den(z_t, tt, tokens, tmask, lmask, film=film), tt)
-        x0 = schedule.predict_x0(z_t, v, tt) * lmask[:, :, None, None]
-        return float(_stat(stat, _decode(bundle, x0, lat_len)).mean())
-
     neu = [_cut(c, frames) for c in neutral.clips[:clips]]
     neu_texts = [_caption(c) for c in neutral.contents[:clips]]
     rows = []
@@ -73,10 +80,12 @@ def linear_film_probe(bundle, styles: Sequence[StyleClips], neutral: StyleClips,
         texts = [_caption(c) for c in sc.contents[:clips]]
         refs = [_cut(sc.clips[(i + 1) % len(sc.clips)], frames) for i in range(len(feats))]
         corpus = float(_stat(stat, feats).mean() - _stat(stat, neu).mean())
-        base = x0_stat(neu, neu_texts, stat, None)
+        base = x0_statistic(bundle, schedule, neu, neu_texts, stat, t, seed, None)
         s = encode_style_refs(bundle, refs)
-        ratio = {name: (x0_stat(feats, texts, stat, upd) - base) / corpus if corpus else float("nan")
-                 for name, upd in (("none", None), ("f_psi", delta(s)), ("linear", linear(s)))}
+        updates = (("none", None), ("f_psi", delta(s)), ("linear", linear(s)))
+        ratio = {name: (x0_statistic(bundle, schedule, feats, texts, stat, t, seed,
+                                     None if upd is None else lambda _phi, u=upd: u) - base) / corpus
+                 if corpus else float("nan") for name, upd in updates}
         rows.append({"style": sc.style, "held_out": sc.style in held, "statistic": stat, "corpus_effect": corpus,
                      "ratio": ratio})
         log(f"{sc.style:14s} {stat:17s} " + " ".join(f"{k} {v:+.2f}" for k, v in ratio.items()))

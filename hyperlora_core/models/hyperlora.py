@@ -86,7 +86,13 @@ class HyperLoRA(nn.Module):
     def delta(self, s: torch.Tensor, phi: torch.Tensor) -> torch.Tensor:
         """``scale · B(s) A(s) φ`` for every generator: ``s [N, S]``, ``phi [N, W]`` -> ``[N, F, 2W]``.
         Computed low-rank (A φ first), never forming the 2W×W update."""
-        a, b = self.factors(s)
+        return self.factor_delta(*self.factors(s), phi)
+
+    def factor_delta(self, a: torch.Tensor, b: torch.Tensor, phi: torch.Tensor) -> torch.Tensor:
+        """``scale · B A φ`` for given factors ``A [N, F, r, W]``, ``B [N, F, 2W, r]`` (N may be 1 for ``phi [M, W]``:
+        the same factors at every row) -> ``[max(N, M), F, 2W]``; :meth:`delta` with f_ψ's own factors."""
+        n = max(a.shape[0], phi.shape[0])
+        a, b, phi = a.expand(n, -1, -1, -1), b.expand(n, -1, -1, -1), phi.expand(n, -1)
         return self.scale * torch.einsum("nfor,nfr->nfo", b, torch.einsum("nfrw,nw->nfr", a, phi))
 
     def stylized_film(self, s: torch.Tensor, t: torch.Tensor, denoiser) -> torch.Tensor:
@@ -106,9 +112,12 @@ class HyperLoRA(nn.Module):
     def film_table(self, s: torch.Tensor, denoiser, timesteps: torch.Tensor) -> torch.Tensor:
         """Stylized FiLM outputs for each sampler step: ``[N, K, F, 2W]`` for ``timesteps [K]``.
         Row ``[n, k]`` is what ``Denoiser.forward(..., film=...)`` takes at step k for style n."""
+        return self.factor_table(*self.factors(s), denoiser, timesteps)
+
+    def factor_table(self, a: torch.Tensor, b: torch.Tensor, denoiser, timesteps: torch.Tensor) -> torch.Tensor:
+        """:meth:`film_table` for given factors ``A [N, F, r, W]``, ``B [N, F, 2W, r]`` -> ``[N, K, F, 2W]``."""
         self._check_denoiser(denoiser)
         phi = denoiser.film_inputs(denoiser.time_embedding(timesteps))  # [K, W]
         base = denoiser.film_from_phi(phi)  # [K, F, 2W]
-        a, b = self.factors(s)
         low = torch.einsum("nfrw,kw->nkfr", a, phi)
         return base[None] + self.scale * torch.einsum("nfor,nkfr->nkfo", b, low)

@@ -9,7 +9,7 @@ import torch
 
 from hyperlora_core.diffusion import SamplerConfig
 from hyperlora_core.diffusion.generate import encode_style_refs
-from hyperlora_core.eval.film_oracle import OracleConfig, factor_tables, film_oracle, film_oracle_markdown
+from hyperlora_core.eval.film_oracle import OracleConfig, film_oracle, film_oracle_markdown
 from hyperlora_core.models.bundle import ModelBundle
 from hyperlora_core.models.config import ModelConfig
 
@@ -45,7 +45,7 @@ def test_free_factors_at_f_psis_own_values_give_its_film_table(tiny_corpus):
         s = encode_style_refs(bundle, [_clips(tiny_corpus, "Crouched")[0][0][:40]])
         steps = torch.tensor([999, 500, 0])
         want = bundle.hyperlora.film_table(s, bundle.denoiser, steps)
-        got = factor_tables(bundle, *bundle.hyperlora.factors(s), steps)
+        got = bundle.hyperlora.factor_table(*bundle.hyperlora.factors(s), bundle.denoiser, steps)
     assert torch.allclose(got, want, atol=1e-5)
 
 
