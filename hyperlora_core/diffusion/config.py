@@ -58,10 +58,16 @@ class SamplerConfig(TypedConfig):
                      by K − 1 moves 0 → t_{K-1} → … → t_1 (style-salad's ``_invert_source_motion``);
                      "clean": one extra move first, from the clean level (ᾱ = 1) to t = 0, so the
                      inversion undoes exactly the sampler's last step
+    reference_fit_steps  0 (the default, the paper's): a reference's FiLM factors are f_ψ(f_θ(reference)). N > 0:
+                     they start there and are fitted to the reference itself by N Adam steps at learning rate
+                     ``reference_fit_lr``, ``reference_fit_batch`` (t, noise) draws a step from a generator
+                     seeded by ``reference_fit_seed`` (diffusion/reference_fit.py; an opt-in mode, not the
+                     paper's method)
     """
 
     # Written to shards only when set, so outputs made before it existed still resume (their sampler JSON is unchanged).
-    WRITTEN_WHEN_SET = ("text_guidance_start", "guidance_space")
+    WRITTEN_WHEN_SET = ("text_guidance_start", "guidance_space", "reference_fit_steps", "reference_fit_lr",
+                        "reference_fit_batch", "reference_fit_seed")
 
     steps: int = 50
     w_text: float = 7.5
@@ -81,6 +87,10 @@ class SamplerConfig(TypedConfig):
     guidance_rule: str = "paper"
     guidance_space: str = "latent"
     inversion_start: str = "reference"
+    reference_fit_steps: int = 0
+    reference_fit_lr: float = 1e-3
+    reference_fit_batch: int = 4
+    reference_fit_seed: int = 0
 
     def __post_init__(self) -> None:
         if not isinstance(self.steps, int) or isinstance(self.steps, bool) or self.steps < 1:
@@ -103,6 +113,13 @@ class SamplerConfig(TypedConfig):
                               ("guidance_space", _GUIDANCE_SPACES)):
             if getattr(self, name) not in allowed:
                 raise ValueError(f"SamplerConfig.{name}: expected one of {allowed}, found {getattr(self, name)!r}")
+        for name in ("reference_fit_steps", "reference_fit_batch", "reference_fit_seed"):
+            v = getattr(self, name)
+            if not isinstance(v, int) or isinstance(v, bool) or v < (1 if name == "reference_fit_batch" else 0):
+                raise ValueError(f"SamplerConfig.{name}: expected an int >= "
+                                 f"{1 if name == 'reference_fit_batch' else 0}, found {v!r}")
+        if not self.reference_fit_lr > 0:
+            raise ValueError(f"SamplerConfig.reference_fit_lr: expected > 0, found {self.reference_fit_lr!r}")
         if self.inversion_condition not in _INVERSION_CONDITIONS:
             raise ValueError(f"SamplerConfig.inversion_condition: expected one of {_INVERSION_CONDITIONS}, "
                              f"found {self.inversion_condition!r}")

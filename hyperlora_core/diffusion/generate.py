@@ -27,6 +27,7 @@ from hyperlora_core.motion.skeleton import FEATURE_DIM
 
 from .config import SamplerConfig
 from .constraints import VAE_UNIT, ConstraintGuide, MotionConstraints, decode_latents, denormalize
+from .reference_fit import reference_film_tables
 from .sampler import StylizedSampler, initial_noise, lengths_to_mask
 from .schedule import DDIMSchedule
 
@@ -146,6 +147,19 @@ def encode_style_refs(bundle, refs: Sequence[np.ndarray]) -> torch.Tensor:
     return bundle.style_encoder(z, lengths_to_mask(lat_len, z.shape[1]).to(z.device)).float()
 
 
+def style_film_tables(bundle, sampler: StylizedSampler, refs: Sequence[np.ndarray], embeddings: torch.Tensor
+                      ) -> torch.Tensor:
+    """The FiLM tables ``[N, K, F, 2W]`` of ``refs`` (their f_θ ``embeddings [N, S]``): f_ψ's (the paper's), or with
+    ``reference_fit_steps`` > 0 factors fitted to each reference (diffusion/reference_fit.py)."""
+    if not sampler.cfg.reference_fit_steps:
+        return sampler.film_tables(embeddings)
+    latents = []
+    for i, ref in enumerate(refs):
+        z, lat_len = encode_motion(bundle, [ref], what=f"style reference {i}")
+        latents.append(z[0, : int(lat_len[0])])
+    return reference_film_tables(bundle, sampler, latents, embeddings)
+
+
 def _checked_sampler(sampler: StylizedSampler | None, bundle, cfg: SamplerConfig) -> StylizedSampler:
     if sampler is None:
         return make_sampler(bundle, cfg)
@@ -218,7 +232,7 @@ def _style_inputs(bundle, sampler: StylizedSampler, B: int, style_refs, style_em
         slot_t = torch.tensor([max(s, 0) for s in slot], dtype=torch.long, device=emb.device)
         style = emb.index_select(0, slot_t) * has.to(emb.device)[:, None].to(emb.dtype)
         if film_tables is None:
-            tables = sampler.film_tables(emb)
+            tables = style_film_tables(bundle, sampler, order, emb)
             film_tables = tables.index_select(0, slot_t)
     if not bool(has.any()):
         return has, None, None

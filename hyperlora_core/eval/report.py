@@ -86,7 +86,15 @@ def sampler_sentence(context: dict[str, Any]) -> str:
     window = "every step" if (start, end) == (0.0, 1.0) else f"steps {start:g}-{end:g} of the reverse process"
     return (f" Sampler: w_text {context['w_text']:g}, w_style {context['w_style']:g}; style guidance in "
             f"{context['guidance_space']} space, λ {context['guidance_lambda']:g}, {window}; foot guidance λ "
-            f"{context['foot_lambda']:g}; text CFG from {context['text_guidance_start']:g} of the process.")
+            f"{context['foot_lambda']:g}; text CFG from {context['text_guidance_start']:g} of the process."
+            + _fit_sentence(context.get("reference_fit")))
+
+
+def _fit_sentence(fit: dict[str, Any] | None) -> str:
+    if not fit or not fit.get("steps"):
+        return ""
+    return (f" FiLM factors fitted to each reference at sampling time ({fit['steps']} Adam steps, lr {fit['lr']:g}, "
+            f"{fit['batch']} draws a step; not the paper's feed-forward f_ψ).")
 
 
 def write_report(out: str | Path, results: dict[str, dict[str, Any]], rows: Sequence[EvalRow],

@@ -61,6 +61,11 @@ def _parser() -> argparse.ArgumentParser:
                         "(step k of K iff START <= k/K < END; default: every step; foot guidance runs at every step)")
     p.add_argument("--text-guidance-start", type=float, default=d.sampler.text_guidance_start,
                    help="fraction of the reverse process before which text CFG is off (default: the bundle's)")
+    p.add_argument("--reference-fit-steps", type=int, default=d.sampler.reference_fit_steps,
+                   help="fit each reference's FiLM factors to it by this many Adam steps before sampling (0, the "
+                        "default and the paper's: f_ψ's factors; diffusion/reference_fit.py)")
+    p.add_argument("--reference-fit-lr", type=float, default=d.sampler.reference_fit_lr)
+    p.add_argument("--reference-fit-batch", type=int, default=d.sampler.reference_fit_batch)
     p.add_argument("--rows", default="all", help="comma-separated row keys (1,2,3,4,5a..5d,6,7; ceiling: the judges on real stylized clips) or 'all'")
     p.add_argument("--sweep", default="0,0.5,1,1.5,2", help="style-guidance step sizes λ to sweep ('' for none)")
     p.add_argument("--classifier-steps", type=int, default=AssetSettings.classifier_steps)
@@ -84,6 +89,22 @@ def guidance_window(text: str) -> tuple[float, float]:
     return start, end
 
 
+def _settings(args, out: Path, corpus: Path, window: tuple[float, float]) -> EvalSettings:
+    return EvalSettings(out=str(out), corpus=str(corpus), weights=args.weights,
+                        weights_nosupcon=args.weights_nosupcon and str(Path(args.weights_nosupcon).resolve()),
+                        weights_validation=args.weights_validation and str(Path(args.weights_validation).resolve()),
+                        prompts=args.prompts, steps=args.steps, batch_size=args.batch_size,
+                        sampler=SamplerConfig(w_text=args.w_text, w_style=args.w_style, foot_lambda=args.foot_lambda,
+                                              guidance_space=args.guidance_space,
+                                              guidance_lambda=args.guidance_lambda,
+                                              guidance_start=window[0], guidance_end=window[1],
+                                              text_guidance_start=args.text_guidance_start,
+                                              reference_fit_steps=args.reference_fit_steps,
+                                              reference_fit_lr=args.reference_fit_lr,
+                                              reference_fit_batch=args.reference_fit_batch),
+                        ray_address=args.ray_address)
+
+
 def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
     log = lambda line: print(line, flush=True)  # noqa: E731
@@ -104,16 +125,11 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     out = Path(args.out).resolve()
     corpus = Path(args.corpus).resolve()
-    settings = EvalSettings(out=str(out), corpus=str(corpus), weights=args.weights,
-                            weights_nosupcon=args.weights_nosupcon and str(Path(args.weights_nosupcon).resolve()),
-                            weights_validation=args.weights_validation and str(Path(args.weights_validation).resolve()),
-                            prompts=args.prompts, steps=args.steps, batch_size=args.batch_size,
-                            sampler=SamplerConfig(w_text=args.w_text, w_style=args.w_style, foot_lambda=args.foot_lambda,
-                                                  guidance_space=args.guidance_space,
-                                                  guidance_lambda=args.guidance_lambda,
-                                                  guidance_start=window[0], guidance_end=window[1],
-                                                  text_guidance_start=args.text_guidance_start),
-                            ray_address=args.ray_address)
+    try:
+        settings = _settings(args, out, corpus, window)
+    except ValueError as err:  # SamplerConfig names the field it refuses
+        print(f"error: {err}", file=sys.stderr)
+        return 2
     from ..pipeline.ray_runner import run  # Ray is imported only once rows really run
 
     started = time.perf_counter()
@@ -178,6 +194,8 @@ def main(argv: list[str] | None = None) -> int:
                    "w_text": args.w_text, "w_style": args.w_style, "foot_lambda": args.foot_lambda,
                    "guidance_space": args.guidance_space, "guidance_lambda": args.guidance_lambda,
                    "text_guidance_start": args.text_guidance_start, "guidance_window": list(window),
+                   "reference_fit": {"steps": args.reference_fit_steps, "lr": args.reference_fit_lr,
+                                     "batch": args.reference_fit_batch},
                    "classifier": assets.classifier_report, "evaluator": assets.evaluator_report,
                    **({"evaluator_style_aware": sa_report} if style_aware is not None else {}),
                    "classifier_heldout_top1": assets.classifier_report.get("heldout_top1"),

@@ -42,10 +42,20 @@ def text_key(model_hash: str, texts: Sequence[str]) -> str:
     return _digest("text", model_hash, *[str(t) for t in texts])
 
 
-def style_key(model_hash: str, features: np.ndarray, steps: int, steps_offset: int) -> str:
-    """Key of one style reference's entry: its features' bytes and the sampler timesteps of its FiLM tables."""
+def style_key(model_hash: str, features: np.ndarray, steps: int, steps_offset: int, fit: str = "") -> str:
+    """Key of one style reference's entry: its features' bytes, the sampler timesteps of its FiLM tables and, when
+    its factors were fitted to it, the fit's settings (``fit``; empty for f_ψ's tables, whose keys predate it)."""
     arr = np.ascontiguousarray(features, dtype=np.float32)
-    return _digest("style", model_hash, str(arr.shape), arr.tobytes(), f"{steps}/{steps_offset}")
+    return _digest("style", model_hash, str(arr.shape), arr.tobytes(), f"{steps}/{steps_offset}",
+                   *((fit,) if fit else ()))
+
+
+def sampler_style_key(model_hash: str, features: np.ndarray, sampler) -> str:
+    """:func:`style_key` for the tables a ``SamplerConfig`` makes (its steps, offset and reference fit)."""
+    fit = "" if not sampler.reference_fit_steps else (
+        f"fit/{sampler.reference_fit_steps}/{sampler.reference_fit_lr!r}/{sampler.reference_fit_batch}/"
+        f"{sampler.reference_fit_seed}")
+    return style_key(model_hash, features, sampler.steps, sampler.steps_offset, fit)
 
 
 DIGEST_KEY = "sha256"

@@ -24,7 +24,7 @@ from schemas.manifest import MANIFEST_VERSION
 from ..errors import InputError
 from ..fileio import filesystem, read_json, write_json
 from ..diffusion.schedule import DDIMSchedule
-from .cache import style_key
+from .cache import sampler_style_key
 from .config import AugmentConfig, JobConfig, TransferConfig, identity_diff
 from .plan import AugmentPlan, Plan, TransferPlan
 from .precompute import load_bundle
@@ -156,7 +156,7 @@ def prepare(cfg: JobConfig, log: Callable[[str], None] = print) -> PreparedJob:
         styles, bad = load_styles(cfg.style_source, cfg.style_split, cfg.styles, corpus=cfg.corpus,
                                   min_frames=cfg.min_style_frames, skip_bad=cfg.skip_bad_inputs, log=log,
                                   labels=style_labels(cfg))
-    keys = [style_key(model_hash, s.features, sampler.steps, sampler.steps_offset) for s in styles]
+    keys = [sampler_style_key(model_hash, s.features, sampler) for s in styles]
     counts: dict[str, int]
     if isinstance(cfg, AugmentConfig):
         prompts = load_prompts(cfg.prompt_source, cfg.prompt_split, cfg.prompts, corpus=cfg.corpus, log=log)

@@ -12,9 +12,9 @@ import numpy as np
 import torch
 
 from ..diffusion.config import SamplerConfig
-from ..diffusion.generate import encode_style_refs, make_sampler
+from ..diffusion.generate import encode_style_refs, make_sampler, style_film_tables
 from ..errors import InputError
-from .cache import STYLE, TEXT, TensorCache, style_key, text_key
+from .cache import STYLE, TEXT, TensorCache, sampler_style_key, text_key
 
 TEXT_CHUNK = 256  # prompts per cached text-feature file
 UNCOND_KEY_TEXTS = ("",)  # the classifier-free-guidance "empty prompt" is cached like a chunk of one
@@ -61,16 +61,17 @@ def precompute_text_chunk(bundle, model_hash: str, texts: Sequence[str], cache: 
 def precompute_style(bundle, model_hash: str, ref_id: str, features: np.ndarray, sampler: SamplerConfig,
                      cache: TensorCache) -> tuple[str, bool]:
     """f_θ embedding [S] and stylized FiLM tables [K, F, 2W] of one reference into the cache; returns (key, computed)."""
-    key = style_key(model_hash, features, sampler.steps, sampler.steps_offset)
+    key = sampler_style_key(model_hash, features, sampler)
     if cache.valid(STYLE, key):
         return key, False
     try:
         emb = encode_style_refs(bundle, [features])
     except ValueError as exc:
         raise InputError(f"style reference {ref_id!r}", "cannot encode", found=str(exc)) from None
-    table = make_sampler(bundle, sampler).film_tables(emb)
+    table = style_film_tables(bundle, make_sampler(bundle, sampler), [features], emb)
     cache.put(STYLE, key, {"embedding": emb[0].float(), "film": table[0].float()},
-              {"id": ref_id, "model_hash": model_hash, "steps": str(sampler.steps)})
+              {"id": ref_id, "model_hash": model_hash, "steps": str(sampler.steps),
+               **({"reference_fit_steps": str(sampler.reference_fit_steps)} if sampler.reference_fit_steps else {})})
     return key, True
 
 
@@ -93,7 +94,7 @@ def style_task(weights: str, model_hash: str, refs: list[tuple[str, np.ndarray]]
     """Body of one style precompute task: cache each (id, features) reference; returns computed / reused counts."""
     torch.set_num_threads(max(1, int(threads)))
     store = TensorCache(cache)
-    keys = [style_key(model_hash, f, sampler.steps, sampler.steps_offset) for _, f in refs]
+    keys = [sampler_style_key(model_hash, f, sampler) for _, f in refs]
     if all(store.valid(STYLE, k) for k in keys):
         return _tally([False] * len(refs))
     bundle = load_bundle(weights)

@@ -33,6 +33,7 @@ from .worker import ShardActor
 _PACKAGE_ROOT = Path(__file__).resolve().parents[2]
 
 STYLES_PER_TASK = 32
+FITTED_STYLES_PER_TASK = 4
 
 
 def connect(address: str | None, log: Callable[[str], None]) -> None:
@@ -104,8 +105,10 @@ def precompute(job: PreparedJob, log: Callable[[str], None]) -> dict[str, int]:
     refs = [_text_task.remote(cfg.weights, job.model_hash, chunks[i:i + per_task], job.cache, cfg.threads)
             for i in range(0, len(chunks), per_task)]
     styles = [(s.id, s.features) for s in job.styles]
-    refs += [_style_task.remote(cfg.weights, job.model_hash, styles[i:i + STYLES_PER_TASK], sampler, job.cache,
-                                cfg.threads) for i in range(0, len(styles), STYLES_PER_TASK)]
+    # a reference fit costs seconds a reference where f_ψ costs milliseconds: small tasks keep every CPU busy
+    per = FITTED_STYLES_PER_TASK if sampler.reference_fit_steps else STYLES_PER_TASK
+    refs += [_style_task.remote(cfg.weights, job.model_hash, styles[i:i + per], sampler, job.cache,
+                                cfg.threads) for i in range(0, len(styles), per)]
     results = ray.get(refs)
     n_text = len(range(0, len(chunks), per_task))
     text = {k: sum(r[k] for r in results[:n_text]) for k in ("computed", "reused")}

@@ -80,6 +80,13 @@ def test_the_header_names_the_sampler_the_rows_ran_with_when_the_context_records
                            "of the reverse process; foot guidance λ 1; text CFG from 0 of the process.")
     write_report(tmp_path / "e", RESULTS, TABLE_ROWS, [], {**CONTEXT, **sampler, "guidance_window": [0.0, 1.0]})
     assert "λ 3, every step; foot" in (tmp_path / "e" / "report.md").read_text()
+    fit = {"reference_fit": {"steps": 300, "lr": 1e-3, "batch": 4}}
+    write_report(tmp_path / "f", RESULTS, TABLE_ROWS, [], {**CONTEXT, **sampler, **fit})
+    assert (tmp_path / "f" / "report.md").read_text().splitlines()[2].endswith(
+        "text CFG from 0 of the process. FiLM factors fitted to each reference at sampling time (300 Adam steps, "
+        "lr 0.001, 4 draws a step; not the paper's feed-forward f_ψ).")
+    write_report(tmp_path / "n", RESULTS, TABLE_ROWS, [], {**CONTEXT, **sampler, "reference_fit": {"steps": 0}})
+    assert "fitted" not in (tmp_path / "n" / "report.md").read_text()
 
 
 def test_without_a_sweep_there_is_no_plot_and_no_sweep_section(tmp_path):

@@ -72,6 +72,29 @@ def test_precompute_rewrites_a_damaged_style_entry(tmp_path):
     assert all(torch.equal(again[k], good[k]) for k in good)
 
 
+def test_a_reference_fit_is_cached_beside_the_hypernetworks_entry_under_its_own_key(tmp_path):
+    import dataclasses
+
+    from hyperlora_core.diffusion.config import SamplerConfig
+    from hyperlora_core.pipeline.precompute import load_bundle, precompute_style
+
+    bundle = load_bundle("embedded")
+    cache = TensorCache(str(tmp_path))
+    features = np.random.default_rng(1).normal(size=(48, 263)).astype(np.float32)
+    plain = SamplerConfig(steps=3)
+    fit = dataclasses.replace(plain, reference_fit_steps=5, reference_fit_batch=1, reference_fit_lr=1e-2)
+    key_plain, _ = precompute_style(bundle, "h", "ref", features, plain, cache)
+    key_fit, computed = precompute_style(bundle, "h", "ref", features, fit, cache)
+    assert computed and key_fit != key_plain
+    assert precompute_style(bundle, "h", "ref", features, fit, cache) == (key_fit, False)
+    a, b = cache.get(STYLE, key_plain), cache.get(STYLE, key_fit)
+    assert torch.equal(a["embedding"], b["embedding"])  # the fit changes the FiLM tables, not f_θ's embedding
+    assert a["film"].shape == b["film"].shape and not torch.allclose(a["film"], b["film"])
+    from hyperlora_core.pipeline.cache import _metadata
+
+    assert _metadata(open(cache.url(STYLE, key_fit), "rb").read())["reference_fit_steps"] == "5"
+
+
 def test_validate_checks_the_runs_cache_entries(tmp_path):
     from typer.testing import CliRunner
 
