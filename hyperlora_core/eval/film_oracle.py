@@ -15,6 +15,7 @@ effect, beside no update and f_ψ's own update from a reference (the next measur
 """
 from __future__ import annotations
 
+import dataclasses
 import time
 from dataclasses import dataclass
 from typing import Callable, Sequence
@@ -47,6 +48,7 @@ class OracleConfig:
     lr_embedding: float = 1e-2
     lr_factors: float = 1e-3
     seed: int = 0
+    reference_fit_steps: int = 300  # the sampled rows' third: factors fitted to each walk's reference (the sampler's mode)
 
 
 def film_oracle(bundle, style: str, fit: Sequence[Clip], measured: Sequence[Clip], neutral: Sequence[Clip],
@@ -128,7 +130,12 @@ def film_oracle(bundle, style: str, fit: Sequence[Clip], measured: Sequence[Clip
             free = _stat(stat, generate(bundle, texts, refs_clips, lengths, seeds, sampler, style_embeddings=refs,
                                         film_tables=tables).features).mean()
         sampled = {"f_psi": float((psi - plain) / corpus), "factors": float((free - plain) / corpus)}
-    return {"style": style, "sampled": sampled, "sampler": None if sampler is None else sampler.to_dict(), "statistic": stat, "corpus_effect": corpus, "t": cfg.t, "steps": cfg.steps,
+        if cfg.reference_fit_steps:  # what a user gets from diffusion/reference_fit.py: one reference, no caption
+            fitted = generate(bundle, texts, refs_clips, lengths, seeds,
+                              dataclasses.replace(sampler, reference_fit_steps=cfg.reference_fit_steps))
+            sampled["reference_fit"] = float((_stat(stat, fitted.features).mean() - plain) / corpus)
+    return {"style": style, "sampled": sampled, "sampler": None if sampler is None else sampler.to_dict(),
+            "reference_fit_steps": cfg.reference_fit_steps, "statistic": stat, "corpus_effect": corpus, "t": cfg.t, "steps": cfg.steps,
             "fit_clips": len(fit), "fit_contents": sorted({c for _, c in fit}), "measured_walks": len(measured),
             "ratio": ratio, "embedding_cosine_to_start": cos,
             "final_loss": {"embedding": loss_e[-1] if loss_e else None, "factors": loss_f[-1] if loss_f else None}}
@@ -142,7 +149,10 @@ def film_oracle_markdown(report: dict) -> str:
         f"| no update | {q['none']:+.2f} |", f"| f_ψ from a reference | {q['f_psi']:+.2f} |",
         f"| best embedding s* through f_ψ | {q['embedding']:+.2f} |", f"| free factors A, B | {q['factors']:+.2f} |",
         *([f"| sampled: f_ψ from a reference | {report['sampled']['f_psi']:+.2f} |",
-           f"| sampled: free factors A, B | {report['sampled']['factors']:+.2f} |"] if report.get("sampled") else []),
+           f"| sampled: free factors A, B | {report['sampled']['factors']:+.2f} |",
+           *([f"| sampled: factors fitted to each walk's reference alone (sampler.reference_fit_steps "
+              f"{report['reference_fit_steps']}) | {report['sampled']['reference_fit']:+.2f} |"]
+             if "reference_fit" in report["sampled"] else [])] if report.get("sampled") else []),
         "", f"Fitted {report['steps']} Adam steps on {report['fit_clips']} clips of the style "
         f"({', '.join(report['fit_contents'])}), measured on {report['measured_walks']} other walks; s* ends at "
         f"cosine {report['embedding_cosine_to_start']:.2f} to the embedding it started from."]) + "\n"

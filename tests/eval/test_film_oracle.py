@@ -22,8 +22,9 @@ def test_a_zero_adapter_is_out_of_reach_of_every_embedding_but_not_of_free_facto
     bundle = ModelBundle.create(ModelConfig.embedded(), seed=0).eval()
     crouched, neutral = _clips(tiny_corpus, "Crouched"), _clips(tiny_corpus, "Neutral")
     report = film_oracle(bundle, "Crouched", crouched[:1], crouched[:2], neutral[:2],
-                         OracleConfig(steps=3, batch=1, frames=40, lr_factors=1e-1), log=lambda m: None,
-                         sampler=SamplerConfig(steps=2, w_text=3.0, w_style=2.0, style_guidance=False))
+                         OracleConfig(steps=3, batch=1, frames=40, lr_factors=1e-1, reference_fit_steps=3),
+                         log=lambda m: None, sampler=SamplerConfig(steps=2, w_text=3.0, w_style=2.0,
+                                                                   style_guidance=False, reference_fit_lr=1e-1))
     q = report["ratio"]
     assert q["f_psi"] == pytest.approx(q["none"], abs=1e-5)
     assert q["embedding"] == pytest.approx(q["none"], abs=1e-5)
@@ -34,6 +35,9 @@ def test_a_zero_adapter_is_out_of_reach_of_every_embedding_but_not_of_free_facto
     assert report["sampled"]["f_psi"] == pytest.approx(0.0, abs=1e-5)
     assert report["sampled"]["factors"] != pytest.approx(0.0, abs=1e-4)
     assert "| sampled: free factors A, B |" in film_oracle_markdown(report)
+    # and the sampler's own reference fit, which starts from f_ψ's zero update, leaves it too
+    assert report["sampled"]["reference_fit"] != pytest.approx(0.0, abs=1e-4)
+    assert "fitted to each walk's reference alone (sampler.reference_fit_steps 3)" in film_oracle_markdown(report)
 
 
 def test_free_factors_at_f_psis_own_values_give_its_film_table(tiny_corpus):
