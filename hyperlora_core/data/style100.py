@@ -36,6 +36,26 @@ PROBLEM_BAD_INDEX = "malformed index line"
 PROBLEM_BAD_JSON = "malformed JSON index"
 PROBLEM_UNKNOWN_STYLE = "unknown style"
 
+# Captions for 100STYLE content codes (100STYLE has no texts; these follow HumanML3D's voice).
+CONTENT_CAPTIONS: dict[str, tuple[str, ...]] = {
+    "FW": ("a person walks forward.", "someone is walking straight ahead.", "a person takes several steps forward."),
+    "BW": ("a person walks backward.", "someone takes a few steps back.", "a person is walking backwards."),
+    "FR": ("a person runs forward.", "someone is running straight ahead.", "a person jogs forward."),
+    "BR": ("a person runs backward.", "someone is running backwards.", "a person quickly moves backward."),
+    "SW": ("a person walks sideways.", "someone sidesteps to the side.", "a person steps sideways."),
+    "SR": ("a person runs sideways.", "someone shuffles quickly to the side.", "a person moves fast sideways."),
+    "ID": ("a person stands still.", "someone is standing idle.", "a person stands in place and looks around."),
+    "TR1": ("a person turns around.", "someone walks and turns.", "a person walks in a circle."),
+}
+GENERIC_CAPTION = "a person moves."
+
+
+def content_caption(content: str | None) -> str:
+    """The caption a clip of content code ``content`` is given where it has no text of its own (the first of
+    its content's captions; ``GENERIC_CAPTION`` for an unknown code)."""
+    return CONTENT_CAPTIONS.get(content or "", (GENERIC_CAPTION,))[0]
+
+
 # Lenient on purpose: the released filtered name dictionary has a corrupted entry
 # ("Zombie_BR_03.b037912vh"); its prefix still names the style and the content.
 _BVH_NAME = re.compile(r"^(?P<style>[A-Za-z]+)_(?P<content>[A-Z]+[0-9]*)_(?P<take>\d+)")

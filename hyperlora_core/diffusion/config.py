@@ -13,6 +13,7 @@ _INVERSION_CONDITIONS = ("uncond", "text")
 _GUIDANCE_RULES = ("paper", "reference")
 _INVERSION_STARTS = ("reference", "clean")
 _GUIDANCE_SPACES = ("latent", "motion")
+_FIT_PROMPTS = ("caption", "empty")
 
 
 @dataclass(frozen=True)
@@ -63,11 +64,15 @@ class SamplerConfig(TypedConfig):
                      ``reference_fit_lr``, ``reference_fit_batch`` (t, noise) draws a step from a generator
                      seeded by ``reference_fit_seed`` (diffusion/reference_fit.py; an opt-in mode, not the
                      paper's method)
+    reference_fit_prompt  what the fit conditions the denoiser on: "empty" (the empty prompt: the factors explain
+                     the whole clip) or "caption" (the reference's own caption where its source has one, as the
+                     adapter was trained, so the text explains the content and the factors the rest; the empty
+                     prompt for a reference without one)
     """
 
     # Written to shards only when set, so outputs made before it existed still resume (their sampler JSON is unchanged).
     WRITTEN_WHEN_SET = ("text_guidance_start", "guidance_space", "reference_fit_steps", "reference_fit_lr",
-                        "reference_fit_batch", "reference_fit_seed")
+                        "reference_fit_batch", "reference_fit_seed", "reference_fit_prompt")
 
     steps: int = 50
     w_text: float = 7.5
@@ -91,6 +96,7 @@ class SamplerConfig(TypedConfig):
     reference_fit_lr: float = 1e-3
     reference_fit_batch: int = 4
     reference_fit_seed: int = 0
+    reference_fit_prompt: str = "empty"
 
     def __post_init__(self) -> None:
         if not isinstance(self.steps, int) or isinstance(self.steps, bool) or self.steps < 1:
@@ -110,7 +116,7 @@ class SamplerConfig(TypedConfig):
         if not isinstance(self.steps_offset, int) or self.steps_offset < 0:
             raise ValueError(f"SamplerConfig.steps_offset: expected an int >= 0, found {self.steps_offset!r}")
         for name, allowed in (("guidance_rule", _GUIDANCE_RULES), ("inversion_start", _INVERSION_STARTS),
-                              ("guidance_space", _GUIDANCE_SPACES)):
+                              ("guidance_space", _GUIDANCE_SPACES), ("reference_fit_prompt", _FIT_PROMPTS)):
             if getattr(self, name) not in allowed:
                 raise ValueError(f"SamplerConfig.{name}: expected one of {allowed}, found {getattr(self, name)!r}")
         for name in ("reference_fit_steps", "reference_fit_batch", "reference_fit_seed"):

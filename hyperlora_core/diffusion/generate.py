@@ -147,17 +147,18 @@ def encode_style_refs(bundle, refs: Sequence[np.ndarray]) -> torch.Tensor:
     return bundle.style_encoder(z, lengths_to_mask(lat_len, z.shape[1]).to(z.device)).float()
 
 
-def style_film_tables(bundle, sampler: StylizedSampler, refs: Sequence[np.ndarray], embeddings: torch.Tensor
-                      ) -> torch.Tensor:
+def style_film_tables(bundle, sampler: StylizedSampler, refs: Sequence[np.ndarray], embeddings: torch.Tensor,
+                      captions: Sequence[str | None] | None = None) -> torch.Tensor:
     """The FiLM tables ``[N, K, F, 2W]`` of ``refs`` (their f_θ ``embeddings [N, S]``): f_ψ's (the paper's), or with
-    ``reference_fit_steps`` > 0 factors fitted to each reference (diffusion/reference_fit.py)."""
+    ``reference_fit_steps`` > 0 factors fitted to each reference (diffusion/reference_fit.py), under its caption
+    (``captions``, where known) when the sampler's ``reference_fit_prompt`` is "caption"."""
     if not sampler.cfg.reference_fit_steps:
         return sampler.film_tables(embeddings)
     latents = []
     for i, ref in enumerate(refs):
         z, lat_len = encode_motion(bundle, [ref], what=f"style reference {i}")
         latents.append(z[0, : int(lat_len[0])])
-    return reference_film_tables(bundle, sampler, latents, embeddings)
+    return reference_film_tables(bundle, sampler, latents, embeddings, captions)
 
 
 def _checked_sampler(sampler: StylizedSampler | None, bundle, cfg: SamplerConfig) -> StylizedSampler:
@@ -186,7 +187,7 @@ def encode_texts(bundle, texts: Sequence[str]) -> tuple[torch.Tensor, torch.Tens
 
 
 def _style_inputs(bundle, sampler: StylizedSampler, B: int, style_refs, style_embeddings, film_tables,
-                  style_mask=None):
+                  style_mask=None, style_captions=None):
     """→ (has_style [B] bool, style [B, S] or None, film [B, K, F, 2W] or None).
 
     References are deduplicated by object identity, so a batch reusing one reference array encodes
@@ -217,22 +218,27 @@ def _style_inputs(bundle, sampler: StylizedSampler, B: int, style_refs, style_em
         has = torch.tensor([r is not None for r in refs], dtype=torch.bool)
         if not bool(has.any()):
             return has, None, None
+        caps = list(style_captions) if style_captions is not None else [None] * B
+        if len(caps) != B:
+            raise ValueError(f"style_captions: {len(caps)} captions for {B} prompts")
         uniq: dict[int, int] = {}
         order: list[np.ndarray] = []
+        order_caps: list[str | None] = []
         slot = []
-        for r in refs:
+        for r, cap in zip(refs, caps):
             if r is None:
                 slot.append(-1)
                 continue
-            if id(r) not in uniq:
+            if id(r) not in uniq:  # a reference's caption is its first row's
                 uniq[id(r)] = len(order)
                 order.append(r)
+                order_caps.append(cap)
             slot.append(uniq[id(r)])
         emb = encode_style_refs(bundle, order)
         slot_t = torch.tensor([max(s, 0) for s in slot], dtype=torch.long, device=emb.device)
         style = emb.index_select(0, slot_t) * has.to(emb.device)[:, None].to(emb.dtype)
         if film_tables is None:
-            tables = style_film_tables(bundle, sampler, order, emb)
+            tables = style_film_tables(bundle, sampler, order, emb, order_caps)
             film_tables = tables.index_select(0, slot_t)
     if not bool(has.any()):
         return has, None, None
@@ -278,7 +284,7 @@ def finish(bundle, z0: torch.Tensor, latent_lengths: torch.Tensor, has_style: to
 def run_from_noise(bundle, sampler: StylizedSampler, z_T: torch.Tensor, latent_lengths: torch.Tensor,
                    texts: Sequence[str], style_refs, seeds, *, style_embeddings=None, film_tables=None,
                    style_mask=None, constraints: MotionConstraints | None = None,
-                   text_features: TextFeatures | None = None) -> GenerationResult:
+                   text_features: TextFeatures | None = None, style_captions=None) -> GenerationResult:
     """The shared tail of ``generate`` and ``transfer``: reverse process from ``z_T``, then ``finish``.
 
     ``text_features`` (:class:`TextFeatures`, or the same four tensors as a tuple) replaces the text
@@ -294,7 +300,8 @@ def run_from_noise(bundle, sampler: StylizedSampler, z_T: torch.Tensor, latent_l
         if tok.shape[0] != B:
             raise ValueError(f"text_features: {tok.shape[0]} rows for {B} clips")
         tok, u_tok, mask, u_mask = tok.float(), u_tok.float(), mask.bool(), u_mask.bool()
-    has, style, film = _style_inputs(bundle, sampler, B, style_refs, style_embeddings, film_tables, style_mask)
+    has, style, film = _style_inputs(bundle, sampler, B, style_refs, style_embeddings, film_tables, style_mask,
+                                     style_captions)
     lm = lengths_to_mask(latent_lengths, z_T.shape[1])
     out = sampler.sample(z_T, lm, tok, mask, u_tok, u_mask, style=style, has_style=has, film=film,
                          constraints=constraints)
@@ -311,7 +318,8 @@ def latent_shape(bundle) -> tuple[int, int]:
 def generate(bundle, texts: Sequence[str], style_refs: Sequence[StyleRef] | None, lengths: Sequence[int],
              seeds: Sequence[int], cfg: SamplerConfig = SamplerConfig(), *, style_embeddings=None,
              film_tables=None, style_mask=None, constraints: MotionConstraints | None = None,
-             text_features: TextFeatures | None = None, sampler: StylizedSampler | None = None) -> GenerationResult:
+             text_features: TextFeatures | None = None, sampler: StylizedSampler | None = None,
+             style_captions: Sequence[str | None] | None = None) -> GenerationResult:
     """Generate one clip per prompt.
 
     texts        B prompts
@@ -327,6 +335,8 @@ def generate(bundle, texts: Sequence[str], style_refs: Sequence[StyleRef] | None
     text_features  optional precomputed :class:`TextFeatures`, see ``run_from_noise``
     sampler      a :func:`make_sampler` result to reuse across batches (it must have been made from
                  this ``bundle`` and ``cfg``); None builds one
+    style_captions  optional B captions of the references (None where unknown), read only by a reference fit
+                 with ``cfg.reference_fit_prompt="caption"``
     """
     B = len(texts)
     if len(lengths) != B or len(seeds) != B:
@@ -338,4 +348,4 @@ def generate(bundle, texts: Sequence[str], style_refs: Sequence[StyleRef] | None
     sampler = _checked_sampler(sampler, bundle, cfg)
     return run_from_noise(bundle, sampler, z_T, lat_len, texts, style_refs, seeds,
                           style_embeddings=style_embeddings, film_tables=film_tables, style_mask=style_mask,
-                          constraints=constraints, text_features=text_features)
+                          constraints=constraints, text_features=text_features, style_captions=style_captions)

@@ -11,8 +11,10 @@ none. This module does that fit on the one clip a user hands in, so it is usable
         L(A, B) = ‖ v̂(z_t, t, ∅; (W + B A) φ(e_t) + b) − v ‖²    t drawn from the sampler's own timesteps
 
 with z_t the reference's VAE-mean latent noised at t (a fresh draw of ``reference_fit_batch`` (t, noise) pairs a
-step). The prompt is the empty one: a reference comes without a caption, so the fit has to explain the whole clip
-under the style, as the unconditional branch does. The timesteps are the sampler's because the factors are only
+step). ∅ is the empty prompt by default: then the factors explain the whole clip, content included. With
+``reference_fit_prompt="caption"`` the denoiser reads the reference's own caption where its source has one (100STYLE's
+content captions, a HumanML3D library's texts), as the adapter was trained, so the text explains what the clip does
+and the factors are left with how. The timesteps are the sampler's because the factors are only
 ever read there (the FiLM tables are per step). Every draw comes from a generator seeded by ``reference_fit_seed``, and
 each reference is fitted alone, so its tables depend only on the reference, the models and the settings, never on the
 batch it arrives in.
@@ -24,14 +26,15 @@ from typing import Sequence
 import numpy as np
 import torch
 
-__all__ = ["fit_reference_factors", "reference_film_tables"]
+__all__ = ["fit_prompt", "fit_reference_factors", "reference_film_tables"]
 
 
-def fit_reference_factors(bundle, sampler, z_ref: torch.Tensor, s_ref: torch.Tensor,
+def fit_reference_factors(bundle, sampler, z_ref: torch.Tensor, s_ref: torch.Tensor, text: str = "",
                           ) -> tuple[torch.Tensor, torch.Tensor, list[float]]:
     """Fit (A [1, F, r, W], B [1, F, 2W, r]) to one reference latent ``z_ref [T', J, D]`` (every frame real),
-    starting from f_ψ at its embedding ``s_ref [S]``; the sampler's config gives steps, learning rate, batch and
-    seed, its schedule the noising. Returns the factors (detached) and the loss of every step."""
+    starting from f_ψ at its embedding ``s_ref [S]``, with the denoiser conditioned on ``text``; the sampler's
+    config gives steps, learning rate, batch and seed, its schedule the noising. Returns the factors (detached)
+    and the loss of every step."""
     cfg, den, hyper = sampler.cfg, bundle.denoiser, bundle.hyperlora
     if hyper is None:
         raise ValueError("reference fit: the bundle has no hypernetwork to start the factors from")
@@ -43,7 +46,7 @@ def fit_reference_factors(bundle, sampler, z_ref: torch.Tensor, s_ref: torch.Ten
     try:
         with torch.no_grad():
             a0, b0 = hyper.factors(s_ref.reshape(1, -1).to(dev))
-            tok, tmask = bundle.text_encoder.encode([""])
+            tok, tmask = bundle.text_encoder.encode([str(text)])
         tok = torch.as_tensor(tok, dtype=torch.float32, device=dev).expand(n, -1, -1)
         tmask = torch.as_tensor(tmask, dtype=torch.bool, device=dev).expand(n, -1)
         z0 = z_ref.to(dev).unsqueeze(0).expand(n, *z_ref.shape)
@@ -71,15 +74,25 @@ def fit_reference_factors(bundle, sampler, z_ref: torch.Tensor, s_ref: torch.Ten
     return a.detach(), b.detach(), losses
 
 
-def reference_film_tables(bundle, sampler, latents: Sequence[torch.Tensor], embeddings: torch.Tensor) -> torch.Tensor:
+def fit_prompt(sampler_cfg, caption: str | None) -> str:
+    """The text a reference is fitted under: its caption with ``reference_fit_prompt="caption"`` (when it has
+    one), else the empty prompt."""
+    return (caption or "") if sampler_cfg.reference_fit_prompt == "caption" else ""
+
+
+def reference_film_tables(bundle, sampler, latents: Sequence[torch.Tensor], embeddings: torch.Tensor,
+                          captions: Sequence[str | None] | None = None) -> torch.Tensor:
     """FiLM tables ``[N, K, F, 2W]`` from factors fitted to each reference alone: ``latents`` are their VAE-mean
-    latents ``[T'_i, J, D]`` (unpadded), ``embeddings [N, S]`` their f_θ embeddings (the fit's start)."""
-    if len(latents) != embeddings.shape[0]:
-        raise ValueError(f"reference fit: {len(latents)} references for {embeddings.shape[0]} embeddings")
+    latents ``[T'_i, J, D]`` (unpadded), ``embeddings [N, S]`` their f_θ embeddings (the fit's start),
+    ``captions`` their captions where known (read with ``reference_fit_prompt="caption"``)."""
+    captions = list(captions) if captions is not None else [None] * len(latents)
+    if not len(latents) == embeddings.shape[0] == len(captions):
+        raise ValueError(f"reference fit: {len(latents)} references for {embeddings.shape[0]} embeddings and "
+                         f"{len(captions)} captions")
     dev = next(bundle.denoiser.parameters()).device
     tables = []
-    for z, s in zip(latents, embeddings):
-        a, b, _ = fit_reference_factors(bundle, sampler, z, s)
+    for z, s, caption in zip(latents, embeddings, captions):
+        a, b, _ = fit_reference_factors(bundle, sampler, z, s, fit_prompt(sampler.cfg, caption))
         with torch.no_grad():
             tables.append(bundle.hyperlora.factor_table(a, b, bundle.denoiser, sampler.timesteps.to(dev)))
     return torch.cat(tables, dim=0)

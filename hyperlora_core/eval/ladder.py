@@ -37,7 +37,7 @@ from ..motion.recover import features_to_joints
 from ..data.corpus.mixtures import Blend
 from ..motion.style_stats import STATISTICS, STYLE_STATISTIC
 from ..errors import InputError
-from ..training.data import CONTENT_CAPTIONS, GENERIC_CAPTION
+from ..data.style100 import content_caption
 
 __all__ = ["LadderConfig", "StyleClips", "corpus_style_clips", "blend_style_clips", "run_ladder", "ladder_markdown", "RUNGS"]
 
@@ -116,7 +116,7 @@ def _stat(name: str, feats: Sequence[np.ndarray]) -> np.ndarray:
 
 
 def _caption(content: str) -> str:
-    return CONTENT_CAPTIONS.get(content, (GENERIC_CAPTION,))[0]
+    return content_caption(content)
 
 
 @torch.no_grad()

@@ -66,6 +66,9 @@ def _parser() -> argparse.ArgumentParser:
                         "default and the paper's: f_ψ's factors; diffusion/reference_fit.py)")
     p.add_argument("--reference-fit-lr", type=float, default=d.sampler.reference_fit_lr)
     p.add_argument("--reference-fit-batch", type=int, default=d.sampler.reference_fit_batch)
+    p.add_argument("--reference-fit-prompt", default=d.sampler.reference_fit_prompt, choices=("caption", "empty"),
+                   help="the text the fit conditions on: the reference's caption (100STYLE: its content's) or the "
+                        "empty prompt")
     p.add_argument("--rows", default="all", help="comma-separated row keys (1,2,3,4,5a..5d,6,7; ceiling: the judges on real stylized clips) or 'all'")
     p.add_argument("--sweep", default="0,0.5,1,1.5,2", help="style-guidance step sizes λ to sweep ('' for none)")
     p.add_argument("--classifier-steps", type=int, default=AssetSettings.classifier_steps)
@@ -101,7 +104,8 @@ def _settings(args, out: Path, corpus: Path, window: tuple[float, float]) -> Eva
                                               text_guidance_start=args.text_guidance_start,
                                               reference_fit_steps=args.reference_fit_steps,
                                               reference_fit_lr=args.reference_fit_lr,
-                                              reference_fit_batch=args.reference_fit_batch),
+                                              reference_fit_batch=args.reference_fit_batch,
+                                          reference_fit_prompt=args.reference_fit_prompt),
                         ray_address=args.ray_address)
 
 
@@ -195,7 +199,7 @@ def main(argv: list[str] | None = None) -> int:
                    "guidance_space": args.guidance_space, "guidance_lambda": args.guidance_lambda,
                    "text_guidance_start": args.text_guidance_start, "guidance_window": list(window),
                    "reference_fit": {"steps": args.reference_fit_steps, "lr": args.reference_fit_lr,
-                                     "batch": args.reference_fit_batch},
+                                     "batch": args.reference_fit_batch, "prompt": args.reference_fit_prompt},
                    "classifier": assets.classifier_report, "evaluator": assets.evaluator_report,
                    **({"evaluator_style_aware": sa_report} if style_aware is not None else {}),
                    "classifier_heldout_top1": assets.classifier_report.get("heldout_top1"),

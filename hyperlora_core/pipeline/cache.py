@@ -22,6 +22,7 @@ from safetensors.torch import load as st_load
 from safetensors.torch import save as st_save
 
 from ..errors import InputError
+from ..diffusion.reference_fit import fit_prompt
 from ..fileio import atomic_write
 
 TEXT = "text"
@@ -50,11 +51,12 @@ def style_key(model_hash: str, features: np.ndarray, steps: int, steps_offset: i
                    *((fit,) if fit else ()))
 
 
-def sampler_style_key(model_hash: str, features: np.ndarray, sampler) -> str:
-    """:func:`style_key` for the tables a ``SamplerConfig`` makes (its steps, offset and reference fit)."""
+def sampler_style_key(model_hash: str, features: np.ndarray, sampler, caption: str | None = None) -> str:
+    """:func:`style_key` for the tables a ``SamplerConfig`` makes (its steps, offset and reference fit, with the
+    text the fit conditions on: ``caption`` or the empty prompt, diffusion.reference_fit.fit_prompt)."""
     fit = "" if not sampler.reference_fit_steps else (
         f"fit/{sampler.reference_fit_steps}/{sampler.reference_fit_lr!r}/{sampler.reference_fit_batch}/"
-        f"{sampler.reference_fit_seed}")
+        f"{sampler.reference_fit_seed}/{fit_prompt(sampler, caption)!r}")
     return style_key(model_hash, features, sampler.steps, sampler.steps_offset, fit)
 
 

@@ -156,7 +156,7 @@ def prepare(cfg: JobConfig, log: Callable[[str], None] = print) -> PreparedJob:
         styles, bad = load_styles(cfg.style_source, cfg.style_split, cfg.styles, corpus=cfg.corpus,
                                   min_frames=cfg.min_style_frames, skip_bad=cfg.skip_bad_inputs, log=log,
                                   labels=style_labels(cfg))
-    keys = [sampler_style_key(model_hash, s.features, sampler) for s in styles]
+    keys = [sampler_style_key(model_hash, s.features, sampler, s.caption) for s in styles]
     counts: dict[str, int]
     if isinstance(cfg, AugmentConfig):
         prompts = load_prompts(cfg.prompt_source, cfg.prompt_split, cfg.prompts, corpus=cfg.corpus, log=log)

@@ -59,16 +59,17 @@ def precompute_text_chunk(bundle, model_hash: str, texts: Sequence[str], cache: 
 
 @torch.no_grad()
 def precompute_style(bundle, model_hash: str, ref_id: str, features: np.ndarray, sampler: SamplerConfig,
-                     cache: TensorCache) -> tuple[str, bool]:
-    """f_θ embedding [S] and stylized FiLM tables [K, F, 2W] of one reference into the cache; returns (key, computed)."""
-    key = sampler_style_key(model_hash, features, sampler)
+                     cache: TensorCache, caption: str | None = None) -> tuple[str, bool]:
+    """f_θ embedding [S] and stylized FiLM tables [K, F, 2W] of one reference (its ``caption`` where known, for a
+    reference fit) into the cache; returns (key, computed)."""
+    key = sampler_style_key(model_hash, features, sampler, caption)
     if cache.valid(STYLE, key):
         return key, False
     try:
         emb = encode_style_refs(bundle, [features])
     except ValueError as exc:
         raise InputError(f"style reference {ref_id!r}", "cannot encode", found=str(exc)) from None
-    table = style_film_tables(bundle, make_sampler(bundle, sampler), [features], emb)
+    table = style_film_tables(bundle, make_sampler(bundle, sampler), [features], emb, [caption])
     cache.put(STYLE, key, {"embedding": emb[0].float(), "film": table[0].float()},
               {"id": ref_id, "model_hash": model_hash, "steps": str(sampler.steps),
                **({"reference_fit_steps": str(sampler.reference_fit_steps)} if sampler.reference_fit_steps else {})})
@@ -89,13 +90,15 @@ def text_task(weights: str, model_hash: str, chunks: list[list[str]], cache: str
     return _tally([precompute_text_chunk(bundle, model_hash, texts, store)[1] for texts in chunks])
 
 
-def style_task(weights: str, model_hash: str, refs: list[tuple[str, np.ndarray]], sampler: SamplerConfig,
+def style_task(weights: str, model_hash: str, refs: list[tuple], sampler: SamplerConfig,
                cache: str, threads: int = 1) -> dict[str, int]:
-    """Body of one style precompute task: cache each (id, features) reference; returns computed / reused counts."""
+    """Body of one style precompute task: cache each (id, features[, caption]) reference; returns computed / reused
+    counts."""
     torch.set_num_threads(max(1, int(threads)))
     store = TensorCache(cache)
-    keys = [sampler_style_key(model_hash, f, sampler) for _, f in refs]
+    refs = [(r[0], r[1], r[2] if len(r) > 2 else None) for r in refs]
+    keys = [sampler_style_key(model_hash, f, sampler, cap) for _, f, cap in refs]
     if all(store.valid(STYLE, k) for k in keys):
         return _tally([False] * len(refs))
     bundle = load_bundle(weights)
-    return _tally([precompute_style(bundle, model_hash, ref_id, f, sampler, store)[1] for ref_id, f in refs])
+    return _tally([precompute_style(bundle, model_hash, ref_id, f, sampler, store, cap)[1] for ref_id, f, cap in refs])

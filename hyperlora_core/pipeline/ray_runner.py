@@ -104,7 +104,7 @@ def precompute(job: PreparedJob, log: Callable[[str], None]) -> dict[str, int]:
     per_task = -(-len(chunks) // n_tasks)
     refs = [_text_task.remote(cfg.weights, job.model_hash, chunks[i:i + per_task], job.cache, cfg.threads)
             for i in range(0, len(chunks), per_task)]
-    styles = [(s.id, s.features) for s in job.styles]
+    styles = [(s.id, s.features, s.caption) for s in job.styles]
     # a reference fit costs seconds a reference where f_ψ costs milliseconds: small tasks keep every CPU busy
     per = FITTED_STYLES_PER_TASK if sampler.reference_fit_steps else STYLES_PER_TASK
     refs += [_style_task.remote(cfg.weights, job.model_hash, styles[i:i + per], sampler, job.cache,

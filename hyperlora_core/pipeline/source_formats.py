@@ -30,7 +30,7 @@ from ..arrays import (PROBLEM_MISSING, PROBLEM_UNREADABLE, check_features, check
 from ..data.clips import read_clip_library
 from ..data.humanml3d import HumanML3D, parse_caption_line
 from ..data.report import ReadReport, Skipped
-from ..data.style100 import Style100
+from ..data.style100 import Style100, content_caption
 from ..errors import InputError
 from ..motion import joints_to_features
 from ..motion.skeleton import FEATURE_DIM, MAX_FRAMES, MIN_FRAMES
@@ -204,7 +204,8 @@ def is_style100(path: Path) -> bool:
 
 
 def style100_clips(root: Path, split: str | None, min_frames: int, log: Log) -> Iterator[LibraryClip | InputError]:
-    """The first clip on disk of each 100STYLE style, in the dataset's style order, ``label`` = the style.
+    """The first clip on disk of each 100STYLE style, in the dataset's style order, ``label`` = the style,
+    ``caption`` = its content code's caption (100STYLE has no texts; the reference fit reads it).
 
     Styles without a clip on disk are logged and left out.
     """
@@ -221,7 +222,7 @@ def style100_clips(root: Path, split: str | None, min_frames: int, log: Log) -> 
         except InputError as err:
             yield err
             continue
-        yield LibraryClip(clip.id, clip.features, None, style, f"{NPY}:{os.path.abspath(clip.source_path)}",
+        yield LibraryClip(clip.id, clip.features, content_caption(clip.content), style, f"{NPY}:{os.path.abspath(clip.source_path)}",
                           clip.source_path)
 
 

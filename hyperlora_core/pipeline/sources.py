@@ -71,12 +71,14 @@ class Prompt:
 @dataclass(frozen=True, eq=False)
 class StyleRef:
     """One style reference: float32 ``(T, 263)`` features (T <= 196, read-only), a file-safe ``id``,
-    the style name as ``label`` where the source knows it, and the ``origin`` file."""
+    the style name as ``label`` where the source knows it, the ``origin`` file, and the clip's ``caption`` where
+    the source has one (a reference fit with ``reference_fit_prompt="caption"`` conditions on it)."""
 
     id: str
     label: str | None
     features: np.ndarray
     origin: str
+    caption: str | None = None
 
 
 @dataclass(frozen=True)
@@ -236,7 +238,7 @@ def load_styles(spec: str, split: str | None = None, limit: int | None = None, *
         wanted = set(labels)
         clips = (c for c in clips if isinstance(c, InputError) or c.label in wanted)
         where = f"{where} (styles {', '.join(sorted(wanted))})"
-    items = (c if isinstance(c, InputError) else StyleRef(safe_name(c.name), c.label, _cut(c.features), c.origin)
+    items = (c if isinstance(c, InputError) else StyleRef(safe_name(c.name), c.label, _cut(c.features), c.origin, c.caption)
              for c in clips)
     return _collect(items, limit, skip_bad, "style reference", where)
 

@@ -14,23 +14,12 @@ from pathlib import Path
 import numpy as np
 
 from ..data import HumanML3D, Style100
+from ..data.style100 import CONTENT_CAPTIONS, GENERIC_CAPTION
 from ..data.humanml3d import read_caption_file
 from ..data.report import ReadReport
 from ..errors import InputError
 from ..motion.skeleton import FRAME_UNIT, MAX_FRAMES, MIN_FRAMES
 
-# Captions for 100STYLE content codes (100STYLE has no texts; these follow HumanML3D's voice).
-CONTENT_CAPTIONS: dict[str, tuple[str, ...]] = {
-    "FW": ("a person walks forward.", "someone is walking straight ahead.", "a person takes several steps forward."),
-    "BW": ("a person walks backward.", "someone takes a few steps back.", "a person is walking backwards."),
-    "FR": ("a person runs forward.", "someone is running straight ahead.", "a person jogs forward."),
-    "BR": ("a person runs backward.", "someone is running backwards.", "a person quickly moves backward."),
-    "SW": ("a person walks sideways.", "someone sidesteps to the side.", "a person steps sideways."),
-    "SR": ("a person runs sideways.", "someone shuffles quickly to the side.", "a person moves fast sideways."),
-    "ID": ("a person stands still.", "someone is standing idle.", "a person stands in place and looks around."),
-    "TR1": ("a person turns around.", "someone walks and turns.", "a person walks in a circle."),
-}
-GENERIC_CAPTION = "a person moves."
 
 
 def _captions(texts: Path, clip_id: str) -> tuple[str, ...] | None:

@@ -119,3 +119,24 @@ def test_fit_settings_are_written_only_when_set():
     assert not any(k.startswith("reference_fit") for k in SamplerConfig().to_dict())
     assert FIT.to_dict()["reference_fit_steps"] == 40
     assert SamplerConfig.from_dict(FIT.to_dict()) == FIT
+
+
+def test_a_caption_fit_conditions_on_the_references_caption_and_falls_back_to_the_empty_prompt(tiny_bundle):
+    bundle, clips = tiny_bundle.bundle, tiny_bundle.clips
+    emb = encode_style_refs(bundle, [clips[0]])
+    by_caption = dataclasses.replace(FIT, reference_fit_prompt="caption")
+    empty = style_film_tables(bundle, make_sampler(bundle, FIT), [clips[0]], emb, ["a person walks forward."])
+    captioned = style_film_tables(bundle, make_sampler(bundle, by_caption), [clips[0]], emb, ["a person walks forward."])
+    uncaptioned = style_film_tables(bundle, make_sampler(bundle, by_caption), [clips[0]], emb, [None])
+    assert torch.equal(uncaptioned, empty)  # no caption: the empty prompt, as "empty" always reads
+    assert not torch.allclose(captioned, empty)
+    # through generate(): a row's caption reaches the fit of its reference
+    args = (["a person jumps"], [clips[0]], [40], [5], by_caption)
+    assert not np.allclose(generate(bundle, *args, style_captions=["a person walks forward."]).features[0],
+                           generate(bundle, *args).features[0])
+    # and the cache key names the text the fit read
+    f = clips[0]
+    assert sampler_style_key("h", f, by_caption, None) == sampler_style_key("h", f, FIT, "a person walks forward.")
+    assert sampler_style_key("h", f, by_caption, "a person walks forward.") != sampler_style_key("h", f, by_caption)
+    with pytest.raises(ValueError, match="SamplerConfig.reference_fit_prompt"):
+        SamplerConfig(reference_fit_prompt="text")

@@ -84,7 +84,10 @@ def test_the_header_names_the_sampler_the_rows_ran_with_when_the_context_records
     write_report(tmp_path / "f", RESULTS, TABLE_ROWS, [], {**CONTEXT, **sampler, **fit})
     assert (tmp_path / "f" / "report.md").read_text().splitlines()[2].endswith(
         "text CFG from 0 of the process. FiLM factors fitted to each reference at sampling time (300 Adam steps, "
-        "lr 0.001, 4 draws a step; not the paper's feed-forward f_ψ).")
+        "lr 0.001, 4 draws a step, under the empty prompt; not the paper's feed-forward f_ψ).")
+    fit["reference_fit"]["prompt"] = "caption"
+    write_report(tmp_path / "c", RESULTS, TABLE_ROWS, [], {**CONTEXT, **sampler, **fit})
+    assert "4 draws a step, under the reference's caption; not" in (tmp_path / "c" / "report.md").read_text()
     write_report(tmp_path / "n", RESULTS, TABLE_ROWS, [], {**CONTEXT, **sampler, "reference_fit": {"steps": 0}})
     assert "fitted" not in (tmp_path / "n" / "report.md").read_text()
 

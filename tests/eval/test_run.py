@@ -31,11 +31,13 @@ def test_a_bad_guidance_window_is_refused_before_any_row_runs(text, capsys, tmp_
 def test_the_reference_fit_flags_reach_every_rows_sampler_and_a_bad_one_is_refused(capsys, tmp_path):
     from hyperlora_core.eval.run import _parser, _settings
 
-    args = _parser().parse_args(["--reference-fit-steps", "300", "--reference-fit-batch", "2"])
+    args = _parser().parse_args(["--reference-fit-steps", "300", "--reference-fit-batch", "2",
+                                 "--reference-fit-prompt", "caption"])
     s = _settings(args, tmp_path, tmp_path / "c", (0.0, 1.0))
     for row in (r for r in TABLE_ROWS if r.adapter in ("supcon", "none")):  # the rows with no extra bundle
         cfg = row_config(s, row).sampler_config()
-        assert (cfg.reference_fit_steps, cfg.reference_fit_batch, cfg.reference_fit_lr) == (300, 2, 1e-3)
+        assert (cfg.reference_fit_steps, cfg.reference_fit_batch, cfg.reference_fit_lr,
+                cfg.reference_fit_prompt) == (300, 2, 1e-3, "caption")
     assert _settings(_parser().parse_args([]), tmp_path, tmp_path, (0.0, 1.0)).sampler.reference_fit_steps == 0
     assert main(["--out", str(tmp_path / "e"), "--reference-fit-steps", "-3", "--rows", "6"]) == 2
     err = capsys.readouterr().err

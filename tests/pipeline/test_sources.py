@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from hyperlora_core.data.style100 import content_caption
 from hyperlora_core.data import ClipRecord, HumanML3D, Style100, write_clip_shard
 from hyperlora_core.data.corpus import STYLE_NAMES
 from hyperlora_core.data.corpus import write_corpus as real_write_corpus
@@ -174,6 +175,7 @@ def test_styles_from_100style_one_per_style_in_dataset_order(tiny_corpus):
         np.testing.assert_array_equal(ref.features, ds.get(ref.id).features[:MAX_FRAMES])
         assert ref.origin == str(ds.feature_path(ref.id))
         assert not ref.features.flags.writeable
+        assert ref.caption == content_caption(ds.info(ref.id).content)  # what a reference fit may condition on
     assert load_styles("embedded", None, None, corpus=str(tiny_corpus))[0][0].id == refs[0].id
 
 
