@@ -6,6 +6,7 @@
     python jobs/diagnose.py --blends 8                        # the ladder on 8 held-out blends of seen styles
     python jobs/diagnose.py --encoder-probe                   # does f_θ's embedding carry the unseen styles?
     python jobs/diagnose.py --film-oracle WideLegs --weights out/train/embedded-val/bundle   # can FiLM carry it?
+    python jobs/diagnose.py --styles Crouched,LeanLeft --reference-fit-steps 300 --reference-fit-prompt caption --w-style 1
 
 For each style with a physical defining statistic (pelvis height, wrists above the head, arms forward,
 trunk lean, forward bend, stance width, knee height, arm span, cadence), measures the effect against
@@ -154,6 +155,10 @@ def main(argv: list[str] | None = None) -> int:
                    help="where rung 6's style-guidance loss reads ẑ0: latent (the paper's) or motion (through the VAE)")
     p.add_argument("--foot-lambda", type=float, default=d.foot_lambda,
                    help="foot-contact guidance step on every sampled clip (default 0: off; docs/fidelity.md)")
+    p.add_argument("--reference-fit-steps", type=int, default=d.reference_fit_steps,
+                   help="the sampled rungs fit each reference's FiLM factors to it first (0: f_ψ's; "
+                        "diffusion/reference_fit.py)")
+    p.add_argument("--reference-fit-prompt", default=d.reference_fit_prompt, choices=("caption", "empty"))
     p.add_argument("--threads", type=int, default=2)
     p.add_argument("--gait", action="store_true", help="run the gait probe instead of the ladder")
     p.add_argument("--blends", type=int, default=0,
@@ -197,7 +202,9 @@ def main(argv: list[str] | None = None) -> int:
     if args.blends:
         styles, name = held_out_blends(args.out / "held_out_blends", args.blends, args.clips), "ladder_blends"
     sampler = SamplerConfig(w_text=args.w_text, w_style=args.w_style, guidance_lambda=args.guidance_lambda,
-                            foot_lambda=args.foot_lambda, guidance_space=args.guidance_space)
+                            foot_lambda=args.foot_lambda, guidance_space=args.guidance_space,
+                            reference_fit_steps=args.reference_fit_steps,
+                            reference_fit_prompt=args.reference_fit_prompt)
     cfg = LadderConfig(clips_per_style=args.clips, steps=args.steps, sampler=sampler)
     report = run_ladder(bundle, styles, neutral, cfg, classifier, log=lambda m: print(m, flush=True))
     report["weights"] = str(args.weights)

@@ -30,7 +30,7 @@ import torch
 from ..data import Style100
 from ..diffusion import SamplerConfig, generate
 from ..diffusion.constraints import VAE_UNIT, decode_latents
-from ..diffusion.generate import encode_motion, encode_style_refs
+from ..diffusion.generate import encode_motion, encode_style_refs, make_sampler, style_film_tables
 from ..diffusion.schedule import DDIMSchedule
 from ..diffusion.sampler import lengths_to_mask
 from ..motion.recover import features_to_joints
@@ -212,8 +212,15 @@ def run_ladder(bundle, styles: Sequence[StyleClips], neutral: StyleClips, cfg: L
                 row["x0_mse"][f"{t}/{tag}"] = float(err)
         seeds = [cfg.seed + i for i in range(m)]
         lengths = [len(c) for c in clips]
+        # A reference fit's tables depend on the steps and the fit only, which every sampled rung shares: fitted
+        # once here (each reference under its content's caption, for reference_fit_prompt="caption").
+        fitted = None
+        if cfg.sampler.reference_fit_steps:
+            ref_caps = [_caption(sc.contents[(i + 1) % len(sc.clips)]) for i in range(m)]
+            fitted = style_film_tables(bundle, make_sampler(bundle, samplers["cfg"]), refs, s, ref_caps)
         for rung, scfg in samplers.items():
-            styl = generate(bundle, texts, refs, lengths, seeds, scfg)
+            styl = generate(bundle, texts, refs, lengths, seeds, scfg, **(
+                {} if fitted is None else {"style_embeddings": s, "film_tables": fitted}))
             plain = generate(bundle, texts, None, lengths, seeds, scfg)
             put(rung, float(_stat(stat, styl.features).mean() - _stat(stat, plain.features).mean()), styl.features)
         log(f"{sc.style:14s} {stat:17s} corpus {corpus:+.3f} " + " ".join(

@@ -52,6 +52,21 @@ def test_the_report_names_the_first_rung_where_style_is_lost(ladder_report):
     assert "| Crouched | pelvis_height |" in md and "first rung below 0.5" in md
 
 
+def test_with_a_reference_fit_a_zero_adapter_moves_the_sampled_rungs_and_the_model_rungs_stay(tiny_corpus,
+                                                                                             ladder_report):
+    # f_ψ gives ΔW = 0, but the fit moves the factors off zero on the reference itself: the sampled rungs change,
+    # while the teacher-forced x̂0 rungs (f_ψ's update, not the fit's) do not
+    styles, neutral = corpus_style_clips(tiny_corpus / "100style", ["Crouched"], ALL_CONTENTS)
+    bundle = ModelBundle.create(ModelConfig.embedded(), seed=0).eval()
+    cfg = LadderConfig(clips_per_style=2, frames=40, steps=2, timesteps=(999,), sampler=SamplerConfig(
+        guidance_lambda=0.75, reference_fit_steps=3, reference_fit_lr=1e-1, reference_fit_batch=1,
+        reference_fit_prompt="caption"))
+    row = run_ladder(bundle, styles, neutral, cfg, classifier=None, log=lambda m: None)["rows"][0]
+    plain = next(r for r in ladder_report["rows"] if r["style"] == "Crouched")
+    assert row["ratio"]["cfg"] != pytest.approx(0.0, abs=1e-4)
+    assert row["ratio"]["x0@999/adapter"] == pytest.approx(plain["ratio"]["x0@999/adapter"], abs=1e-9)
+
+
 def test_missing_styles_are_named(tiny_corpus):
     with pytest.raises(InputError, match="Zombie"):
         corpus_style_clips(tiny_corpus / "100style", ["Zombie"], contents=("XX",))
