@@ -120,12 +120,14 @@ def _film_oracle(args, bundle, started: float) -> int:
     # the measured walks are the ladder's; the fit sees the style's other clips (runs, turns, idles, ...)
     measured, fit = walks.get(style, [])[: args.clips], walks.get(style, [])[args.clips:] + others
     fit = fit[: args.fit_clips] if args.fit_clips else fit
-    cfg = OracleConfig(steps=args.oracle_steps, t=args.probe_t)
+    # the sampled rows' reference fit: --reference-fit-steps where given, else the oracle's own default
+    cfg = OracleConfig(steps=args.oracle_steps, t=args.probe_t,
+                       reference_fit_steps=args.reference_fit_steps or OracleConfig.reference_fit_steps)
     sampler = None
     if args.oracle_sampled:
         sampler = SamplerConfig(steps=args.steps, w_text=args.w_text, w_style=args.w_style,
                                 guidance_lambda=args.guidance_lambda, foot_lambda=args.foot_lambda,
-                                guidance_space=args.guidance_space)
+                                guidance_space=args.guidance_space, reference_fit_prompt=args.reference_fit_prompt)
     report = film_oracle(bundle, style, fit, measured, walks.get("Neutral", [])[: args.clips], cfg,
                          log=lambda m: print(m, flush=True), sampler=sampler)
     report.update(weights=str(args.weights), model_hash=bundle.content_hash(),

@@ -132,7 +132,8 @@ def film_oracle(bundle, style: str, fit: Sequence[Clip], measured: Sequence[Clip
         sampled = {"f_psi": float((psi - plain) / corpus), "factors": float((free - plain) / corpus)}
         if cfg.reference_fit_steps:  # what a user gets from diffusion/reference_fit.py: one reference, no caption
             fitted = generate(bundle, texts, refs_clips, lengths, seeds,
-                              dataclasses.replace(sampler, reference_fit_steps=cfg.reference_fit_steps))
+                              dataclasses.replace(sampler, reference_fit_steps=cfg.reference_fit_steps),
+                              style_captions=[texts[(i + 1) % len(measured)] for i in range(len(measured))])
             sampled["reference_fit"] = float((_stat(stat, fitted.features).mean() - plain) / corpus)
     return {"style": style, "sampled": sampled, "sampler": None if sampler is None else sampler.to_dict(),
             "reference_fit_steps": cfg.reference_fit_steps, "statistic": stat, "corpus_effect": corpus, "t": cfg.t, "steps": cfg.steps,
