@@ -14,6 +14,7 @@ _GUIDANCE_RULES = ("paper", "reference")
 _INVERSION_STARTS = ("reference", "clean")
 _GUIDANCE_SPACES = ("latent", "motion")
 _FIT_PROMPTS = ("caption", "empty")
+_STYLE_CFGS = ("paper", "stylized")
 
 
 @dataclass(frozen=True)
@@ -68,11 +69,16 @@ class SamplerConfig(TypedConfig):
                      the whole clip) or "caption" (the reference's own caption where its source has one, as the
                      adapter was trained, so the text explains the content and the factors the rest; the empty
                      prompt for a reference without one)
+    style_cfg        how a style row's guidance is mixed: "paper" (the default): the 3-way rule
+                     v_u + w_text (v_t − v_u) + w_style (v_ts − v_t); "stylized": text CFG inside the stylized
+                     model, v_us + w_text (v_ts − v_us), the unconditional branch under the style's FiLM too (as a
+                     LoRA-adapted image model is guided), so the style is neither extrapolated nor pulled back by
+                     the unstylized text direction; ``w_style`` is not read. Costs one more branch per style row
     """
 
     # Written to shards only when set, so outputs made before it existed still resume (their sampler JSON is unchanged).
     WRITTEN_WHEN_SET = ("text_guidance_start", "guidance_space", "reference_fit_steps", "reference_fit_lr",
-                        "reference_fit_batch", "reference_fit_seed", "reference_fit_prompt")
+                        "reference_fit_batch", "reference_fit_seed", "reference_fit_prompt", "style_cfg")
 
     steps: int = 50
     w_text: float = 7.5
@@ -97,6 +103,7 @@ class SamplerConfig(TypedConfig):
     reference_fit_batch: int = 4
     reference_fit_seed: int = 0
     reference_fit_prompt: str = "empty"
+    style_cfg: str = "paper"
 
     def __post_init__(self) -> None:
         if not isinstance(self.steps, int) or isinstance(self.steps, bool) or self.steps < 1:
@@ -116,7 +123,8 @@ class SamplerConfig(TypedConfig):
         if not isinstance(self.steps_offset, int) or self.steps_offset < 0:
             raise ValueError(f"SamplerConfig.steps_offset: expected an int >= 0, found {self.steps_offset!r}")
         for name, allowed in (("guidance_rule", _GUIDANCE_RULES), ("inversion_start", _INVERSION_STARTS),
-                              ("guidance_space", _GUIDANCE_SPACES), ("reference_fit_prompt", _FIT_PROMPTS)):
+                              ("guidance_space", _GUIDANCE_SPACES), ("reference_fit_prompt", _FIT_PROMPTS),
+                              ("style_cfg", _STYLE_CFGS)):
             if getattr(self, name) not in allowed:
                 raise ValueError(f"SamplerConfig.{name}: expected one of {allowed}, found {getattr(self, name)!r}")
         for name in ("reference_fit_steps", "reference_fit_batch", "reference_fit_seed"):

@@ -240,6 +240,11 @@ class StylizedSampler:
         tok_in = torch.cat([u_tok, text, text.index_select(0, sidx_d)])
         tmask_in = torch.cat([u_mask, text_mask, text_mask.index_select(0, sidx_d)])
         lm_in = torch.cat([lm, lm, lm.index_select(0, sidx_d)])
+        stylized_cfg = cfg.style_cfg == "stylized" and Bs > 0
+        if stylized_cfg:  # a fourth branch: the style rows' unconditional prediction under their FiLM
+            tok_in = torch.cat([tok_in, u_tok.index_select(0, sidx_d)])
+            tmask_in = torch.cat([tmask_in, u_mask.index_select(0, sidx_d)])
+            lm_in = torch.cat([lm_in, lm.index_select(0, sidx_d)])
 
         out = SampleOutput(z0=z, trajectory=[] if return_trajectory else None)
         nan = torch.full((B,), float("nan"))
@@ -252,14 +257,17 @@ class StylizedSampler:
                 base = net.base_film(torch.full((1,), t, dtype=torch.long, device=dev))
                 films = [base.expand(2 * B, -1, -1)]
                 if Bs:
-                    films.append(film_s[:, k])
-                z_in = torch.cat([z, z, z.index_select(0, sidx_d)])
+                    films += [film_s[:, k]] * (2 if stylized_cfg else 1)
+                z_s = z.index_select(0, sidx_d)
+                z_in = torch.cat([z, z, z_s] + ([z_s] if stylized_cfg else []))
                 # The FiLM table carries the timestep (base rows and the style rows' tables), so no t is passed.
                 v_all = sch.output_to_v(z_in, net(z_in, None, tok_in, tmask_in, lm_in, film=torch.cat(films)), t)
                 v_u, v_t = v_all[:B], v_all[B:2 * B]
                 w_text = cfg.text_weight_at(k)
                 v = cfg_combine(v_u, v_t, w_text)
-                if Bs:  # the style rows get the paper's 3-way guidance (docs/design.md §4 "Sampling") in place of text CFG
+                if stylized_cfg:  # text CFG inside the stylized model (SamplerConfig.style_cfg)
+                    v = v.index_copy(0, sidx_d, cfg_combine(v_all[2 * B + Bs:], v_all[2 * B:2 * B + Bs], w_text))
+                elif Bs:  # the style rows get the paper's 3-way guidance (docs/design.md §4 "Sampling") in place of text CFG
                     v = v.index_copy(0, sidx_d, cfg3_combine(v_u.index_select(0, sidx_d), v_t.index_select(0, sidx_d),
                                                              v_all[2 * B:], w_text, cfg.w_style))
                 v = v * m

@@ -84,7 +84,10 @@ def sampler_sentence(context: dict[str, Any]) -> str:
         return ""
     start, end = context.get("guidance_window", (0.0, 1.0))
     window = "every step" if (start, end) == (0.0, 1.0) else f"steps {start:g}-{end:g} of the reverse process"
-    return (f" Sampler: w_text {context['w_text']:g}, w_style {context['w_style']:g}; style guidance in "
+    paper = context.get("style_cfg", "paper") == "paper"
+    weights = (f"w_text {context['w_text']:g}, w_style {context['w_style']:g}" if paper
+               else f"w_text {context['w_text']:g} inside the stylized model (style_cfg stylized)")
+    return (f" Sampler: {weights}; style guidance in "
             f"{context['guidance_space']} space, λ {context['guidance_lambda']:g}, {window}; foot guidance λ "
             f"{context['foot_lambda']:g}; text CFG from {context['text_guidance_start']:g} of the process."
             + _fit_sentence(context.get("reference_fit")))

@@ -88,6 +88,9 @@ def test_the_header_names_the_sampler_the_rows_ran_with_when_the_context_records
     fit["reference_fit"]["prompt"] = "caption"
     write_report(tmp_path / "c", RESULTS, TABLE_ROWS, [], {**CONTEXT, **sampler, **fit})
     assert "4 draws a step, under the reference's caption; not" in (tmp_path / "c" / "report.md").read_text()
+    write_report(tmp_path / "s", RESULTS, TABLE_ROWS, [], {**CONTEXT, **sampler, "style_cfg": "stylized"})
+    assert "Sampler: w_text 3 inside the stylized model (style_cfg stylized); style guidance" in (
+        tmp_path / "s" / "report.md").read_text()
     write_report(tmp_path / "n", RESULTS, TABLE_ROWS, [], {**CONTEXT, **sampler, "reference_fit": {"steps": 0}})
     assert "fitted" not in (tmp_path / "n" / "report.md").read_text()
 
