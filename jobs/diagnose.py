@@ -161,6 +161,8 @@ def main(argv: list[str] | None = None) -> int:
                    help="the sampled rungs fit each reference's FiLM factors to it first (0: f_ψ's; "
                         "diffusion/reference_fit.py)")
     p.add_argument("--reference-fit-prompt", default=d.reference_fit_prompt, choices=("caption", "empty"))
+    p.add_argument("--style-cfg", default=d.style_cfg, choices=("paper", "stylized"),
+                   help="the sampled rungs' style-row guidance (SamplerConfig.style_cfg)")
     p.add_argument("--threads", type=int, default=2)
     p.add_argument("--gait", action="store_true", help="run the gait probe instead of the ladder")
     p.add_argument("--blends", type=int, default=0,
@@ -206,7 +208,7 @@ def main(argv: list[str] | None = None) -> int:
     sampler = SamplerConfig(w_text=args.w_text, w_style=args.w_style, guidance_lambda=args.guidance_lambda,
                             foot_lambda=args.foot_lambda, guidance_space=args.guidance_space,
                             reference_fit_steps=args.reference_fit_steps,
-                            reference_fit_prompt=args.reference_fit_prompt)
+                            reference_fit_prompt=args.reference_fit_prompt, style_cfg=args.style_cfg)
     cfg = LadderConfig(clips_per_style=args.clips, steps=args.steps, sampler=sampler)
     report = run_ladder(bundle, styles, neutral, cfg, classifier, log=lambda m: print(m, flush=True))
     report["weights"] = str(args.weights)
