@@ -127,11 +127,10 @@ class SamplerConfig(TypedConfig):
                               ("style_cfg", _STYLE_CFGS)):
             if getattr(self, name) not in allowed:
                 raise ValueError(f"SamplerConfig.{name}: expected one of {allowed}, found {getattr(self, name)!r}")
-        for name in ("reference_fit_steps", "reference_fit_batch", "reference_fit_seed"):
+        for name, low in (("reference_fit_steps", 0), ("reference_fit_batch", 1), ("reference_fit_seed", 0)):
             v = getattr(self, name)
-            if not isinstance(v, int) or isinstance(v, bool) or v < (1 if name == "reference_fit_batch" else 0):
-                raise ValueError(f"SamplerConfig.{name}: expected an int >= "
-                                 f"{1 if name == 'reference_fit_batch' else 0}, found {v!r}")
+            if not isinstance(v, int) or isinstance(v, bool) or v < low:
+                raise ValueError(f"SamplerConfig.{name}: expected an int >= {low}, found {v!r}")
         if not self.reference_fit_lr > 0:
             raise ValueError(f"SamplerConfig.reference_fit_lr: expected > 0, found {self.reference_fit_lr!r}")
         if self.inversion_condition not in _INVERSION_CONDITIONS:

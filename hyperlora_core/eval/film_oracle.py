@@ -130,13 +130,14 @@ def film_oracle(bundle, style: str, fit: Sequence[Clip], measured: Sequence[Clip
             free = _stat(stat, generate(bundle, texts, refs_clips, lengths, seeds, sampler, style_embeddings=refs,
                                         film_tables=tables).features).mean()
         sampled = {"f_psi": float((psi - plain) / corpus), "factors": float((free - plain) / corpus)}
-        if cfg.reference_fit_steps:  # what a user gets from diffusion/reference_fit.py: one reference, no caption
+        if cfg.reference_fit_steps:  # what a user gets from diffusion/reference_fit.py: one reference, its caption
             fitted = generate(bundle, texts, refs_clips, lengths, seeds,
                               dataclasses.replace(sampler, reference_fit_steps=cfg.reference_fit_steps),
                               style_captions=[texts[(i + 1) % len(measured)] for i in range(len(measured))])
             sampled["reference_fit"] = float((_stat(stat, fitted.features).mean() - plain) / corpus)
     return {"style": style, "sampled": sampled, "sampler": None if sampler is None else sampler.to_dict(),
-            "reference_fit_steps": cfg.reference_fit_steps, "statistic": stat, "corpus_effect": corpus, "t": cfg.t, "steps": cfg.steps,
+            "reference_fit_steps": cfg.reference_fit_steps, "statistic": stat, "corpus_effect": corpus, "t": cfg.t,
+            "steps": cfg.steps,
             "fit_clips": len(fit), "fit_contents": sorted({c for _, c in fit}), "measured_walks": len(measured),
             "ratio": ratio, "embedding_cosine_to_start": cos,
             "final_loss": {"embedding": loss_e[-1] if loss_e else None, "factors": loss_f[-1] if loss_f else None}}

@@ -25,7 +25,8 @@ def precompute_here(job: PreparedJob) -> None:
     cfg = job.cfg
     chunks = [t for _, t in text_chunks(job.plan.texts(), TEXT_CHUNK)] + [list(UNCOND_KEY_TEXTS)]
     text_task(cfg.weights, job.model_hash, chunks, job.cache)
-    style_task(cfg.weights, job.model_hash, [(s.id, s.features, s.caption) for s in job.styles], cfg.sampler_config(), job.cache)
+    style_task(cfg.weights, job.model_hash, [(s.id, s.features, s.caption) for s in job.styles], cfg.sampler_config(),
+               job.cache)
 
 
 def local_worker(job: PreparedJob, *, threads: int = 1, log: Callable[[str], None] = lambda _: None) -> ShardWorker:

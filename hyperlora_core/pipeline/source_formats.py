@@ -222,8 +222,8 @@ def style100_clips(root: Path, split: str | None, min_frames: int, log: Log) -> 
         except InputError as err:
             yield err
             continue
-        yield LibraryClip(clip.id, clip.features, content_caption(clip.content), style, f"{NPY}:{os.path.abspath(clip.source_path)}",
-                          clip.source_path)
+        yield LibraryClip(clip.id, clip.features, content_caption(clip.content), style,
+                          f"{NPY}:{os.path.abspath(clip.source_path)}", clip.source_path)
 
 
 def library_clips(spec: str, split: str | None, min_frames: int, log: Log) -> Iterator[LibraryClip | InputError]:

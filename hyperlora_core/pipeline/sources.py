@@ -238,8 +238,8 @@ def load_styles(spec: str, split: str | None = None, limit: int | None = None, *
         wanted = set(labels)
         clips = (c for c in clips if isinstance(c, InputError) or c.label in wanted)
         where = f"{where} (styles {', '.join(sorted(wanted))})"
-    items = (c if isinstance(c, InputError) else StyleRef(safe_name(c.name), c.label, _cut(c.features), c.origin, c.caption)
-             for c in clips)
+    items = (c if isinstance(c, InputError) else
+             StyleRef(safe_name(c.name), c.label, _cut(c.features), c.origin, c.caption) for c in clips)
     return _collect(items, limit, skip_bad, "style reference", where)
 
 

@@ -150,9 +150,10 @@ def run_tiny(sampler, m, lengths, seeds, tok, mask, **kw):
     return sampler.sample(z, lengths_to_mask(torch.tensor(lengths)), tok, mask, ut, um, **kw)
 
 
-def plain_text_cfg(m, steps, z, lm, tok, mask, w_text):
+def plain_text_cfg(m, steps, z, lm, tok, mask, w_text, film=None):
     """Reference text-CFG DDIM written directly against the schedule and the denoiser (no sampler code);
-    ``w_text`` is one weight or one per step."""
+    ``w_text`` is one weight or one per step. ``film`` [B, K, F, 2W]: both branches run under row k of it at step k
+    (text CFG inside a stylized model)."""
     from hyperlora_core.diffusion.schedule import DDIMSchedule
 
     sch = DDIMSchedule()
@@ -162,9 +163,10 @@ def plain_text_cfg(m, steps, z, lm, tok, mask, w_text):
     z = z * frame
     with torch.no_grad():
         weights = list(w_text) if isinstance(w_text, (list, tuple)) else [w_text] * steps
-        for (t, tp), w in zip(sch.step_pairs(steps), weights, strict=True):
+        for k, ((t, tp), w) in enumerate(zip(sch.step_pairs(steps), weights, strict=True)):
             tt = torch.full((B,), t)
-            v_u = m.denoiser(z, tt, ut.expand(B, -1, -1), um.expand(B, -1), lm)
-            v_t = m.denoiser(z, tt, tok, mask, lm)
+            f = None if film is None else film[:, k]
+            v_u = m.denoiser(z, tt, ut.expand(B, -1, -1), um.expand(B, -1), lm, film=f)
+            v_t = m.denoiser(z, tt, tok, mask, lm, film=f)
             z = sch.step(z, v_u + w * (v_t - v_u), t, tp) * frame
     return z

@@ -6,27 +6,10 @@ import pytest
 import torch
 
 from hyperlora_core.diffusion.config import SamplerConfig
-from hyperlora_core.diffusion.schedule import DDIMSchedule
 
-from .conftest import random_styles, run_tiny, sample_inputs, tiny_sampler, uncond_text
+from .conftest import plain_text_cfg, random_styles, run_tiny, sample_inputs, tiny_sampler
 
 LENGTHS, SEEDS = [6, 5], [3, 4]
-
-
-def _stylized_text_cfg(m, steps, z, lm, tok, mask, film, w_text):
-    """Reference: DDIM with v_us + w (v_ts − v_us), both branches given the style's FiLM row of each step."""
-    sch = DDIMSchedule()
-    ut, um = uncond_text()
-    B = z.shape[0]
-    frame = lm[:, :, None, None].float()
-    z = z * frame
-    with torch.no_grad():
-        for k, (t, tp) in enumerate(sch.step_pairs(steps)):
-            tt = torch.full((B,), t)
-            v_us = m.denoiser(z, tt, ut.expand(B, -1, -1), um.expand(B, -1), lm, film=film[:, k])
-            v_ts = m.denoiser(z, tt, tok, mask, lm, film=film[:, k])
-            z = sch.step(z, v_us + w_text * (v_ts - v_us), t, tp) * frame
-    return z
 
 
 def test_a_style_row_is_text_cfg_of_the_stylized_model(tiny):
@@ -34,7 +17,7 @@ def test_a_style_row_is_text_cfg_of_the_stylized_model(tiny):
     styles = random_styles(2, tiny.S, seed=5)
     sampler = tiny_sampler(tiny, w_text=3.0, w_style=2.0, style_guidance=False, style_cfg="stylized")
     out = run_tiny(sampler, tiny, LENGTHS, SEEDS, tok, mask, style=styles)
-    want = _stylized_text_cfg(tiny, 4, z, lm, tok, mask, sampler.film_tables(styles), 3.0)
+    want = plain_text_cfg(tiny, 4, z, lm, tok, mask, 3.0, film=sampler.film_tables(styles))
     assert torch.allclose(out.z0, want, atol=1e-5)
 
 
