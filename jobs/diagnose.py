@@ -7,6 +7,7 @@
     python jobs/diagnose.py --encoder-probe                   # does f_θ's embedding carry the unseen styles?
     python jobs/diagnose.py --film-oracle WideLegs --weights out/train/embedded-val/bundle   # can FiLM carry it?
     python jobs/diagnose.py --styles Crouched,LeanLeft --reference-fit-steps 300 --reference-fit-prompt caption --w-style 1
+    python jobs/diagnose.py --styles Zombie --variant s2:style_cfg=stylized,w_text=2   # one more guided rung
 
 For each style with a physical defining statistic (pelvis height, wrists above the head, arms forward,
 trunk lean, forward bend, stance width, knee height, arm span, cadence), measures the effect against
@@ -27,6 +28,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 import time
 from pathlib import Path
 
@@ -47,8 +49,9 @@ from hyperlora_core.data import Style100
 from hyperlora_core.diffusion.generate import encode_style_refs
 from hyperlora_core.data.corpus.mixtures import MAX_PER_STYLE, plan_blends, write_style_mixtures
 from hyperlora_core.data.corpus.style_contents import seen_styles
+from hyperlora_core.errors import InputError
 from hyperlora_core.eval.ladder import (WALK_CONTENTS, LadderConfig, blend_style_clips, corpus_style_clips,
-                                        ladder_markdown, run_ladder)
+                                        ladder_markdown, parse_variant, run_ladder)
 from hyperlora_core.motion.style_stats import STYLE_STATISTIC
 from hyperlora_core.training.recipe import RECIPES
 from hyperlora_core.models.bundle import ModelBundle
@@ -163,6 +166,10 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--reference-fit-prompt", default=d.reference_fit_prompt, choices=("caption", "empty"))
     p.add_argument("--style-cfg", default=d.style_cfg, choices=("paper", "stylized"),
                    help="the sampled rungs' style-row guidance (SamplerConfig.style_cfg)")
+    p.add_argument("--variant", action="append", default=[], metavar="NAME:FIELD=VALUE[,FIELD=VALUE]",
+                   help="a further sampled rung of the ladder under the flags above with these SamplerConfig fields "
+                        "changed (style guidance on unless set), e.g. s2:style_cfg=stylized,w_text=2; repeatable. "
+                        "Reference fits are shared with the rungs that fit the same way")
     p.add_argument("--threads", type=int, default=2)
     p.add_argument("--gait", action="store_true", help="run the gait probe instead of the ladder")
     p.add_argument("--blends", type=int, default=0,
@@ -180,6 +187,16 @@ def main(argv: list[str] | None = None) -> int:
                    help="comma-separated styles the encoder probe predicts (default: the bundle's recipe's held-out "
                         "styles and the corpus's unseen ones)")
     args = p.parse_args(argv)
+    sampler = SamplerConfig(w_text=args.w_text, w_style=args.w_style, guidance_lambda=args.guidance_lambda,
+                            foot_lambda=args.foot_lambda, guidance_space=args.guidance_space,
+                            reference_fit_steps=args.reference_fit_steps,
+                            reference_fit_prompt=args.reference_fit_prompt, style_cfg=args.style_cfg)
+    try:  # before anything loads: a typo in a variant must not cost a bundle load
+        variants = tuple(parse_variant(v, sampler) for v in args.variant)
+        cfg = LadderConfig(clips_per_style=args.clips, steps=args.steps, sampler=sampler, variants=variants)
+    except (InputError, ValueError) as exc:
+        print(f"diagnose: {exc}", file=sys.stderr)
+        return 2
     torch.set_num_threads(args.threads)
     started = time.perf_counter()
     bundle = ModelBundle.load(args.weights)
@@ -205,11 +222,6 @@ def main(argv: list[str] | None = None) -> int:
     name = "ladder"
     if args.blends:
         styles, name = held_out_blends(args.out / "held_out_blends", args.blends, args.clips), "ladder_blends"
-    sampler = SamplerConfig(w_text=args.w_text, w_style=args.w_style, guidance_lambda=args.guidance_lambda,
-                            foot_lambda=args.foot_lambda, guidance_space=args.guidance_space,
-                            reference_fit_steps=args.reference_fit_steps,
-                            reference_fit_prompt=args.reference_fit_prompt, style_cfg=args.style_cfg)
-    cfg = LadderConfig(clips_per_style=args.clips, steps=args.steps, sampler=sampler)
     report = run_ladder(bundle, styles, neutral, cfg, classifier, log=lambda m: print(m, flush=True))
     report["weights"] = str(args.weights)
     report["model_hash"] = bundle.content_hash()

@@ -11,7 +11,10 @@ the same contents (forward, backward, sideways walks) are carried up six rungs:
                   Neutral clips' x̂0 without adapter. Also the latent MSE of x̂0, with vs without;
 4. ``no_cfg``     full samples with w_text = w_style = 1 and no style guidance (v = v_ts);
 5. ``cfg``        full samples at the sampler's CFG weights, no style guidance;
-6. ``guided``     as 5 with style-encoder guidance.
+6. ``guided``     as 5 with style-encoder guidance;
+
+and, optionally, named *variants*: further sampled rungs, each under its own sampler settings
+(:attr:`LadderConfig.variants`), so several guidance rules are read on the same walks, seeds and reference fits.
 
 On rungs 2 and 3 the effect is against the Neutral clips treated the same way; on rungs 4–6 against the
 unstylized sample of the same prompt and seed. Every effect is reported as a ratio to the corpus's own
@@ -39,7 +42,8 @@ from ..motion.style_stats import STATISTICS, STYLE_STATISTIC
 from ..errors import InputError
 from ..data.style100 import content_caption
 
-__all__ = ["LadderConfig", "StyleClips", "corpus_style_clips", "blend_style_clips", "run_ladder", "ladder_markdown", "RUNGS"]
+__all__ = ["LadderConfig", "StyleClips", "corpus_style_clips", "blend_style_clips", "run_ladder", "ladder_markdown",
+           "parse_variant", "RUNGS"]
 
 RUNGS = ("real", "vae", "x0", "no_cfg", "cfg", "guided")
 WALK_CONTENTS = ("FW", "BW", "SW")
@@ -53,6 +57,16 @@ class LadderConfig:
     timesteps: tuple[int, ...] = (500, 800, 980, 999)  # rung 3
     sampler: SamplerConfig = field(default_factory=SamplerConfig)
     seed: int = 0
+    # Extra sampled rungs (name, sampler), measured as rungs 4-6 are; their steps are ``steps``. A reference fit is
+    # made once per distinct fit setting and shared by every rung that has it (it costs far more than a sample).
+    variants: tuple[tuple[str, SamplerConfig], ...] = ()
+
+    def __post_init__(self) -> None:
+        names = [n for n, _ in self.variants]
+        for n in names:
+            if not n or n in RUNGS or "/" in n or "@" in n or names.count(n) > 1:
+                raise ValueError(f"LadderConfig.variants: expected unique names other than {RUNGS} without '/' or "
+                                 f"'@', found {n!r}")
 
 
 @dataclass
@@ -177,6 +191,7 @@ def run_ladder(bundle, styles: Sequence[StyleClips], neutral: StyleClips, cfg: L
         "no_cfg": cfg.sampler.replace(steps=cfg.steps, w_text=1.0, w_style=1.0, style_guidance=False),
         "cfg": cfg.sampler.replace(steps=cfg.steps, style_guidance=False),
         "guided": cfg.sampler.replace(steps=cfg.steps, style_guidance=True),
+        **{name: v.replace(steps=cfg.steps) for name, v in cfg.variants},
     }
     for sc in styles:
         stat = sc.statistic or STYLE_STATISTIC[sc.style]
@@ -212,23 +227,72 @@ def run_ladder(bundle, styles: Sequence[StyleClips], neutral: StyleClips, cfg: L
                 row["x0_mse"][f"{t}/{tag}"] = float(err)
         seeds = [cfg.seed + i for i in range(m)]
         lengths = [len(c) for c in clips]
-        # A reference fit's tables depend on the steps and the fit only, which every sampled rung shares: fitted
-        # once here (each reference under its content's caption, for reference_fit_prompt="caption").
-        fitted = None
-        if cfg.sampler.reference_fit_steps:
-            ref_caps = [_caption(sc.contents[(i + 1) % len(sc.clips)]) for i in range(m)]
-            fitted = style_film_tables(bundle, make_sampler(bundle, samplers["cfg"]), refs, s, ref_caps)
+        # A reference fit's tables depend on the steps and the fit only: fitted once per distinct fit setting
+        # (each reference under its content's caption, for reference_fit_prompt="caption") and shared by the rungs.
+        ref_caps = [_caption(sc.contents[(i + 1) % len(sc.clips)]) for i in range(m)]
+        fitted: dict[tuple, list] = {}
         for rung, scfg in samplers.items():
-            styl = generate(bundle, texts, refs, lengths, seeds, scfg, **(
-                {} if fitted is None else {"style_embeddings": s, "film_tables": fitted}))
+            key = _fit_key(scfg)
+            kwargs = {}
+            if key is not None:
+                if key not in fitted:
+                    fitted[key] = style_film_tables(bundle, make_sampler(bundle, scfg), refs, s, ref_caps)
+                kwargs = {"style_embeddings": s, "film_tables": fitted[key]}
+            styl = generate(bundle, texts, refs, lengths, seeds, scfg, **kwargs)
             plain = generate(bundle, texts, None, lengths, seeds, scfg)
             put(rung, float(_stat(stat, styl.features).mean() - _stat(stat, plain.features).mean()), styl.features)
         log(f"{sc.style:14s} {stat:17s} corpus {corpus:+.3f} " + " ".join(
             f"{k} {v:+.2f}" for k, v in row["ratio"].items() if "/" not in k or k.endswith("adapter")))
         rows.append(row)
+    variants = {name: v.to_dict() for name, v in cfg.variants}
     return {"config": {"clips_per_style": n, "frames": cfg.frames, "steps": cfg.steps,
-                       "timesteps": list(cfg.timesteps), "sampler": cfg.sampler.to_dict()},
-            "rows": rows, "summary": _summary(rows, cfg.timesteps)}
+                       "timesteps": list(cfg.timesteps), "sampler": cfg.sampler.to_dict(),
+                       **({"variants": variants} if variants else {})},
+            "rows": rows, "summary": _summary(rows, cfg.timesteps, list(variants))}
+
+
+def _fit_key(sampler: SamplerConfig) -> tuple | None:
+    """What a reference fit's tables depend on (None: no fit, f_ψ's tables)."""
+    if not sampler.reference_fit_steps:
+        return None
+    return (sampler.steps, sampler.steps_offset, sampler.reference_fit_steps, sampler.reference_fit_lr,
+            sampler.reference_fit_batch, sampler.reference_fit_seed, sampler.reference_fit_prompt)
+
+
+def parse_variant(text: str, base: SamplerConfig) -> tuple[str, SamplerConfig]:
+    """``"NAME:field=value,field=value"`` → (NAME, ``base`` with those SamplerConfig fields changed).
+
+    The variant is a sampled rung with style guidance on unless it sets ``style_guidance=false``."""
+    name, sep, body = text.partition(":")
+    name = name.strip()
+    if not sep or not name or not body.strip():
+        raise InputError("--variant", "bad ladder variant", field=text,
+                         expected="NAME:field=value[,field=value]", found=repr(text))
+    defaults = {f: getattr(SamplerConfig(), f) for f in SamplerConfig.__dataclass_fields__}
+    changes: dict = {"style_guidance": True}
+    for item in body.split(","):
+        key, eq, value = (part.strip() for part in item.partition("="))
+        if not eq or key not in defaults:
+            raise InputError("--variant", "bad ladder variant setting", field=f"{name}.{key or item}",
+                             expected="field=value with field one of " + ", ".join(defaults), found=repr(item))
+        changes[key] = _coerce(value, defaults[key], f"{name}.{key}")
+    try:
+        return name, base.replace(**changes)
+    except ValueError as exc:
+        raise InputError("--variant", "bad ladder variant setting", field=name, expected="valid sampler settings",
+                         found=str(exc)) from None
+
+
+def _coerce(value: str, default, where: str):
+    try:
+        if isinstance(default, bool):
+            if value.lower() not in ("true", "false", "1", "0"):
+                raise ValueError(value)
+            return value.lower() in ("true", "1")
+        return type(default)(value)
+    except ValueError:
+        raise InputError("--variant", "bad ladder variant value", field=where,
+                         expected=type(default).__name__, found=repr(value)) from None
 
 
 def _nanmean(values: Sequence[float]) -> float:
@@ -240,9 +304,9 @@ def _group(row: dict) -> str:
     return row.get("group") or ("seen" if row["seen"] else "unseen")  # reports written before groups: seen flag
 
 
-def _summary(rows: list[dict], timesteps: Sequence[int]) -> dict:
+def _summary(rows: list[dict], timesteps: Sequence[int], variants: Sequence[str] = ()) -> dict:
     rungs = ["vae"] + [f"x0@{t}/adapter" for t in timesteps] + [f"x0@{t}/backbone" for t in timesteps] \
-        + ["no_cfg", "cfg", "guided"]
+        + ["no_cfg", "cfg", "guided", *variants]
     out = {}
     groups = list(dict.fromkeys(["seen", "unseen"] + [_group(r) for r in rows]))
     for group in groups:
@@ -251,7 +315,7 @@ def _summary(rows: list[dict], timesteps: Sequence[int]) -> dict:
             continue
         med = {k: float(np.median([r["ratio"][k] for r in sel])) for k in rungs}
         rec = {f"top{k}": {r: _nanmean([row[f"top{k}"].get(r, np.nan) for row in sel])
-                           for r in ("real", "vae", "no_cfg", "cfg", "guided")} for k in (1, 5)}
+                           for r in ("real", "vae", "no_cfg", "cfg", "guided", *variants)} for k in (1, 5)}
         lost = next((k for k in ("vae", "no_cfg", "cfg", "guided") if med[k] < 0.5), None)
         out[group] = {"median_ratio": med, **rec, "first_rung_below_half": lost}
     return out
@@ -260,7 +324,8 @@ def _summary(rows: list[dict], timesteps: Sequence[int]) -> dict:
 def ladder_markdown(report: dict) -> str:
     """The report as Markdown tables: effect ratios per style and rung, recognition, x̂0 errors."""
     ts = report["config"]["timesteps"]
-    cols = ["vae"] + [f"x0@{t}/adapter" for t in ts] + ["no_cfg", "cfg", "guided"]
+    variants = list(report["config"].get("variants", {}))
+    cols = ["vae"] + [f"x0@{t}/adapter" for t in ts] + ["no_cfg", "cfg", "guided", *variants]
     head = ["style", "statistic", "corpus effect"] + [c.replace("/adapter", " +A") for c in cols] \
         + [f"x0@{ts[-1]} no A", "top-1 real/vae/cfg/guided"]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
@@ -275,7 +340,8 @@ def ladder_markdown(report: dict) -> str:
     for group, s in report["summary"].items():
         med = s["median_ratio"]
         lines.append(f"- {group} styles, median effect ratio: " + ", ".join(
-            f"{k} {med[k]:+.2f}" for k in ["vae"] + [f"x0@{t}/adapter" for t in ts] + ["no_cfg", "cfg", "guided"])
+            f"{k} {med[k]:+.2f}" for k in ["vae"] + [f"x0@{t}/adapter" for t in ts] + ["no_cfg", "cfg", "guided",
+                                                                                      *variants])
             + f"; first rung below 0.5: {s['first_rung_below_half'] or 'none'}")
         for k in ("top1", "top5"):
             if all(np.isnan(v) for v in s[k].values()):

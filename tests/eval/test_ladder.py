@@ -8,7 +8,7 @@ from hyperlora_core.data.corpus.mixtures import Blend, write_style_mixtures
 from hyperlora_core.data.corpus.styles import STYLE_NAMES
 from hyperlora_core.diffusion import SamplerConfig
 from hyperlora_core.eval.ladder import (LadderConfig, blend_style_clips, corpus_style_clips, ladder_markdown,
-                                        run_ladder)
+                                        parse_variant, run_ladder)
 from hyperlora_core.errors import InputError
 from hyperlora_core.models.bundle import ModelBundle
 from hyperlora_core.models.config import ModelConfig
@@ -96,3 +96,47 @@ def test_held_out_blends_get_one_row_per_parent_statistic_in_a_group_of_their_ow
     with pytest.raises(InputError, match="a blend needs two walking clips") as err:
         blend_style_clips(tmp_path / "blends", blends, contents=("XX",))
     assert err.value.field == "MixCrouchedArmsAboveHead"
+
+
+def test_a_variant_is_one_more_sampled_rung_and_equals_the_guided_rung_when_it_changes_nothing(tiny_corpus,
+                                                                                             ladder_report):
+    styles, neutral = corpus_style_clips(tiny_corpus / "100style", ["Crouched"], ALL_CONTENTS)
+    bundle = ModelBundle.create(ModelConfig.embedded(), seed=0).eval()
+    base = SamplerConfig(guidance_lambda=0.75)
+    cfg = LadderConfig(clips_per_style=2, frames=40, steps=2, timesteps=(999,), sampler=base,
+                       variants=(parse_variant("same:w_text=7.5", base),
+                                 parse_variant("s2:style_cfg=stylized,w_text=2,style_guidance=false", base)))
+    report = run_ladder(bundle, styles, neutral, cfg, classifier=None, log=lambda m: None)
+    row = report["rows"][0]
+    assert row["ratio"]["same"] == pytest.approx(row["ratio"]["guided"], abs=1e-9)
+    plain = next(r for r in ladder_report["rows"] if r["style"] == "Crouched")
+    assert row["ratio"]["guided"] == pytest.approx(plain["ratio"]["guided"], abs=1e-9)  # the rungs are untouched
+    assert report["config"]["variants"]["s2"]["style_cfg"] == "stylized"
+    assert "s2" in report["summary"]["seen"]["median_ratio"]
+    assert "| guided | same | s2 |" in ladder_markdown(report).splitlines()[0]
+
+
+def test_variants_share_a_fit_with_the_rungs_and_a_different_fit_gives_different_tables(tiny_corpus):
+    styles, neutral = corpus_style_clips(tiny_corpus / "100style", ["Crouched"], ALL_CONTENTS)
+    bundle = ModelBundle.create(ModelConfig.embedded(), seed=0).eval()
+    base = SamplerConfig(guidance_lambda=0.75, reference_fit_steps=3, reference_fit_lr=1e-1, reference_fit_batch=1,
+                         reference_fit_prompt="caption")
+    cfg = LadderConfig(clips_per_style=2, frames=40, steps=2, timesteps=(999,), sampler=base,
+                       variants=(parse_variant("again:w_text=7.5", base),
+                                 parse_variant("nofit:reference_fit_steps=0", base)))
+    row = run_ladder(bundle, styles, neutral, cfg, classifier=None, log=lambda m: None)["rows"][0]
+    assert row["ratio"]["again"] == pytest.approx(row["ratio"]["guided"], abs=1e-9)
+    assert row["ratio"]["nofit"] != pytest.approx(row["ratio"]["guided"], abs=1e-4)  # f_ψ's ΔW = 0, not the fit's
+
+
+@pytest.mark.parametrize("text, names", [
+    ("nocolon", "nocolon"), ("x:w_txt=2", "x.w_txt"), ("x:w_text=two", "x.w_text"),
+    ("x:style_cfg=sideways", "x"), ("x:style_guidance=maybe", "x.style_guidance")])
+def test_a_bad_variant_is_refused_naming_it(text, names):
+    with pytest.raises(InputError, match=names.replace(".", r"\.")):
+        parse_variant(text, SamplerConfig())
+
+
+def test_a_variant_may_not_take_a_rungs_name():
+    with pytest.raises(ValueError, match="variants"):
+        LadderConfig(variants=(("cfg", SamplerConfig()),))

@@ -82,3 +82,11 @@ def test_the_film_oracle_refuses_a_style_without_a_defining_statistic_naming_the
     assert _diagnose().main(args) == 2
     out = capsys.readouterr().out
     assert "error: --film-oracle: 'Robot' has no defining statistic; expected one of [" in out and "'WideLegs'" in out
+
+
+def test_a_bad_ladder_variant_is_refused_before_anything_loads_naming_the_setting(tmp_path, capsys):
+    args = ["--variant", "s2:style_cfg=stylized,w_txt=2", "--weights", str(tmp_path / "no-such-bundle"),
+            "--out", str(tmp_path)]
+    assert _diagnose().main(args) == 2
+    err = capsys.readouterr().err
+    assert "s2.w_txt" in err and "w_text" in err
