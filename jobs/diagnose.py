@@ -166,6 +166,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--reference-fit-prompt", default=d.reference_fit_prompt, choices=("caption", "empty"))
     p.add_argument("--style-cfg", default=d.style_cfg, choices=("paper", "stylized"),
                    help="the sampled rungs' style-row guidance (SamplerConfig.style_cfg)")
+    p.add_argument("--w-text-stylized", type=float, default=d.w_text_stylized,
+                   help="the style rows' text weight under --style-cfg stylized (unset: --w-text)")
     p.add_argument("--variant", action="append", default=[], metavar="NAME:FIELD=VALUE[,FIELD=VALUE]",
                    help="a further sampled rung of the ladder under the flags above with these SamplerConfig fields "
                         "changed (style guidance on unless set), e.g. s2:style_cfg=stylized,w_text=2; repeatable. "
@@ -190,7 +192,8 @@ def main(argv: list[str] | None = None) -> int:
     sampler = SamplerConfig(w_text=args.w_text, w_style=args.w_style, guidance_lambda=args.guidance_lambda,
                             foot_lambda=args.foot_lambda, guidance_space=args.guidance_space,
                             reference_fit_steps=args.reference_fit_steps,
-                            reference_fit_prompt=args.reference_fit_prompt, style_cfg=args.style_cfg)
+                            reference_fit_prompt=args.reference_fit_prompt, style_cfg=args.style_cfg,
+                            w_text_stylized=args.w_text_stylized)
     try:  # before anything loads: a typo in a variant must not cost a bundle load
         variants = tuple(parse_variant(v, sampler) for v in args.variant)
         cfg = LadderConfig(clips_per_style=args.clips, steps=args.steps, sampler=sampler, variants=variants)

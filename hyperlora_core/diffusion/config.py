@@ -74,11 +74,14 @@ class SamplerConfig(TypedConfig):
                      model, v_us + w_text (v_ts − v_us), the unconditional branch under the style's FiLM too (as a
                      LoRA-adapted image model is guided), so the style is neither extrapolated nor pulled back by
                      the unstylized text direction; ``w_style`` is not read. Costs one more branch per style row
+    w_text_stylized  the text weight of that stylized rule (None, the default: ``w_text``), so style rows can be
+                     guided less than the rows without a style, whose ``w_text`` it leaves alone
     """
 
     # Written to shards only when set, so outputs made before it existed still resume (their sampler JSON is unchanged).
     WRITTEN_WHEN_SET = ("text_guidance_start", "guidance_space", "reference_fit_steps", "reference_fit_lr",
-                        "reference_fit_batch", "reference_fit_seed", "reference_fit_prompt", "style_cfg")
+                        "reference_fit_batch", "reference_fit_seed", "reference_fit_prompt", "style_cfg",
+                        "w_text_stylized")
 
     steps: int = 50
     w_text: float = 7.5
@@ -104,6 +107,7 @@ class SamplerConfig(TypedConfig):
     reference_fit_seed: int = 0
     reference_fit_prompt: str = "empty"
     style_cfg: str = "paper"
+    w_text_stylized: float | None = None
 
     def __post_init__(self) -> None:
         if not isinstance(self.steps, int) or isinstance(self.steps, bool) or self.steps < 1:
@@ -131,6 +135,11 @@ class SamplerConfig(TypedConfig):
             v = getattr(self, name)
             if not isinstance(v, int) or isinstance(v, bool) or v < low:
                 raise ValueError(f"SamplerConfig.{name}: expected an int >= {low}, found {v!r}")
+        if self.w_text_stylized is not None and (isinstance(self.w_text_stylized, bool)
+                                                 or not isinstance(self.w_text_stylized, (int, float))
+                                                 or not self.w_text_stylized >= 0):
+            raise ValueError(f"SamplerConfig.w_text_stylized: expected None or a number >= 0, "
+                             f"found {self.w_text_stylized!r}")
         if not self.reference_fit_lr > 0:
             raise ValueError(f"SamplerConfig.reference_fit_lr: expected > 0, found {self.reference_fit_lr!r}")
         if self.inversion_condition not in _INVERSION_CONDITIONS:
@@ -140,6 +149,13 @@ class SamplerConfig(TypedConfig):
     def text_weight_at(self, k: int) -> float:
         """The text CFG weight of step ``k`` (0 = noisiest): ``w_text``, or 1 before ``text_guidance_start``."""
         return self.w_text if k / self.steps >= self.text_guidance_start else 1.0
+
+    def stylized_text_weight_at(self, k: int) -> float:
+        """The text weight of a style row under ``style_cfg="stylized"`` at step ``k`` (``w_text_stylized`` or
+        ``w_text``, and 1 before ``text_guidance_start`` as for every row)."""
+        if self.w_text_stylized is None:
+            return self.text_weight_at(k)
+        return self.w_text_stylized if k / self.steps >= self.text_guidance_start else 1.0
 
     def guided_at(self, k: int) -> bool:
         """Whether step ``k`` (0 = noisiest) of ``steps`` lies in the guidance window."""

@@ -266,7 +266,8 @@ class StylizedSampler:
                 w_text = cfg.text_weight_at(k)
                 v = cfg_combine(v_u, v_t, w_text)
                 if stylized_cfg:  # text CFG inside the stylized model (SamplerConfig.style_cfg)
-                    v = v.index_copy(0, sidx_d, cfg_combine(v_all[2 * B + Bs:], v_all[2 * B:2 * B + Bs], w_text))
+                    v = v.index_copy(0, sidx_d, cfg_combine(v_all[2 * B + Bs:], v_all[2 * B:2 * B + Bs],
+                                                            cfg.stylized_text_weight_at(k)))
                 elif Bs:  # the style rows get the paper's 3-way guidance (docs/design.md §4 "Sampling") in place of text CFG
                     v = v.index_copy(0, sidx_d, cfg3_combine(v_u.index_select(0, sidx_d), v_t.index_select(0, sidx_d),
                                                              v_all[2 * B:], w_text, cfg.w_style))

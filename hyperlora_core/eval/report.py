@@ -86,7 +86,10 @@ def sampler_sentence(context: dict[str, Any]) -> str:
     window = "every step" if (start, end) == (0.0, 1.0) else f"steps {start:g}-{end:g} of the reverse process"
     paper = context.get("style_cfg", "paper") == "paper"
     weights = (f"w_text {context['w_text']:g}, w_style {context['w_style']:g}" if paper
-               else f"w_text {context['w_text']:g} inside the stylized model (style_cfg stylized)")
+               else f"w_text {context['w_text']:g} inside the stylized model (style_cfg stylized)"
+               if context.get("w_text_stylized") is None
+               else f"w_text {context['w_text_stylized']:g} inside the stylized model for the style rows (style_cfg "
+                    f"stylized), {context['w_text']:g} for rows without a style")
     return (f" Sampler: {weights}; style guidance in "
             f"{context['guidance_space']} space, λ {context['guidance_lambda']:g}, {window}; foot guidance λ "
             f"{context['foot_lambda']:g}; text CFG from {context['text_guidance_start']:g} of the process."

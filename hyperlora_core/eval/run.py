@@ -72,6 +72,9 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--style-cfg", default=d.sampler.style_cfg, choices=("paper", "stylized"),
                    help="a style row's guidance: the paper's 3-way rule, or text CFG inside the stylized model "
                         "(SamplerConfig.style_cfg; w_style is then not read)")
+    p.add_argument("--w-text-stylized", type=float, default=d.sampler.w_text_stylized,
+                   help="the style rows' text weight under --style-cfg stylized (default: the embedded bundle's; "
+                        "unset: --w-text); rows without a style keep --w-text")
     p.add_argument("--rows", default="all", help="comma-separated row keys (1,2,3,4,5a..5d,6,7; ceiling: the judges on real stylized clips) or 'all'")
     p.add_argument("--sweep", default="0,0.5,1,1.5,2", help="style-guidance step sizes λ to sweep ('' for none)")
     p.add_argument("--classifier-steps", type=int, default=AssetSettings.classifier_steps)
@@ -108,8 +111,8 @@ def _settings(args, out: Path, corpus: Path, window: tuple[float, float]) -> Eva
                                               reference_fit_steps=args.reference_fit_steps,
                                               reference_fit_lr=args.reference_fit_lr,
                                               reference_fit_batch=args.reference_fit_batch,
-                                          reference_fit_prompt=args.reference_fit_prompt,
-                                          style_cfg=args.style_cfg),
+                                              reference_fit_prompt=args.reference_fit_prompt,
+                                              style_cfg=args.style_cfg, w_text_stylized=args.w_text_stylized),
                         ray_address=args.ray_address)
 
 
@@ -202,7 +205,7 @@ def main(argv: list[str] | None = None) -> int:
                    "w_text": args.w_text, "w_style": args.w_style, "foot_lambda": args.foot_lambda,
                    "guidance_space": args.guidance_space, "guidance_lambda": args.guidance_lambda,
                    "text_guidance_start": args.text_guidance_start, "guidance_window": list(window),
-                   "style_cfg": args.style_cfg,
+                   "style_cfg": args.style_cfg, "w_text_stylized": args.w_text_stylized,
                    "reference_fit": {"steps": args.reference_fit_steps, "lr": args.reference_fit_lr,
                                      "batch": args.reference_fit_batch, "prompt": args.reference_fit_prompt},
                    "classifier": assets.classifier_report, "evaluator": assets.evaluator_report,

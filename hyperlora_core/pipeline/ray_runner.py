@@ -105,8 +105,12 @@ def precompute(job: PreparedJob, log: Callable[[str], None]) -> dict[str, int]:
     refs = [_text_task.remote(cfg.weights, job.model_hash, chunks[i:i + per_task], job.cache, cfg.threads)
             for i in range(0, len(chunks), per_task)]
     styles = [(s.id, s.features, s.caption) for s in job.styles]
-    # a reference fit costs seconds a reference where f_ψ costs milliseconds: small tasks keep every CPU busy
-    per = FITTED_STYLES_PER_TASK if sampler.reference_fit_steps else STYLES_PER_TASK
+    # A reference fit costs tens of seconds a reference where f_ψ costs milliseconds: small tasks, spread over every
+    # CPU, keep them all busy (4 references on 2 CPUs: 2 tasks, not 1). Each reference is computed alone
+    # (precompute_style), so how they are grouped never changes a table.
+    cpus = max(1, int(ray.cluster_resources().get("CPU", 1)))
+    per = (min(FITTED_STYLES_PER_TASK, max(1, -(-len(styles) // cpus))) if sampler.reference_fit_steps
+           else STYLES_PER_TASK)
     refs += [_style_task.remote(cfg.weights, job.model_hash, styles[i:i + per], sampler, job.cache,
                                 cfg.threads) for i in range(0, len(styles), per)]
     results = ray.get(refs)

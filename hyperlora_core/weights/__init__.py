@@ -24,6 +24,15 @@ EMBEDDED_FOOT_LAMBDA = 1.0
 # here (real styled clips: 0.89x): it buys style with content (docs/fidelity.md, "Style guidance through the
 # decoded motion").
 EMBEDDED_GUIDANCE_SPACE, EMBEDDED_GUIDANCE_LAMBDA = "latent", 0.75
+# Each reference's FiLM factors are fitted to it at sampling time (300 Adam steps under its caption,
+# diffusion/reference_fit.py), and a style row is guided by text CFG inside the stylized model at w_text 2 (rows
+# without a style keep w_text 3). Chosen on the held-out validation styles (row 5v, 67.2 % top-5, and their walks
+# in the ladder) by a rule written before the rows, then read once on this bundle at 256 prompts: seen top-5 84.8 %
+# (top-1 69.5) against 87.1 (71.1) under f_ψ at w 3 / 2, unseen 68.8 % against 41.8, FID 2.9x the backbone's against
+# 4.8x, R-Precision 0.58x against 0.56x (docs/fidelity.md, "The w_text dial inside the stylized model"). It costs
+# 25-31 s a reference on one CPU thread, once per reference (cached).
+EMBEDDED_STYLE_CFG, EMBEDDED_W_TEXT_STYLIZED = "stylized", 2.0
+EMBEDDED_REFERENCE_FIT_STEPS, EMBEDDED_REFERENCE_FIT_PROMPT = 300, "caption"
 
 
 def load_embedded_bundle(text_encoder=None):

@@ -91,6 +91,10 @@ def test_the_header_names_the_sampler_the_rows_ran_with_when_the_context_records
     write_report(tmp_path / "s", RESULTS, TABLE_ROWS, [], {**CONTEXT, **sampler, "style_cfg": "stylized"})
     assert "Sampler: w_text 3 inside the stylized model (style_cfg stylized); style guidance" in (
         tmp_path / "s" / "report.md").read_text()
+    write_report(tmp_path / "s2", RESULTS, TABLE_ROWS, [],
+                 {**CONTEXT, **sampler, "style_cfg": "stylized", "w_text_stylized": 2.0})
+    assert ("Sampler: w_text 2 inside the stylized model for the style rows (style_cfg stylized), 3 for rows without "
+            "a style; style guidance") in (tmp_path / "s2" / "report.md").read_text()
     write_report(tmp_path / "n", RESULTS, TABLE_ROWS, [], {**CONTEXT, **sampler, "reference_fit": {"steps": 0}})
     assert "fitted" not in (tmp_path / "n" / "report.md").read_text()
 

@@ -38,7 +38,11 @@ def test_the_reference_fit_flags_reach_every_rows_sampler_and_a_bad_one_is_refus
         cfg = row_config(s, row).sampler_config()
         assert (cfg.reference_fit_steps, cfg.reference_fit_batch, cfg.reference_fit_lr,
                 cfg.reference_fit_prompt) == (300, 2, 1e-3, "caption")
-    assert _settings(_parser().parse_args([]), tmp_path, tmp_path, (0.0, 1.0)).sampler.reference_fit_steps == 0
+    default = _settings(_parser().parse_args([]), tmp_path, tmp_path, (0.0, 1.0)).sampler
+    assert default == EvalSettings().sampler  # the flags' defaults are the embedded bundle's measured sampler
+    off = _settings(_parser().parse_args(["--reference-fit-steps", "0", "--style-cfg", "paper"]), tmp_path, tmp_path,
+                    (0.0, 1.0)).sampler
+    assert (off.reference_fit_steps, off.style_cfg) == (0, "paper")
     assert main(["--out", str(tmp_path / "e"), "--reference-fit-steps", "-3", "--rows", "6"]) == 2
     err = capsys.readouterr().err
     assert "SamplerConfig.reference_fit_steps" in err and "-3" in err and not (tmp_path / "e").exists()

@@ -10,7 +10,9 @@ from hyperlora_core.diffusion.config import SamplerConfig
 from hyperlora_core.diffusion.generate import generate
 from hyperlora_core.motion.skeleton import BONE_LENGTHS, bone_lengths
 from hyperlora_core.weights import (EMBEDDED_DIR, EMBEDDED_FOOT_LAMBDA, EMBEDDED_GUIDANCE_LAMBDA,
-                                   EMBEDDED_GUIDANCE_SPACE, EMBEDDED_W_STYLE, EMBEDDED_W_TEXT, load_embedded_bundle)
+                                   EMBEDDED_GUIDANCE_SPACE, EMBEDDED_REFERENCE_FIT_PROMPT,
+                                   EMBEDDED_REFERENCE_FIT_STEPS, EMBEDDED_STYLE_CFG, EMBEDDED_W_STYLE,
+                                   EMBEDDED_W_TEXT, EMBEDDED_W_TEXT_STYLIZED, load_embedded_bundle)
 
 
 @pytest.fixture(scope="module")
@@ -86,6 +88,27 @@ def test_the_embedded_job_configs_sample_with_the_bundles_measured_weights():
         sampler = yaml.safe_load(path.read_text())["sampler"]
         assert sampler["foot_lambda"] == EMBEDDED_FOOT_LAMBDA, path.name
         assert "guidance_space" not in sampler and "guidance_lambda" not in sampler, path.name
+
+
+def test_the_augment_job_and_the_evaluation_fit_each_reference_and_guide_inside_the_stylized_model():
+    """The generation defaults (augment job, evaluation) are the measured reference fit and stylized CFG; the
+    transfer job keeps the 3-way rule on f_ψ (its restyling was not measured under the fit)."""
+    import yaml
+
+    from hyperlora_core.eval.protocol import EvalSettings
+    from hyperlora_core.pipeline.config import AugmentConfig, TransferConfig
+    from hyperlora_core.pipeline.entry import DEFAULT_CONFIGS
+
+    want = dict(style_cfg=EMBEDDED_STYLE_CFG, w_text_stylized=EMBEDDED_W_TEXT_STYLIZED,
+                reference_fit_steps=EMBEDDED_REFERENCE_FIT_STEPS, reference_fit_prompt=EMBEDDED_REFERENCE_FIT_PROMPT)
+    assert want == dict(style_cfg="stylized", w_text_stylized=2.0, reference_fit_steps=300,
+                        reference_fit_prompt="caption")
+    augment = yaml.safe_load(DEFAULT_CONFIGS[AugmentConfig].read_text())["sampler"]
+    assert {k: augment[k] for k in want} == want
+    evaluation = EvalSettings().sampler
+    assert {k: getattr(evaluation, k) for k in want} == want and evaluation.w_text == EMBEDDED_W_TEXT
+    transfer = yaml.safe_load(DEFAULT_CONFIGS[TransferConfig].read_text())["sampler"]
+    assert not set(want) & set(transfer)
 
 
 def test_shipped_bundle_crouches_for_a_crouched_reference(bundle, tiny_corpus):
