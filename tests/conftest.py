@@ -122,3 +122,10 @@ def reference_root(tmp_path) -> Path:
     np.save(files.mean, rng.normal(size=263).astype(np.float32))
     np.save(files.std, rng.uniform(0.5, 2.0, size=263).astype(np.float32))
     return root
+
+
+@pytest.fixture(scope="session")
+def quick_fit() -> list[str]:
+    """Flags for a job on the embedded default that tests the pipeline, not the fit: the default fits each reference
+    by 300 Adam steps (about 30-70 s a reference on one thread here); 4 steps still run the whole fit path."""
+    return ["--sampler.reference_fit_steps", "4"]

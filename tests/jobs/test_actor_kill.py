@@ -24,13 +24,13 @@ _ACTOR_PIDS = ("import ray, sys; from ray.util.state import list_actors; ray.ini
                "'ALIVE')]) if 'MapWorker' in a.class_name or 'ShardActor' in a.class_name))")
 
 
-def test_a_killed_sampler_actor_resumes_to_exactly_once(tmp_path, tiny_corpus, ray_cluster):
+def test_a_killed_sampler_actor_resumes_to_exactly_once(tmp_path, tiny_corpus, ray_cluster, quick_fit):
     start_head, _ = ray_cluster
     head = start_head(tmp_path, num_cpus=2)
     out = tmp_path / "out"
     args = [sys.executable, str(REPO / "jobs" / "augment.py"), "--ray-address", head.address, "--out", str(out),
             "--corpus", str(tiny_corpus), "--prompts", "4", "--styles", "3", "--variants", "2", "--steps", "20",
-            "--shard-size", "1", "--batch-size", "1"]
+            "--shard-size", "1", "--batch-size", "1", *quick_fit]
     try:
         job = subprocess.Popen(args, cwd=REPO, env=head.env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
         deadline = time.time() + 300

@@ -37,10 +37,10 @@ def _submit(head, *args: str, wait: bool = True, timeout: int = 420) -> subproce
     return subprocess.run(cmd, cwd=REPO, env=head.env, capture_output=True, text=True, timeout=timeout)
 
 
-def test_ray_job_submit_augment_writes_every_planned_clip(head, tmp_path, tiny_corpus):
+def test_ray_job_submit_augment_writes_every_planned_clip(head, tmp_path, tiny_corpus, quick_fit):
     out = tmp_path / "aug"
     done = _submit(head, "jobs/augment.py", "--out", str(out), "--prompts", "2", "--styles", "3", "--variants", "2",
-                   "--steps", "4", "--shard-size", "5", "--corpus", str(tiny_corpus))
+                   "--steps", "4", "--shard-size", "5", "--corpus", str(tiny_corpus), *quick_fit)
     assert done.returncode == 0, done.stdout[-4000:] + done.stderr[-4000:]
     assert "succeeded" in done.stdout and "done: 12 clips written" in done.stdout
     report = validate_output(str(out))
@@ -65,14 +65,16 @@ def test_ray_job_submit_augment_writes_every_planned_clip(head, tmp_path, tiny_c
     assert "rows 12" in reader.stdout, reader.stderr[-3000:]
 
 
-def test_two_separate_submits_with_one_and_two_actors_write_byte_identical_shards(head, tmp_path, tiny_corpus):
+def test_two_separate_submits_with_one_and_two_actors_write_byte_identical_shards(head, tmp_path, tiny_corpus,
+                                                                                   quick_fit):
     """A clip depends on its seed and the models only: two ``ray job submit`` runs of one config, one with a
     single sampler actor and one with two, write the same shard files byte for byte."""
     runs = {}
     for actors in ("1", "2"):
         out = tmp_path / f"actors{actors}"
         done = _submit(head, "jobs/augment.py", "--out", str(out), "--prompts", "2", "--styles", "2", "--variants",
-                       "2", "--steps", "3", "--shard-size", "3", "--actors", actors, "--corpus", str(tiny_corpus))
+                       "2", "--steps", "3", "--shard-size", "3", "--actors", actors, "--corpus", str(tiny_corpus),
+                       *quick_fit)
         assert done.returncode == 0, done.stdout[-4000:] + done.stderr[-4000:]
         assert f"{actors} actor(s) on cpu" in done.stdout, done.stdout[-3000:]
         runs[actors] = sorted((out / "shards").glob("shard-*.parquet"))
@@ -82,11 +84,11 @@ def test_two_separate_submits_with_one_and_two_actors_write_byte_identical_shard
         assert a.read_bytes() == b.read_bytes(), f"{a.name} differs between 1 and 2 actors"
 
 
-def test_a_stopped_job_resumes_and_writes_each_clip_exactly_once(head, tmp_path, tiny_corpus):
+def test_a_stopped_job_resumes_and_writes_each_clip_exactly_once(head, tmp_path, tiny_corpus, quick_fit):
     out = tmp_path / "resume"
     # 24 one-clip shards of 20 steps: long enough (tens of seconds even on an idle machine) to stop mid-run.
     args = ("jobs/augment.py", "--out", str(out), "--prompts", "4", "--styles", "3", "--variants", "2", "--steps", "20",
-            "--shard-size", "1", "--batch-size", "1", "--corpus", str(tiny_corpus))
+            "--shard-size", "1", "--batch-size", "1", "--corpus", str(tiny_corpus), *quick_fit)
     started = _submit(head, *args, wait=False)
     assert started.returncode == 0, started.stderr
     job_id = next(line.split("'")[1] for line in started.stdout.splitlines() if "submitted successfully" in line)

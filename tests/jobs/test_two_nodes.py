@@ -18,7 +18,8 @@ pytestmark = [pytest.mark.ray, pytest.mark.slow]
 
 def _augment(out: Path, corpus: Path, env: dict, *extra: str) -> subprocess.CompletedProcess:
     args = [sys.executable, str(REPO / "jobs" / "augment.py"), "--out", str(out), "--corpus", str(corpus),
-            "--prompts", "2", "--styles", "2", "--variants", "2", "--steps", "3", "--shard-size", "2", *extra]
+            "--prompts", "2", "--styles", "2", "--variants", "2", "--steps", "3", "--shard-size", "2",
+            "--sampler.reference_fit_steps", "4", *extra]  # the conftest's quick_fit: this tests the cluster
     return subprocess.run(args, cwd=REPO, env=env, capture_output=True, text=True, timeout=600)
 
 

@@ -100,11 +100,11 @@ def test_the_one_writer_lock_holds_on_s3(s3):
 
 
 @pytest.mark.ray
-def test_the_ray_job_writes_to_s3_and_a_rerun_has_nothing_to_do(s3, tiny_corpus):
+def test_the_ray_job_writes_to_s3_and_a_rerun_has_nothing_to_do(s3, tiny_corpus, quick_fit):
     repo = Path(__file__).resolve().parents[2]
     url = f"s3://hyperlora-test/ray-{time.time_ns()}"
     args = [sys.executable, str(repo / "jobs" / "augment.py"), "--out", url, "--corpus", str(tiny_corpus),
-            "--prompts", "2", "--styles", "2", "--variants", "1", "--steps", "3", "--shard-size", "2"]
+            "--prompts", "2", "--styles", "2", "--variants", "1", "--steps", "3", "--shard-size", "2", *quick_fit]
     env = {k: v for k, v in s3.items() if k != "RAY_ADDRESS"}  # a local Ray: its workers inherit the S3 settings
     done = subprocess.run(args, cwd=repo, env=env, capture_output=True, text=True, timeout=600)
     assert done.returncode == 0, done.stdout[-3000:] + done.stderr[-3000:]
