@@ -188,7 +188,8 @@ def run_ladder(bundle, styles: Sequence[StyleClips], neutral: StyleClips, cfg: L
     neutral_x0 = {t: _decode(bundle, _x0(bundle, schedule, _noised(schedule, z_neu, t, cfg.seed), t, neu_texts,
                                          neu_mask), neu_len) for t in cfg.timesteps}
     samplers = {
-        "no_cfg": cfg.sampler.replace(steps=cfg.steps, w_text=1.0, w_style=1.0, style_guidance=False),
+        "no_cfg": cfg.sampler.replace(steps=cfg.steps, w_text=1.0, w_style=1.0, w_text_stylized=None,
+                                      style_guidance=False),
         "cfg": cfg.sampler.replace(steps=cfg.steps, style_guidance=False),
         "guided": cfg.sampler.replace(steps=cfg.steps, style_guidance=True),
         **{name: v.replace(steps=cfg.steps) for name, v in cfg.variants},

@@ -140,3 +140,16 @@ def test_a_bad_variant_is_refused_naming_it(text, names):
 def test_a_variant_may_not_take_a_rungs_name():
     with pytest.raises(ValueError, match="variants"):
         LadderConfig(variants=(("cfg", SamplerConfig()),))
+
+
+def test_the_no_cfg_rung_has_no_text_guidance_whatever_the_style_rows_weight(tiny_corpus):
+    styles, neutral = corpus_style_clips(tiny_corpus / "100style", ["Crouched"], ALL_CONTENTS)
+    bundle = ModelBundle.create(ModelConfig.embedded(), seed=0).eval()
+    rows = {}
+    for w in (None, 2.0):
+        base = SamplerConfig(guidance_lambda=0.75, style_cfg="stylized", w_text_stylized=w, reference_fit_steps=2,
+                             reference_fit_lr=1e-1, reference_fit_batch=1)
+        cfg = LadderConfig(clips_per_style=2, frames=40, steps=2, timesteps=(999,), sampler=base)
+        rows[w] = run_ladder(bundle, styles, neutral, cfg, classifier=None, log=lambda m: None)["rows"][0]["ratio"]
+    assert rows[2.0]["no_cfg"] == pytest.approx(rows[None]["no_cfg"], abs=1e-9)
+    assert rows[2.0]["cfg"] != pytest.approx(rows[None]["cfg"], abs=1e-4)
