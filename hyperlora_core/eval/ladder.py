@@ -40,6 +40,8 @@ from ..motion.recover import features_to_joints
 from ..data.corpus.mixtures import Blend
 from ..motion.style_stats import STATISTICS, STYLE_STATISTIC
 from ..errors import InputError
+from ..pipeline.config import field_hints
+from ..pipeline.config_io import parse_flag_value
 from ..data.style100 import content_caption
 
 __all__ = ["LadderConfig", "StyleClips", "corpus_style_clips", "blend_style_clips", "run_ladder", "ladder_markdown",
@@ -269,31 +271,19 @@ def parse_variant(text: str, base: SamplerConfig) -> tuple[str, SamplerConfig]:
     if not sep or not name or not body.strip():
         raise InputError("--variant", "bad ladder variant", field=text,
                          expected="NAME:field=value[,field=value]", found=repr(text))
-    defaults = {f: getattr(SamplerConfig(), f) for f in SamplerConfig.__dataclass_fields__}
+    hints = field_hints(SamplerConfig)
     changes: dict = {"style_guidance": True}
     for item in body.split(","):
         key, eq, value = (part.strip() for part in item.partition("="))
-        if not eq or key not in defaults:
+        if not eq or key not in hints:
             raise InputError("--variant", "bad ladder variant setting", field=f"{name}.{key or item}",
-                             expected="field=value with field one of " + ", ".join(defaults), found=repr(item))
-        changes[key] = _coerce(value, defaults[key], f"{name}.{key}")
+                             expected="field=value with field one of " + ", ".join(hints), found=repr(item))
+        changes[key] = parse_flag_value(value, hints[key], f"{name}.{key}")  # as a --sampler.KEY flag is read
     try:
         return name, base.replace(**changes)
     except ValueError as exc:
         raise InputError("--variant", "bad ladder variant setting", field=name, expected="valid sampler settings",
                          found=str(exc)) from None
-
-
-def _coerce(value: str, default, where: str):
-    try:
-        if isinstance(default, bool):
-            if value.lower() not in ("true", "false", "1", "0"):
-                raise ValueError(value)
-            return value.lower() in ("true", "1")
-        return type(default)(value)
-    except ValueError:
-        raise InputError("--variant", "bad ladder variant value", field=where,
-                         expected=type(default).__name__, found=repr(value)) from None
 
 
 def _nanmean(values: Sequence[float]) -> float:

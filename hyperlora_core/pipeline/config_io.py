@@ -170,7 +170,7 @@ def _flag_name(key: str) -> str:
     return _flag(key)
 
 
-def _from_text(text: Any, hint: Any, key: str) -> Any:
+def parse_flag_value(text: Any, hint: Any, key: str) -> Any:
     """A flag's text as the field's type (``none`` -> None for optional fields); bad text -> ``InputError``."""
     if not isinstance(text, str):  # BooleanOptionalAction already gives a bool
         return text
@@ -206,7 +206,7 @@ def config_from_namespace(cls: type[C], namespace: argparse.Namespace) -> C:
     hints = {**field_hints(cls), **{f"{SAMPLER}.{k}": v for k, v in field_hints(SamplerConfig).items()}}
     known = {f.name for f in dataclasses.fields(cls)}
     known |= {f"{SAMPLER}.{f.name}" for f in dataclasses.fields(SamplerConfig)}
-    overrides = {key: _from_text(value, hints[key], key) for key, value in given.items() if key in known}
+    overrides = {key: parse_flag_value(value, hints[key], key) for key, value in given.items() if key in known}
     return load_config(cls, path, overrides, override_source=lambda key: f"command line ({_flag_name(key)})")
 
 

@@ -153,3 +153,9 @@ def test_the_no_cfg_rung_has_no_text_guidance_whatever_the_style_rows_weight(tin
         rows[w] = run_ladder(bundle, styles, neutral, cfg, classifier=None, log=lambda m: None)["rows"][0]["ratio"]
     assert rows[2.0]["no_cfg"] == pytest.approx(rows[None]["no_cfg"], abs=1e-9)
     assert rows[2.0]["cfg"] != pytest.approx(rows[None]["cfg"], abs=1e-4)
+
+
+def test_a_variant_reads_its_values_as_sampler_flags_do_optional_fields_included():
+    name, s = parse_variant("s2:style_cfg=stylized,w_text_stylized=2,style_guidance=false", SamplerConfig())
+    assert (name, s.style_cfg, s.w_text_stylized, s.style_guidance) == ("s2", "stylized", 2.0, False)
+    assert parse_variant("u:w_text_stylized=none", SamplerConfig(w_text_stylized=2.0))[1].w_text_stylized is None
