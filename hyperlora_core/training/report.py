@@ -60,13 +60,18 @@ def style_strip(bundle, style_dir: str | Path, out_png: str | Path, prompt: str 
 
     from ..diffusion.config import SamplerConfig
     from ..diffusion.generate import generate
+    from ..data.style100 import content_caption
     from ..viz.render import strip_image
 
-    found = style_references(Style100(style_dir), styles, missing_ok=True)
+    ds = Style100(style_dir)
+    found = style_references(ds, styles, missing_ok=True)
     names, refs = list(found), list(found.values())
+    # each reference's caption, for a sampler that fits the reference under it (reference_fit_prompt "caption")
+    captions = [None] + [content_caption(ds.info(next(i for i in ds.ids_for_style(n) if i in ds)).content)
+                         for n in names]
     cfg = cfg or SamplerConfig()
     result = generate(bundle, [prompt] * (len(refs) + 1), [None] + refs, [frames] * (len(refs) + 1),
-                      [seed] * (len(refs) + 1), cfg)
+                      [seed] * (len(refs) + 1), cfg, style_captions=captions)
     size, label_w, ref_frames = 120, 110, 3
     gen = [strip_image(j, n_frames=6, size=size) for j in result.joints]
     ref_w = size * ref_frames
