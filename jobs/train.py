@@ -5,6 +5,7 @@
     python jobs/train.py --recipe embedded-nosupcon --backbone-runs out/train/embedded   # adapter ablation
     python jobs/train.py --recipe embedded --vae-from hyperlora_core/weights/embedded      # keep a bundle's VAE
     python jobs/train.py --recipe embedded-contents --backbone-from hyperlora_core/weights/embedded  # adapter only
+    python jobs/train.py --strip-only                 # re-render the shipped bundle's style strip at its defaults
 
 Runs in this process (the stages are sequential and small); each stage resumes from its last checkpoint
 under ``--runs``. The corpus is written first when ``--corpus`` has none.
@@ -36,7 +37,21 @@ def main(argv: list[str] | None = None) -> int:
                    help="a bundle directory whose trained VAE replaces the VAE stage (same VAE config and corpus)")
     p.add_argument("--backbone-from", type=Path, default=None,
                    help="a bundle directory whose VAE and denoiser replace those stages: only the adapter trains")
+    p.add_argument("--strip-only", action="store_true",
+                   help="train nothing: re-render the style strip of the bundle at --out (default: the shipped one) "
+                        "at the embedded sampler defaults and rewrite its training_report.json entry")
     args = p.parse_args(argv)
+    if args.strip_only:
+        from hyperlora_core.training.run import restrip
+        from hyperlora_core.weights import EMBEDDED_DIR
+
+        bundle_dir = args.out or EMBEDDED_DIR
+        if not (bundle_dir / "config.json").is_file():
+            p.error(f"--strip-only: {bundle_dir} holds no bundle (no config.json)")
+        if not (args.corpus / "100style").is_dir():
+            p.error(f"--strip-only: {args.corpus / '100style'} does not exist (write the corpus first: hyperlora corpus)")
+        print(json.dumps(restrip(bundle_dir, args.corpus, log=lambda line: print(line, flush=True)), indent=1))
+        return 0
     if args.vae_from is not None and args.backbone_from is not None:
         p.error("--vae-from and --backbone-from: give one (--backbone-from takes the VAE too)")
 
@@ -54,7 +69,8 @@ def main(argv: list[str] | None = None) -> int:
     vae_from = ModelBundle.load(args.vae_from) if args.vae_from is not None else None
     backbone_from = ModelBundle.load(args.backbone_from) if args.backbone_from is not None else None
     report = train_and_report(recipe, args.corpus, runs, args.out or runs / "bundle",
-                              log=lambda line: print(line, flush=True), vae_from=vae_from, backbone_from=backbone_from)
+                              log=lambda line: print(line, flush=True), vae_from=vae_from, backbone_from=backbone_from,
+                              scale=args.scale)
     print(json.dumps(report, indent=1))
     return 0
 

@@ -25,5 +25,6 @@ def train(
         raise typer.BadParameter(f"unknown recipe {recipe!r}; known: {', '.join(sorted(RECIPES))}")
     chosen = RECIPES[recipe] if scale == 1.0 else RECIPES[recipe].scaled(scale)
     runs = runs or Path("out/train") / chosen.name
-    report = train_and_report(chosen, corpus, runs, out or runs / "bundle", log=lambda line: typer.echo(line))
+    report = train_and_report(chosen, corpus, runs, out or runs / "bundle", log=lambda line: typer.echo(line),
+                              scale=scale)
     typer.echo(json.dumps(report, indent=1))

@@ -27,9 +27,7 @@ import numpy as np
 from ..data.corpus.styles import VALIDATION_STYLES
 from ..diffusion.config import SamplerConfig
 from ..fileio import write_text
-from ..weights import (EMBEDDED_FOOT_LAMBDA, EMBEDDED_GUIDANCE_LAMBDA, EMBEDDED_GUIDANCE_SPACE,
-                       EMBEDDED_REFERENCE_FIT_PROMPT, EMBEDDED_REFERENCE_FIT_STEPS, EMBEDDED_STYLE_CFG, EMBEDDED_W_STYLE,
-                       EMBEDDED_W_TEXT, EMBEDDED_W_TEXT_STYLIZED)
+from ..weights import embedded_sampler
 from ..pipeline.config import AugmentConfig
 from .metrics import diversity, fid_from_embeddings, matching_score, r_precision, topk_accuracy
 
@@ -88,11 +86,7 @@ class EvalSettings:
     seed: int = 0
     ray_address: str | None = None
     # the shipped embedded bundle's measured sampler (hyperlora_core/weights); the paper's CFG is 7.5 / 1.5, 3-way, f_ψ
-    sampler: SamplerConfig = field(default_factory=lambda: SamplerConfig(
-        w_text=EMBEDDED_W_TEXT, w_style=EMBEDDED_W_STYLE, foot_lambda=EMBEDDED_FOOT_LAMBDA,
-        guidance_space=EMBEDDED_GUIDANCE_SPACE, guidance_lambda=EMBEDDED_GUIDANCE_LAMBDA,
-        style_cfg=EMBEDDED_STYLE_CFG, w_text_stylized=EMBEDDED_W_TEXT_STYLIZED,
-        reference_fit_steps=EMBEDDED_REFERENCE_FIT_STEPS, reference_fit_prompt=EMBEDDED_REFERENCE_FIT_PROMPT))
+    sampler: SamplerConfig = field(default_factory=embedded_sampler)
 
 
 def row_weights(settings: EvalSettings, row: EvalRow) -> str | None:

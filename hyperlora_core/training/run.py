@@ -1,30 +1,63 @@
 """Train from a recipe, save the bundle, and measure what it does: shared by ``jobs/train.py`` and the CLI."""
 from __future__ import annotations
 
+import dataclasses
 import json
 import time
 from pathlib import Path
 from typing import Callable
 
 from ..data.corpus import write_corpus
-from ..diffusion.config import SamplerConfig
-from ..weights import (EMBEDDED_FOOT_LAMBDA, EMBEDDED_GUIDANCE_LAMBDA, EMBEDDED_GUIDANCE_SPACE, EMBEDDED_W_STYLE,
-                       EMBEDDED_W_TEXT)
+from ..weights import embedded_sampler
 from ..fileio import write_text
 from .recipe import Recipe, run_recipe
 from .report import generation_quality, style_strip, vae_reconstruction_error
 
 
-STRIP_SAMPLER = SamplerConfig(steps=50, w_text=EMBEDDED_W_TEXT, w_style=EMBEDDED_W_STYLE, foot_lambda=EMBEDDED_FOOT_LAMBDA,
-                              guidance_space=EMBEDDED_GUIDANCE_SPACE, guidance_lambda=EMBEDDED_GUIDANCE_LAMBDA)
+# The strip samples the way the embedded bundle ships (its own CFG rule and reference fit, hyperlora_core/weights),
+# not with the paper's 7.5 / 1.5 and f_ψ alone: it is the picture a user judges the bundle by.
+STRIP_SAMPLER = embedded_sampler(steps=50)
+STRIP_RECORDED = ("w_text", "w_style", "steps", "guidance_lambda", "foot_lambda", "guidance_space", "style_cfg",
+                  "w_text_stylized", "reference_fit_steps", "reference_fit_prompt")
+
+
+def strip_sampler(scale: float = 1.0):
+    """STRIP_SAMPLER with its reference fit scaled like the recipe's steps (a quick run's strip stays quick)."""
+    steps = STRIP_SAMPLER.reference_fit_steps
+    return dataclasses.replace(STRIP_SAMPLER, reference_fit_steps=max(1, int(round(steps * scale))) if steps else 0)
+
+
+def render_strip(bundle, corpus: Path, out: Path, scale: float = 1.0) -> dict:
+    """Render ``out/style_strip.png`` for ``bundle`` and return its report entry (rows, cosines, the sampler)."""
+    cfg = strip_sampler(scale)
+    entry = style_strip(bundle, corpus / "100style", out / "style_strip.png", cfg=cfg)
+    return {**entry, "sampler": {k: getattr(cfg, k) for k in STRIP_RECORDED}}
+
+
+def restrip(bundle_dir: Path, corpus: Path, log: Callable[[str], None] = print) -> dict:
+    """Re-render a saved bundle's style strip at the current STRIP_SAMPLER and rewrite the ``style_strip`` entry of
+    its training_report.json (the weights and their hash do not change: the strip is not part of the hash)."""
+    from ..models.bundle import ModelBundle
+
+    bundle_dir = Path(bundle_dir)
+    bundle = ModelBundle.load(bundle_dir)
+    started = time.perf_counter()
+    entry = render_strip(bundle, corpus, bundle_dir)
+    report_path = bundle_dir / "training_report.json"
+    report = json.loads(report_path.read_text()) if report_path.is_file() else {"bundle": str(bundle_dir)}
+    report["style_strip"] = entry
+    write_text(report_path, json.dumps(report, indent=1))
+    log(f"style strip of {bundle_dir} re-rendered in {time.perf_counter() - started:.0f} s: {entry['png']}")
+    return entry
 
 
 def train_and_report(recipe: Recipe, corpus: Path, runs: Path, out: Path,
-                     log: Callable[[str], None] = print, vae_from=None, backbone_from=None) -> dict:
+                     log: Callable[[str], None] = print, vae_from=None, backbone_from=None, scale: float = 1.0) -> dict:
     """Write the corpus if missing, run every stage (resuming), save the bundle to ``out``, and return
     (and write to ``out/training_report.json``) the timings, final losses, VAE error and style strip.
     ``vae_from`` (a ModelBundle) stands in for the VAE stage, ``backbone_from`` for the VAE and denoiser stages,
-    see ``run_recipe``."""
+    see ``run_recipe``. ``scale`` is the factor the recipe's steps were scaled by; the strip's reference fit
+    follows it."""
     started = time.perf_counter()
     if not (corpus / "humanml3d").is_dir():
         log(f"writing the embedded corpus to {corpus}")
@@ -40,11 +73,7 @@ def train_and_report(recipe: Recipe, corpus: Path, runs: Path, out: Path,
         "final_losses": {k: history[k][-1] if history[k] else None for k in ("vae", "denoiser", "adapter")},
         **{key: history[key] for key in ("vae_from", "backbone_from") if key in history},
         "vae_reconstruction": vae_reconstruction_error(bundle, corpus / "humanml3d"),
-        # The strip samples the way the bundle ships (its own CFG weights), not with the paper's 7.5 / 1.5.
-        "style_strip": {**style_strip(bundle, corpus / "100style", out / "style_strip.png", cfg=STRIP_SAMPLER),
-                        "sampler": {k: getattr(STRIP_SAMPLER, k) for k in ("w_text", "w_style", "steps",
-                                                                          "guidance_lambda", "foot_lambda",
-                                                                          "guidance_space")}},
+        "style_strip": render_strip(bundle, corpus, out, scale),
         "generation": generation_quality(bundle, corpus),
     }
     write_text(out / "training_report.json", json.dumps(report, indent=1))

@@ -35,6 +35,19 @@ EMBEDDED_STYLE_CFG, EMBEDDED_W_TEXT_STYLIZED = "stylized", 2.0
 EMBEDDED_REFERENCE_FIT_STEPS, EMBEDDED_REFERENCE_FIT_PROMPT = 300, "caption"
 
 
+def embedded_sampler(**overrides):
+    """The shipped bundle's measured sampler, the one source of the values above for the evaluation protocol and
+    the training report's style strip (``overrides`` replace fields, e.g. ``steps``). ``SamplerConfig()`` keeps the
+    paper's values for bundles that are not this one."""
+    from ..diffusion.config import SamplerConfig
+
+    base = dict(w_text=EMBEDDED_W_TEXT, w_style=EMBEDDED_W_STYLE, foot_lambda=EMBEDDED_FOOT_LAMBDA,
+                guidance_space=EMBEDDED_GUIDANCE_SPACE, guidance_lambda=EMBEDDED_GUIDANCE_LAMBDA,
+                style_cfg=EMBEDDED_STYLE_CFG, w_text_stylized=EMBEDDED_W_TEXT_STYLIZED,
+                reference_fit_steps=EMBEDDED_REFERENCE_FIT_STEPS, reference_fit_prompt=EMBEDDED_REFERENCE_FIT_PROMPT)
+    return SamplerConfig(**{**base, **overrides})
+
+
 def load_embedded_bundle(text_encoder=None):
     """The shipped :class:`~hyperlora_core.models.bundle.ModelBundle` (hash-checked on load)."""
     from ..models.bundle import ModelBundle

@@ -1,0 +1,41 @@
+"""The training report's style strip: drawn at the shipped sampler (fit + stylized CFG), re-renderable alone."""
+from __future__ import annotations
+
+import json
+
+from hyperlora_core.models.bundle import ModelBundle
+from hyperlora_core.training.run import STRIP_SAMPLER, restrip, strip_sampler
+from hyperlora_core.weights import embedded_sampler
+
+
+def test_the_strip_samples_as_the_embedded_bundle_ships():
+    shipped = embedded_sampler()
+    assert STRIP_SAMPLER.steps == 50
+    for field in ("w_text", "w_style", "style_cfg", "w_text_stylized", "reference_fit_steps",
+                  "reference_fit_prompt", "foot_lambda", "guidance_lambda", "guidance_space"):
+        assert getattr(STRIP_SAMPLER, field) == getattr(shipped, field), field
+    assert STRIP_SAMPLER.style_cfg == "stylized" and STRIP_SAMPLER.reference_fit_steps > 0
+
+
+def test_a_scaled_run_scales_the_strips_reference_fit_and_nothing_else():
+    quick = strip_sampler(0.002)
+    assert quick.reference_fit_steps == 1
+    assert strip_sampler(0.5).reference_fit_steps == STRIP_SAMPLER.reference_fit_steps // 2
+    assert strip_sampler(1.0) == STRIP_SAMPLER
+    assert quick.style_cfg == STRIP_SAMPLER.style_cfg and quick.steps == STRIP_SAMPLER.steps
+
+
+def test_restrip_redraws_a_saved_bundles_strip_and_keeps_its_weights_and_report(tmp_path, bundle, tiny_corpus):
+    bundle.save(tmp_path / "b")
+    before = ModelBundle.load(tmp_path / "b").content_hash()
+    (tmp_path / "b" / "training_report.json").write_text(json.dumps({"recipe": "tiny", "style_strip": {"old": 1}}))
+    lines = []
+    entry = restrip(tmp_path / "b", tiny_corpus, log=lines.append)
+    report = json.loads((tmp_path / "b" / "training_report.json").read_text())
+    assert report["recipe"] == "tiny" and report["style_strip"] == entry and "old" not in entry
+    assert entry["sampler"]["reference_fit_steps"] == STRIP_SAMPLER.reference_fit_steps
+    assert entry["sampler"]["style_cfg"] == "stylized"
+    assert entry["rows"][0] == "no style" and len(entry["rows"]) > 1
+    assert (tmp_path / "b" / "style_strip.png").stat().st_size > 0
+    assert ModelBundle.load(tmp_path / "b").content_hash() == before
+    assert "re-rendered" in lines[-1]
