@@ -69,6 +69,9 @@ class SamplerConfig(TypedConfig):
                      the whole clip) or "caption" (the reference's own caption where its source has one, as the
                      adapter was trained, so the text explains the content and the factors the rest; the empty
                      prompt for a reference without one)
+    reference_fit_prior  μ ≥ 0 of the fit's pull towards f_ψ's factors (A₀, B₀): the fit minimises
+                     L + μ (‖A − A₀‖² + ‖B − B₀‖²) / (‖A₀‖² + ‖B₀‖²), so what the one clip does not pin down stays
+                     what f_ψ learned from every clip of the training styles (0, the default: no pull)
     style_cfg        how a style row's guidance is mixed: "paper" (the default): the 3-way rule
                      v_u + w_text (v_t − v_u) + w_style (v_ts − v_t); "stylized": text CFG inside the stylized
                      model, v_us + w_text (v_ts − v_us), the unconditional branch under the style's FiLM too (as a
@@ -81,7 +84,7 @@ class SamplerConfig(TypedConfig):
     # Written to shards only when set, so outputs made before it existed still resume (their sampler JSON is unchanged).
     WRITTEN_WHEN_SET = ("text_guidance_start", "guidance_space", "reference_fit_steps", "reference_fit_lr",
                         "reference_fit_batch", "reference_fit_seed", "reference_fit_prompt", "style_cfg",
-                        "w_text_stylized")
+                        "w_text_stylized", "reference_fit_prior")
 
     steps: int = 50
     w_text: float = 7.5
@@ -106,6 +109,7 @@ class SamplerConfig(TypedConfig):
     reference_fit_batch: int = 4
     reference_fit_seed: int = 0
     reference_fit_prompt: str = "empty"
+    reference_fit_prior: float = 0.0
     style_cfg: str = "paper"
     w_text_stylized: float | None = None
 
@@ -140,6 +144,10 @@ class SamplerConfig(TypedConfig):
                                                  or not self.w_text_stylized >= 0):
             raise ValueError(f"SamplerConfig.w_text_stylized: expected None or a number >= 0, "
                              f"found {self.w_text_stylized!r}")
+        if isinstance(self.reference_fit_prior, bool) or not isinstance(self.reference_fit_prior, (int, float)) \
+                or not self.reference_fit_prior >= 0:
+            raise ValueError(f"SamplerConfig.reference_fit_prior: expected a number >= 0, "
+                             f"found {self.reference_fit_prior!r}")
         if not self.reference_fit_lr > 0:
             raise ValueError(f"SamplerConfig.reference_fit_lr: expected > 0, found {self.reference_fit_lr!r}")
         if self.inversion_condition not in _INVERSION_CONDITIONS:

@@ -10,7 +10,9 @@ none. This module does that fit on the one clip a user hands in, so it is usable
     repeat ``reference_fit_steps`` Adam steps on
         L(A, B) = ‖ v̂(z_t, t, ∅; (W + B A) φ(e_t) + b) − v ‖²    t drawn from the sampler's own timesteps
 
-with z_t the reference's VAE-mean latent noised at t (a fresh draw of ``reference_fit_batch`` (t, noise) pairs a
+plus, with ``reference_fit_prior`` μ > 0, μ (‖A − A₀‖² + ‖B − B₀‖²) / (‖A₀‖² + ‖B₀‖²): a pull towards f_ψ's
+start (as L2-SP does for fine-tuning), so what one clip leaves free keeps what f_ψ learned from all the training
+clips of a style; with z_t the reference's VAE-mean latent noised at t (a fresh draw of ``reference_fit_batch`` (t, noise) pairs a
 step). ∅ is the empty prompt by default: then the factors explain the whole clip, content included. With
 ``reference_fit_prompt="caption"`` the denoiser reads the reference's own caption where its source has one (100STYLE's
 content captions, a HumanML3D library's texts), as the adapter was trained, so the text explains what the clip does
@@ -34,7 +36,7 @@ def fit_reference_factors(bundle, sampler, z_ref: torch.Tensor, s_ref: torch.Ten
     """Fit (A [1, F, r, W], B [1, F, 2W, r]) to one reference latent ``z_ref [T', J, D]`` (every frame real),
     starting from f_ψ at its embedding ``s_ref [S]``, with the denoiser conditioned on ``text``; the sampler's
     config gives steps, learning rate, batch and seed, its schedule the noising. Returns the factors (detached)
-    and the loss of every step."""
+    and the loss of every step (the prior's term included)."""
     cfg, den, hyper = sampler.cfg, bundle.denoiser, bundle.hyperlora
     if hyper is None:
         raise ValueError("reference fit: the bundle has no hypernetwork to start the factors from")
@@ -56,6 +58,8 @@ def fit_reference_factors(bundle, sampler, z_ref: torch.Tensor, s_ref: torch.Ten
         rng = np.random.default_rng(int(cfg.reference_fit_seed))
         levels = sampler.timesteps.cpu().numpy()
         schedule, losses = sampler.schedule, []
+        prior = float(cfg.reference_fit_prior)
+        scale = (a0.pow(2).sum() + b0.pow(2).sum()).clamp_min(1e-12)
         with torch.enable_grad():
             for _ in range(int(cfg.reference_fit_steps)):
                 t = torch.from_numpy(rng.choice(levels, size=n)).long().to(dev)
@@ -64,6 +68,8 @@ def fit_reference_factors(bundle, sampler, z_ref: torch.Tensor, s_ref: torch.Ten
                 phi = den.film_inputs(den.time_embedding(t))
                 pred = den(z_t, t, tok, tmask, mask, film=den.film_from_phi(phi) + hyper.factor_delta(a, b, phi))
                 loss = (pred - target).pow(2).mean()
+                if prior:
+                    loss = loss + prior * ((a - a0).pow(2).sum() + (b - b0).pow(2).sum()) / scale
                 opt.zero_grad()
                 loss.backward()
                 opt.step()

@@ -259,7 +259,8 @@ def _fit_key(sampler: SamplerConfig) -> tuple | None:
     if not sampler.reference_fit_steps:
         return None
     return (sampler.steps, sampler.steps_offset, sampler.reference_fit_steps, sampler.reference_fit_lr,
-            sampler.reference_fit_batch, sampler.reference_fit_seed, sampler.reference_fit_prompt)
+            sampler.reference_fit_batch, sampler.reference_fit_seed, sampler.reference_fit_prompt,
+            float(sampler.reference_fit_prior))
 
 
 def parse_variant(text: str, base: SamplerConfig) -> tuple[str, SamplerConfig]:

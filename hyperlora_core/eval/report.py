@@ -100,7 +100,9 @@ def _fit_sentence(fit: dict[str, Any] | None) -> str:
     if not fit or not fit.get("steps"):
         return ""
     return (f" FiLM factors fitted to each reference at sampling time ({fit['steps']} Adam steps, lr {fit['lr']:g}, "
-            f"{fit['batch']} draws a step, {_FIT_TEXT[fit.get('prompt', 'empty')]}; not the paper's feed-forward f_ψ).")
+            f"{fit['batch']} draws a step, {_FIT_TEXT[fit.get('prompt', 'empty')]}"
+            + (f", pulled towards f_ψ's factors at μ {fit['prior']:g}" if fit.get("prior") else "")
+            + "; not the paper's feed-forward f_ψ).")
 
 
 _FIT_TEXT = {"empty": "under the empty prompt", "caption": "under the reference's caption"}

@@ -66,6 +66,8 @@ def _parser() -> argparse.ArgumentParser:
                         "default and the paper's: f_ψ's factors; diffusion/reference_fit.py)")
     p.add_argument("--reference-fit-lr", type=float, default=d.sampler.reference_fit_lr)
     p.add_argument("--reference-fit-batch", type=int, default=d.sampler.reference_fit_batch)
+    p.add_argument("--reference-fit-prior", type=float, default=d.sampler.reference_fit_prior,
+                   help="the fit's pull towards f_ψ's factors, μ (SamplerConfig.reference_fit_prior; 0: none)")
     p.add_argument("--reference-fit-prompt", default=d.sampler.reference_fit_prompt, choices=("caption", "empty"),
                    help="the text the fit conditions on: the reference's caption (100STYLE: its content's) or the "
                         "empty prompt")
@@ -112,6 +114,7 @@ def _settings(args, out: Path, corpus: Path, window: tuple[float, float]) -> Eva
                                               reference_fit_lr=args.reference_fit_lr,
                                               reference_fit_batch=args.reference_fit_batch,
                                               reference_fit_prompt=args.reference_fit_prompt,
+                                              reference_fit_prior=args.reference_fit_prior,
                                               style_cfg=args.style_cfg, w_text_stylized=args.w_text_stylized),
                         ray_address=args.ray_address)
 
@@ -207,7 +210,8 @@ def main(argv: list[str] | None = None) -> int:
                    "text_guidance_start": args.text_guidance_start, "guidance_window": list(window),
                    "style_cfg": args.style_cfg, "w_text_stylized": args.w_text_stylized,
                    "reference_fit": {"steps": args.reference_fit_steps, "lr": args.reference_fit_lr,
-                                     "batch": args.reference_fit_batch, "prompt": args.reference_fit_prompt},
+                                     "batch": args.reference_fit_batch, "prompt": args.reference_fit_prompt,
+                                     **({"prior": args.reference_fit_prior} if args.reference_fit_prior else {})},
                    "classifier": assets.classifier_report, "evaluator": assets.evaluator_report,
                    **({"evaluator_style_aware": sa_report} if style_aware is not None else {}),
                    "classifier_heldout_top1": assets.classifier_report.get("heldout_top1"),

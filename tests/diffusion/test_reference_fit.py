@@ -103,13 +103,33 @@ def test_the_cache_key_names_the_fit_and_keeps_the_old_key_without_it():
     keys = {sampler_style_key("h", feats, c) for c in (CFG, FIT, dataclasses.replace(FIT, reference_fit_steps=41),
                                                         dataclasses.replace(FIT, reference_fit_lr=2e-2),
                                                         dataclasses.replace(FIT, reference_fit_batch=3),
-                                                        dataclasses.replace(FIT, reference_fit_seed=1))}
-    assert len(keys) == 6
+                                                        dataclasses.replace(FIT, reference_fit_seed=1),
+                                                        dataclasses.replace(FIT, reference_fit_prior=1.0))}
+    assert len(keys) == 7
+    # a zero prior is the fit cached before the prior existed
+    assert sampler_style_key("h", feats, dataclasses.replace(FIT, reference_fit_prior=0.0)) == \
+        sampler_style_key("h", feats, FIT)
+
+
+def test_the_prior_holds_the_fit_near_the_hypernetworks_factors_the_stronger_the_closer(tiny_bundle):
+    bundle, clip = tiny_bundle.bundle, tiny_bundle.clips[2]
+    z, s = _latent(bundle, clip), encode_style_refs(bundle, [clip])[0]
+    a0, b0 = bundle.hyperlora.factors(s[None])
+
+    def drift(prior: float) -> float:
+        cfg = dataclasses.replace(FIT, reference_fit_prior=prior)
+        a, b, _ = fit_reference_factors(bundle, make_sampler(bundle, cfg), z, s)
+        return float(((a - a0).pow(2).sum() + (b - b0).pow(2).sum()) / (a0.pow(2).sum() + b0.pow(2).sum()))
+
+    free, held, tight = drift(0.0), drift(1.0), drift(100.0)
+    assert tight < held < free, (free, held, tight)
+    assert tight < 0.2 * free
 
 
 @pytest.mark.parametrize("field,value", [("reference_fit_steps", -1), ("reference_fit_batch", 0),
                                          ("reference_fit_lr", 0.0), ("reference_fit_seed", 1.5),
-                                         ("reference_fit_steps", True)])
+                                         ("reference_fit_steps", True), ("reference_fit_prior", -0.1),
+                                         ("reference_fit_prior", True)])
 def test_bad_fit_settings_are_refused_naming_the_field(field, value):
     with pytest.raises(ValueError, match=f"SamplerConfig.{field}"):
         SamplerConfig(**{field: value})
