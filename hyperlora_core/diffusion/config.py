@@ -72,6 +72,10 @@ class SamplerConfig(TypedConfig):
     reference_fit_prior  μ ≥ 0 of the fit's pull towards f_ψ's factors (A₀, B₀): the fit minimises
                      L + μ (‖A − A₀‖² + ‖B − B₀‖²) / (‖A₀‖² + ‖B₀‖²), so what the one clip does not pin down stays
                      what f_ψ learned from every clip of the training styles (0, the default: no pull)
+    reference_fit_until  the fraction of the reverse process, from its noisiest step, whose FiLM tables are the
+                     fitted ones (1, the default: every step); the steps after it keep f_ψ's tables, so a fit can set
+                     the posture (decided at high noise) and leave the details f_ψ learned from every clip of a
+                     style to f_ψ. The fit itself is the same for every value
     style_cfg        how a style row's guidance is mixed: "paper" (the default): the 3-way rule
                      v_u + w_text (v_t − v_u) + w_style (v_ts − v_t); "stylized": text CFG inside the stylized
                      model, v_us + w_text (v_ts − v_us), the unconditional branch under the style's FiLM too (as a
@@ -84,7 +88,7 @@ class SamplerConfig(TypedConfig):
     # Written to shards only when set, so outputs made before it existed still resume (their sampler JSON is unchanged).
     WRITTEN_WHEN_SET = ("text_guidance_start", "guidance_space", "reference_fit_steps", "reference_fit_lr",
                         "reference_fit_batch", "reference_fit_seed", "reference_fit_prompt", "style_cfg",
-                        "w_text_stylized", "reference_fit_prior")
+                        "w_text_stylized", "reference_fit_prior", "reference_fit_until")
 
     steps: int = 50
     w_text: float = 7.5
@@ -110,6 +114,7 @@ class SamplerConfig(TypedConfig):
     reference_fit_seed: int = 0
     reference_fit_prompt: str = "empty"
     reference_fit_prior: float = 0.0
+    reference_fit_until: float = 1.0
     style_cfg: str = "paper"
     w_text_stylized: float | None = None
 
@@ -148,11 +153,19 @@ class SamplerConfig(TypedConfig):
                 or not self.reference_fit_prior >= 0:
             raise ValueError(f"SamplerConfig.reference_fit_prior: expected a number >= 0, "
                              f"found {self.reference_fit_prior!r}")
+        if isinstance(self.reference_fit_until, bool) or not isinstance(self.reference_fit_until, (int, float)) \
+                or not 0.0 <= self.reference_fit_until <= 1.0:
+            raise ValueError(f"SamplerConfig.reference_fit_until: expected a fraction 0 <= f <= 1, "
+                             f"found {self.reference_fit_until!r}")
         if not self.reference_fit_lr > 0:
             raise ValueError(f"SamplerConfig.reference_fit_lr: expected > 0, found {self.reference_fit_lr!r}")
         if self.inversion_condition not in _INVERSION_CONDITIONS:
             raise ValueError(f"SamplerConfig.inversion_condition: expected one of {_INVERSION_CONDITIONS}, "
                              f"found {self.inversion_condition!r}")
+
+    def fitted_steps(self) -> int:
+        """How many of the reverse steps (from the noisiest) read a reference fit's tables (reference_fit_until)."""
+        return int(round(self.reference_fit_until * self.steps))
 
     def text_weight_at(self, k: int) -> float:
         """The text CFG weight of step ``k`` (0 = noisiest): ``w_text``, or 1 before ``text_guidance_start``."""

@@ -151,14 +151,26 @@ def style_film_tables(bundle, sampler: StylizedSampler, refs: Sequence[np.ndarra
                       captions: Sequence[str | None] | None = None) -> torch.Tensor:
     """The FiLM tables ``[N, K, F, 2W]`` of ``refs`` (their f_θ ``embeddings [N, S]``): f_ψ's (the paper's), or with
     ``reference_fit_steps`` > 0 factors fitted to each reference (diffusion/reference_fit.py), under its caption
-    (``captions``, where known) when the sampler's ``reference_fit_prompt`` is "caption"."""
+    (``captions``, where known) when the sampler's ``reference_fit_prompt`` is "caption"; with
+    ``reference_fit_until`` < 1 the fitted tables at the noisy steps and f_ψ's after them."""
     if not sampler.cfg.reference_fit_steps:
         return sampler.film_tables(embeddings)
     latents = []
     for i, ref in enumerate(refs):
         z, lat_len = encode_motion(bundle, [ref], what=f"style reference {i}")
         latents.append(z[0, : int(lat_len[0])])
-    return reference_film_tables(bundle, sampler, latents, embeddings, captions)
+    return with_hypernetwork_tail(sampler, reference_film_tables(bundle, sampler, latents, embeddings, captions),
+                                  embeddings)
+
+
+def with_hypernetwork_tail(sampler: StylizedSampler, fitted: torch.Tensor, embeddings: torch.Tensor) -> torch.Tensor:
+    """Fitted tables ``[N, K, F, 2W]`` with f_ψ's in place of every step after the sampler's
+    ``reference_fit_until`` (the same tensor when the fit covers every step)."""
+    k = sampler.cfg.fitted_steps()
+    if k >= fitted.shape[1]:
+        return fitted
+    with torch.no_grad():
+        return torch.cat([fitted[:, :k], sampler.film_tables(embeddings)[:, k:].to(fitted)], dim=1)
 
 
 def _checked_sampler(sampler: StylizedSampler | None, bundle, cfg: SamplerConfig) -> StylizedSampler:

@@ -24,6 +24,7 @@ apart and never used to choose anything.
 """
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
 from typing import Callable, Sequence
 
@@ -33,7 +34,8 @@ import torch
 from ..data import Style100
 from ..diffusion import SamplerConfig, generate
 from ..diffusion.constraints import VAE_UNIT, decode_latents
-from ..diffusion.generate import encode_motion, encode_style_refs, make_sampler, style_film_tables
+from ..diffusion.generate import (encode_motion, encode_style_refs, make_sampler, style_film_tables,
+                                  with_hypernetwork_tail)
 from ..diffusion.schedule import DDIMSchedule
 from ..diffusion.sampler import lengths_to_mask
 from ..motion.recover import features_to_joints
@@ -238,9 +240,12 @@ def run_ladder(bundle, styles: Sequence[StyleClips], neutral: StyleClips, cfg: L
             key = _fit_key(scfg)
             kwargs = {}
             if key is not None:
-                if key not in fitted:
-                    fitted[key] = style_film_tables(bundle, make_sampler(bundle, scfg), refs, s, ref_caps)
-                kwargs = {"style_embeddings": s, "film_tables": fitted[key]}
+                scfg_sampler = make_sampler(bundle, scfg)
+                if key not in fitted:  # the fit covers every step; each rung splices in f_ψ's after its until
+                    whole = make_sampler(bundle, dataclasses.replace(scfg, reference_fit_until=1.0))
+                    fitted[key] = style_film_tables(bundle, whole, refs, s, ref_caps)
+                kwargs = {"style_embeddings": s,
+                          "film_tables": with_hypernetwork_tail(scfg_sampler, fitted[key], s)}
             styl = generate(bundle, texts, refs, lengths, seeds, scfg, **kwargs)
             plain = generate(bundle, texts, None, lengths, seeds, scfg)
             put(rung, float(_stat(stat, styl.features).mean() - _stat(stat, plain.features).mean()), styl.features)

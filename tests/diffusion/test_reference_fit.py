@@ -126,10 +126,28 @@ def test_the_prior_holds_the_fit_near_the_hypernetworks_factors_the_stronger_the
     assert tight < 0.2 * free
 
 
+def test_until_keeps_the_fitted_tables_at_the_noisy_steps_and_the_hypernetworks_after_them(tiny_bundle):
+    bundle, clips = tiny_bundle.bundle, tiny_bundle.clips
+    emb = encode_style_refs(bundle, clips[:2])
+    whole = style_film_tables(bundle, make_sampler(bundle, FIT), clips[:2], emb)
+    half_cfg = dataclasses.replace(FIT, reference_fit_until=0.5)
+    assert half_cfg.fitted_steps() == 2 and FIT.fitted_steps() == FIT.steps
+    half = style_film_tables(bundle, make_sampler(bundle, half_cfg), clips[:2], emb)
+    plain = make_sampler(bundle, CFG).film_tables(emb)
+    assert half.shape == whole.shape
+    assert torch.equal(half[:, :2], whole[:, :2]) and torch.equal(half[:, 2:], plain[:, 2:])
+    assert not torch.allclose(whole[:, 2:], plain[:, 2:])  # so the splice is what made them equal
+    feats = np.random.default_rng(0).standard_normal((40, 263)).astype(np.float32)
+    assert sampler_style_key("h", feats, half_cfg) != sampler_style_key("h", feats, FIT)
+    assert sampler_style_key("h", feats, dataclasses.replace(FIT, reference_fit_until=1.0)) == \
+        sampler_style_key("h", feats, FIT)
+
+
 @pytest.mark.parametrize("field,value", [("reference_fit_steps", -1), ("reference_fit_batch", 0),
                                          ("reference_fit_lr", 0.0), ("reference_fit_seed", 1.5),
                                          ("reference_fit_steps", True), ("reference_fit_prior", -0.1),
-                                         ("reference_fit_prior", True)])
+                                         ("reference_fit_prior", True), ("reference_fit_until", 1.5),
+                                         ("reference_fit_until", -0.1)])
 def test_bad_fit_settings_are_refused_naming_the_field(field, value):
     with pytest.raises(ValueError, match=f"SamplerConfig.{field}"):
         SamplerConfig(**{field: value})
