@@ -17,8 +17,6 @@ from .report import generation_quality, style_strip, vae_reconstruction_error
 # The strip samples the way the embedded bundle ships (its own CFG rule and reference fit, hyperlora_core/weights),
 # not with the paper's 7.5 / 1.5 and f_ψ alone: it is the picture a user judges the bundle by.
 STRIP_SAMPLER = embedded_sampler(steps=50)
-STRIP_RECORDED = ("w_text", "w_style", "steps", "guidance_lambda", "foot_lambda", "guidance_space", "style_cfg",
-                  "w_text_stylized", "reference_fit_steps", "reference_fit_prompt")
 
 
 def strip_sampler(scale: float = 1.0):
@@ -31,7 +29,7 @@ def render_strip(bundle, corpus: Path, out: Path, scale: float = 1.0) -> dict:
     """Render ``out/style_strip.png`` for ``bundle`` and return its report entry (rows, cosines, the sampler)."""
     cfg = strip_sampler(scale)
     entry = style_strip(bundle, corpus / "100style", out / "style_strip.png", cfg=cfg)
-    return {**entry, "sampler": {k: getattr(cfg, k) for k in STRIP_RECORDED}}
+    return {**entry, "sampler": dataclasses.asdict(cfg)}  # every field, so the strip can be redrawn from it
 
 
 def restrip(bundle_dir: Path, corpus: Path, log: Callable[[str], None] = print) -> dict:
