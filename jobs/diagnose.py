@@ -50,8 +50,9 @@ from hyperlora_core.diffusion.generate import encode_style_refs
 from hyperlora_core.data.corpus.mixtures import MAX_PER_STYLE, plan_blends, write_style_mixtures
 from hyperlora_core.data.corpus.style_contents import seen_styles
 from hyperlora_core.errors import InputError
-from hyperlora_core.eval.ladder import (WALK_CONTENTS, LadderConfig, blend_style_clips, corpus_style_clips,
-                                        ladder_markdown, parse_variant, run_ladder)
+from hyperlora_core.eval.ladder import (HELD_OUT_GROUP, WALK_CONTENTS, LadderConfig, blend_style_clips,
+                                        corpus_style_clips, ladder_markdown, mark_held_out, parse_variant,
+                                        run_ladder)
 from hyperlora_core.motion.style_stats import STYLE_STATISTIC
 from hyperlora_core.training.recipe import RECIPES
 from hyperlora_core.models.bundle import ModelBundle
@@ -222,6 +223,9 @@ def main(argv: list[str] | None = None) -> int:
     classifier = load_classifier(scorers, CLASSIFIER_NAME) if scorers is not None else None
     corpus_styles = ensure_corpus(args.corpus, "100style")
     styles, neutral = corpus_style_clips(corpus_styles, args.styles.split(",") if args.styles else None)
+    held = mark_held_out(styles, bundle_held_out(args.weights, corpus_styles))
+    if held:
+        print(f"the bundle's recipe held out {', '.join(held)}: reported as {HELD_OUT_GROUP!r}, not seen", flush=True)
     name = "ladder"
     if args.blends:
         styles, name = held_out_blends(args.out / "held_out_blends", args.blends, args.clips), "ladder_blends"

@@ -109,6 +109,22 @@ def corpus_style_clips(style_dir, styles: Sequence[str] | None = None,
     return [by[s] for s in wanted if s in by], by["Neutral"]
 
 
+HELD_OUT_GROUP = "held out by the recipe"
+
+
+def mark_held_out(styles: Sequence[StyleClips], held_out: Sequence[str], group: str = HELD_OUT_GROUP) -> list[str]:
+    """Move the rows of styles a bundle's recipe kept out of training (a validation recipe's, on top of the
+    corpus's unseen ones) out of the "seen" summary into ``group``: the corpus calls them seen, the bundle never
+    trained on them. Returns the styles moved."""
+    held = set(held_out)
+    moved = []
+    for sc in styles:
+        if sc.style in held and sc.seen and sc.group is None:
+            sc.seen, sc.group = False, group
+            moved.append(sc.style)
+    return moved
+
+
 def blend_style_clips(style_dir, blends: Sequence[Blend], contents: Sequence[str] = WALK_CONTENTS,
                       group: str = "held-out blend") -> list[StyleClips]:
     """The ladder's rows for blended styles (:mod:`~hyperlora_core.data.corpus.mixtures`) written in ``style_dir``:

@@ -55,13 +55,19 @@ def style_strip(bundle, style_dir: str | Path, out_png: str | Path, prompt: str 
                 styles: tuple[str, ...] = ("Crouched", "ArmsAboveHead", "Zombie", "LeanLeft", "WideLegs"),
                 frames: int = 120, seed: int = 0, cfg=None) -> dict:
     """Render ``prompt`` unstylized and under each style (the first clip of that style as reference), one
-    row each: the style's name, the reference clip (grey background) and the generated clip, same seed."""
+    row each: the style's name with its defining statistic (generated, and the reference's), the reference
+    clip (grey background) and the generated clip, same seed.
+
+    Every pose is drawn body-aligned from the front and from the side (viz.render.pose_sheet) on one scale in
+    metres for the whole sheet: a camera fixed in the world showed sideways styles (LeanLeft, WideLegs) only
+    when a clip happened to face it, and a per-row scale hid a crouch (docs/fidelity.md)."""
     from PIL import Image, ImageDraw
 
     from ..diffusion.config import SamplerConfig
     from ..diffusion.generate import generate
     from ..data.style100 import content_caption
-    from ..viz.render import strip_image
+    from ..motion.style_stats import STATISTICS, STYLE_STATISTIC
+    from ..viz.render import pose_sheet
 
     ds = Style100(style_dir)
     found = style_references(ds, styles, missing_ok=True)
@@ -72,26 +78,42 @@ def style_strip(bundle, style_dir: str | Path, out_png: str | Path, prompt: str 
     cfg = cfg or SamplerConfig()
     result = generate(bundle, [prompt] * (len(refs) + 1), [None] + refs, [frames] * (len(refs) + 1),
                       [seed] * (len(refs) + 1), cfg, style_captions=captions)
-    size, label_w, ref_frames = 120, 110, 3
-    gen = [strip_image(j, n_frames=6, size=size) for j in result.joints]
-    ref_w = size * ref_frames
-    sheet = Image.new("RGB", (label_w + ref_w + gen[0].width, size * len(gen)), (255, 255, 255))
+    ref_joints = [features_to_joints(r[:frames]) for r in refs]
+    height_m = 1.08 * max(float(j[..., 1].max()) for j in [*result.joints, *ref_joints])
+    size, label_w, ref_poses, gen_poses = 120, 170, 2, 4
+    gen = [pose_sheet(j, n_frames=gen_poses, height=size, height_m=height_m) for j in result.joints]
+    ref_w = pose_sheet(ref_joints[0] if ref_joints else result.joints[0], n_frames=ref_poses, height=size,
+                       height_m=height_m).width
+    sheet = Image.new("RGB", (label_w + ref_w + gen[0].width, size * len(gen) + 16), (255, 255, 255))
     draw = ImageDraw.Draw(sheet)
+    draw.text((6, 2), f"{prompt!r}, seed {seed}; each pose from the front and from the side, "
+                      f"one scale ({height_m:.2f} m floor to top)", fill=(80, 80, 80))
+    statistics = {}
     for k, row in enumerate(gen):
-        y = k * size
-        draw.text((6, y + size // 2 - 12), "no style" if k == 0 else names[k - 1], fill=(0, 0, 0))
-        draw.text((6, y + size // 2 + 2), "reference | generated" if k else "(text only)", fill=(110, 110, 110))
+        y = 16 + k * size
+        draw.text((6, y + size // 2 - 20), "no style" if k == 0 else names[k - 1], fill=(0, 0, 0))
+        draw.text((6, y + size // 2 - 6), "reference | generated" if k else "(text only)", fill=(110, 110, 110))
         if k:
-            ref = strip_image(features_to_joints(refs[k - 1][:frames]), n_frames=ref_frames, size=size)
+            stat = STYLE_STATISTIC.get(names[k - 1])
+            if stat is not None:
+                fn, unit = STATISTICS[stat][0], STATISTICS[stat][1]
+                gen_v, ref_v, plain_v = fn(result.joints[k]), fn(ref_joints[k - 1]), fn(result.joints[0])
+                statistics[names[k - 1]] = {"statistic": stat, "generated": gen_v, "reference": ref_v,
+                                            "text_only": plain_v}
+                draw.text((6, y + size // 2 + 8), f"{stat}: {gen_v:.2f} {unit}", fill=(0, 0, 0))
+                draw.text((6, y + size // 2 + 22), f"ref {ref_v:.2f}, no style {plain_v:.2f}", fill=(110, 110, 110))
+            ref = pose_sheet(ref_joints[k - 1], n_frames=ref_poses, height=size, height_m=height_m)
             grey = Image.new("RGB", ref.size, (232, 232, 232))
             sheet.paste(Image.blend(ref, grey, 0.35), (label_w, y))
         sheet.paste(row, (label_w + ref_w, y))
         draw.line([(0, y), (sheet.width, y)], fill=(200, 200, 200))
+    draw.line([(label_w + ref_w - 1, 16), (label_w + ref_w - 1, sheet.height)], fill=(60, 60, 60), width=2)
     out_png = Path(out_png)
     save_image(sheet, out_png)
     sims = [float(np.dot(a, b)) for a, b in zip(result.style_embeddings[1:], result.generated_style_embeddings[1:])]
     return {"png": str(out_png), "rows": ["no style"] + names, "prompt": prompt, "columns": "reference | generated",
-            "style_cosine": dict(zip(names, sims))}
+            "views": "body-aligned front and side, one scale", "style_cosine": dict(zip(names, sims)),
+            "style_statistics": statistics}
 
 
 @torch.no_grad()

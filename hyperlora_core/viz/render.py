@@ -1,7 +1,13 @@
 """Stick-figure rendering of (T, 22, 3) joints with Pillow: a PNG strip of key frames and a GIF.
 
-The camera is a fixed oblique orthographic view (yaw 30 degrees, pitch 15 degrees) framed on the
+The default camera is a fixed oblique orthographic view (yaw 30 degrees, pitch 15 degrees) framed on the
 whole clip, so frames in a strip share one scale and the travel of the root is visible.
+
+:func:`pose_sheet` shows posture instead: each pose turned about its own root so that the body faces the
+camera (``front``) or walks to the right of the picture (``side``), drawn on a fixed scale in metres. A
+camera fixed in the world sees a sideways style (a trunk lean, a wide stance) only when the clip happens to
+face it; a body-aligned front view always shows them, and the side view shows what lies along the walk
+(arms held forward, a forward bend, a knee lift).
 """
 from __future__ import annotations
 
@@ -12,7 +18,7 @@ import numpy as np
 from PIL import Image, ImageDraw
 
 from ..fileio import save_image
-from ..motion.skeleton import FPS, NUM_JOINTS, PARENTS
+from ..motion.skeleton import FPS, JOINT_INDEX, NUM_JOINTS, PARENTS
 
 _LEFT = {1, 4, 7, 10, 13, 16, 18, 20}
 _RIGHT = {2, 5, 8, 11, 14, 17, 19, 21}
@@ -76,6 +82,71 @@ def strip_image(joints: np.ndarray, n_frames: int = 8, size: int = 160) -> Image
     for k, tile in enumerate(tiles):
         strip.paste(tile, (k * size, 0))
     return strip
+
+
+VIEWS = ("front", "side")
+# Yaw (degrees) that turns a body facing +z to each view; the projection's camera looks along -z.
+_VIEW_YAW = {"front": 0.0, "side": 90.0}
+_VIEW_PITCH = 8.0
+
+
+def body_aligned(joints: np.ndarray, view: str) -> np.ndarray:
+    """Every pose moved onto the origin of the floor and turned about the vertical so that its hips face the
+    camera (``front``) or point the body to the picture's right (``side``). Facing is per pose, from the hip
+    line (left hip minus right hip, forward = across x up), so a turning walk stays face-on."""
+    if view not in _VIEW_YAW:
+        raise ValueError(f"view: expected one of {', '.join(VIEWS)}, found {view!r}")
+    j = _check(joints)
+    j = j - j[:, :1] * np.array([1.0, 0.0, 1.0])
+    across = j[:, JOINT_INDEX["L_hip"]] - j[:, JOINT_INDEX["R_hip"]]
+    # forward = across x up on the ground plane: (-across_z, 0, across_x)
+    heading = np.arctan2(-across[:, 2], across[:, 0])  # atan2(forward_x, forward_z)
+    theta = np.radians(_VIEW_YAW[view]) - heading
+    c, s = np.cos(theta)[:, None], np.sin(theta)[:, None]
+    x, z = j[..., 0], j[..., 2]
+    return np.stack([c * x + s * z, j[..., 1], -s * x + c * z], axis=-1)
+
+
+def pose_sheet(joints: np.ndarray, n_frames: int = 4, height: int = 120, views: tuple[str, ...] = VIEWS,
+               height_m: float | None = None, view_width: int | None = None) -> Image.Image:
+    """``n_frames`` evenly spaced poses, each drawn once per view in ``views`` side by side (body-aligned, see
+    :func:`body_aligned`), as one image ``height`` pixels high.
+
+    ``height_m`` fixes the scale: the picture spans that many metres from the floor up (pass the same value to
+    every sheet that is compared, so a crouch is visibly lower). Left out, it is the clip's own top plus a margin.
+    """
+    joints = _check(joints)
+    for view in views:
+        if view not in _VIEW_YAW:
+            raise ValueError(f"views: expected each of {', '.join(VIEWS)}, found {view!r}")
+    idx = np.linspace(0, len(joints) - 1, min(n_frames, len(joints))).round().astype(int)
+    top = float(joints[..., 1].max()) * 1.08 if height_m is None else float(height_m)
+    if not np.isfinite(top) or top <= 0:
+        raise ValueError(f"height_m: expected a positive height in metres, found {top}")
+    view_width = view_width or int(round(0.6 * height))
+    scale = 0.92 * height / top
+    floor_px = height - 0.04 * height
+    sheet = Image.new("RGB", (view_width * len(views) * len(idx), height), (255, 255, 255))
+    draw = ImageDraw.Draw(sheet)
+    aligned = {view: _project(body_aligned(joints[idx], view), yaw_deg=0.0, pitch_deg=_VIEW_PITCH)
+               for view in views}
+    for k in range(len(idx)):
+        for v, view in enumerate(views):
+            x0 = (k * len(views) + v) * view_width
+            p = aligned[view][k]
+            pts = np.empty_like(p)
+            pts[:, 0] = x0 + view_width / 2 + p[:, 0] * scale
+            pts[:, 1] = floor_px - p[:, 1] * scale
+            draw.line([(x0, floor_px), (x0 + view_width, floor_px)], fill=(190, 190, 190), width=1)
+            for child in range(1, NUM_JOINTS):
+                parent = PARENTS[child]
+                side = "left" if child in _LEFT else "right" if child in _RIGHT else "centre"
+                draw.line([tuple(pts[parent]), tuple(pts[child])], fill=_COLOURS[side], width=2)
+            head = pts[15]
+            draw.ellipse([head[0] - 4, head[1] - 4, head[0] + 4, head[1] + 4], outline=_COLOURS["centre"], width=2)
+        if k:  # a darker rule between poses, a light one between the views of one pose
+            draw.line([(k * len(views) * view_width, 0), (k * len(views) * view_width, height)], fill=(160, 160, 160))
+    return sheet
 
 
 def render_strip(joints: np.ndarray, path: str | Path, n_frames: int = 8, size: int = 160) -> Path:

@@ -7,8 +7,8 @@ import pytest
 from hyperlora_core.data.corpus.mixtures import Blend, write_style_mixtures
 from hyperlora_core.data.corpus.styles import STYLE_NAMES
 from hyperlora_core.diffusion import SamplerConfig
-from hyperlora_core.eval.ladder import (LadderConfig, blend_style_clips, corpus_style_clips, ladder_markdown,
-                                        parse_variant, run_ladder)
+from hyperlora_core.eval.ladder import (HELD_OUT_GROUP, LadderConfig, blend_style_clips, corpus_style_clips,
+                                        ladder_markdown, mark_held_out, parse_variant, run_ladder)
 from hyperlora_core.errors import InputError
 from hyperlora_core.models.bundle import ModelBundle
 from hyperlora_core.models.config import ModelConfig
@@ -71,6 +71,19 @@ def test_missing_styles_are_named(tiny_corpus):
     with pytest.raises(InputError, match="Zombie"):
         corpus_style_clips(tiny_corpus / "100style", ["Zombie"], contents=("XX",))
     assert "Neutral" in STYLE_NAMES
+
+
+def test_styles_a_recipe_held_out_are_summarised_apart_from_the_seen_ones(tiny_corpus):
+    styles, neutral = corpus_style_clips(tiny_corpus / "100style", ["Crouched", "ArmsAboveHead"], ALL_CONTENTS)
+    assert mark_held_out(styles, ["ArmsAboveHead", "Zombie"]) == ["ArmsAboveHead"]  # Zombie has no row here
+    assert mark_held_out(styles, ["ArmsAboveHead"]) == []  # already moved
+    bundle = ModelBundle.create(ModelConfig.embedded(), seed=0).eval()
+    cfg = LadderConfig(clips_per_style=2, frames=40, steps=2, timesteps=(999,))
+    report = run_ladder(bundle, styles, neutral, cfg, classifier=None, log=lambda m: None)
+    assert list(report["summary"]) == ["seen", HELD_OUT_GROUP]
+    md = ladder_markdown(report)
+    assert f"| ArmsAboveHead ({HELD_OUT_GROUP}) |" in md and "| Crouched | pelvis_height |" in md
+    assert f"- {HELD_OUT_GROUP} styles, median effect ratio:" in md
 
 
 def test_held_out_blends_get_one_row_per_parent_statistic_in_a_group_of_their_own(tiny_corpus, tmp_path):

@@ -3,6 +3,8 @@ from __future__ import annotations
 
 import json
 
+import numpy as np
+
 from hyperlora_core.models.bundle import ModelBundle
 from hyperlora_core.training.run import STRIP_SAMPLER, restrip, strip_sampler
 from hyperlora_core.weights import embedded_sampler
@@ -36,6 +38,14 @@ def test_restrip_redraws_a_saved_bundles_strip_and_keeps_its_weights_and_report(
     assert entry["sampler"]["reference_fit_steps"] == STRIP_SAMPLER.reference_fit_steps
     assert entry["sampler"]["style_cfg"] == "stylized"
     assert entry["rows"][0] == "no style" and len(entry["rows"]) > 1
+    # each styled row names its defining statistic, measured on the generated, the reference and the text-only clip
+    from hyperlora_core.motion.style_stats import STYLE_STATISTIC
+
+    stats = entry["style_statistics"]
+    assert set(stats) == {s for s in entry["rows"][1:] if s in STYLE_STATISTIC} and stats
+    for style, s in stats.items():
+        assert s["statistic"] == STYLE_STATISTIC[style]
+        assert all(np.isfinite(s[k]) for k in ("generated", "reference", "text_only"))
     assert (tmp_path / "b" / "style_strip.png").stat().st_size > 0
     assert ModelBundle.load(tmp_path / "b").content_hash() == before
     assert "re-rendered" in lines[-1]
