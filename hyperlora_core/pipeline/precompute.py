@@ -6,13 +6,14 @@ and does nothing when the entry is already there.
 """
 from __future__ import annotations
 
+import dataclasses
 from typing import Sequence
 
 import numpy as np
 import torch
 
 from ..diffusion.config import SamplerConfig
-from ..diffusion.generate import encode_style_refs, make_sampler, style_film_tables
+from ..diffusion.generate import encode_style_refs, make_sampler, style_film_tables, with_hypernetwork_tail
 from ..errors import InputError
 from .cache import STYLE, TEXT, TensorCache, sampler_style_key, text_key
 
@@ -61,18 +62,31 @@ def precompute_text_chunk(bundle, model_hash: str, texts: Sequence[str], cache: 
 def precompute_style(bundle, model_hash: str, ref_id: str, features: np.ndarray, sampler: SamplerConfig,
                      cache: TensorCache, caption: str | None = None) -> tuple[str, bool]:
     """f_θ embedding [S] and stylized FiLM tables [K, F, 2W] of one reference (its ``caption`` where known, for a
-    reference fit) into the cache; returns (key, computed)."""
+    reference fit) into the cache; returns (key, computed).
+
+    With ``reference_fit_until`` < 1 the entry is the whole fit's tables with f_ψ's spliced in after the fitted steps,
+    and the whole fit is cached under its own key as well: the fit does not depend on ``until``, so a run at another
+    fraction (or at 1) reuses it and only re-splices, which costs one pass of f_ψ instead of a fit."""
     key = sampler_style_key(model_hash, features, sampler, caption)
     if cache.valid(STYLE, key):
         return key, False
-    try:
-        emb = encode_style_refs(bundle, [features])
-    except ValueError as exc:
-        raise InputError(f"style reference {ref_id!r}", "cannot encode", found=str(exc)) from None
-    table = style_film_tables(bundle, make_sampler(bundle, sampler), [features], emb, [caption])
+    if sampler.reference_fit_steps and sampler.fitted_steps() < sampler.steps:
+        whole_cfg = dataclasses.replace(sampler, reference_fit_until=1.0)
+        whole_key, _ = precompute_style(bundle, model_hash, ref_id, features, whole_cfg, cache, caption)
+        whole = cache.get(STYLE, whole_key)
+        emb = whole["embedding"][None]
+        table = with_hypernetwork_tail(make_sampler(bundle, sampler), whole["film"][None], emb)
+    else:
+        try:
+            emb = encode_style_refs(bundle, [features])
+        except ValueError as exc:
+            raise InputError(f"style reference {ref_id!r}", "cannot encode", found=str(exc)) from None
+        table = style_film_tables(bundle, make_sampler(bundle, sampler), [features], emb, [caption])
     cache.put(STYLE, key, {"embedding": emb[0].float(), "film": table[0].float()},
               {"id": ref_id, "model_hash": model_hash, "steps": str(sampler.steps),
-               **({"reference_fit_steps": str(sampler.reference_fit_steps)} if sampler.reference_fit_steps else {})})
+               **({"reference_fit_steps": str(sampler.reference_fit_steps)} if sampler.reference_fit_steps else {}),
+               **({"reference_fit_until": repr(float(sampler.reference_fit_until))}
+                  if sampler.reference_fit_steps and sampler.fitted_steps() < sampler.steps else {})})
     return key, True
 
 

@@ -95,6 +95,38 @@ def test_a_reference_fit_is_cached_beside_the_hypernetworks_entry_under_its_own_
     assert _metadata(open(cache.url(STYLE, key_fit), "rb").read())["reference_fit_steps"] == "5"
 
 
+def test_a_spliced_fit_reuses_the_whole_fit_so_another_until_refits_nothing(tmp_path, monkeypatch):
+    import dataclasses
+    import importlib
+
+    gen = importlib.import_module("hyperlora_core.diffusion.generate")  # the module, not the function it exports
+    from hyperlora_core.diffusion.config import SamplerConfig
+    from hyperlora_core.pipeline.cache import sampler_style_key
+    from hyperlora_core.pipeline.precompute import load_bundle, precompute_style
+
+    bundle = load_bundle("embedded")
+    cache = TensorCache(str(tmp_path))
+    features = np.random.default_rng(2).normal(size=(48, 263)).astype(np.float32)
+    whole = SamplerConfig(steps=4, reference_fit_steps=3, reference_fit_batch=1, reference_fit_lr=1e-2)
+    half, quarter = (dataclasses.replace(whole, reference_fit_until=f) for f in (0.5, 0.25))
+    key_half, computed = precompute_style(bundle, "h", "ref", features, half, cache)
+    assert computed and cache.valid(STYLE, sampler_style_key("h", features, whole))  # the whole fit, cached too
+    # the spliced entry is what the sampler would make directly
+    emb = gen.encode_style_refs(bundle, [features])
+    direct = gen.style_film_tables(bundle, gen.make_sampler(bundle, half), [features], emb)[0]
+    assert torch.equal(cache.get(STYLE, key_half)["film"], direct.float())
+
+    def no_fit(*args, **kwargs):
+        raise AssertionError("refitted a reference whose whole fit is cached")
+
+    monkeypatch.setattr(gen, "reference_film_tables", no_fit)  # a spy: any fit now fails the test
+    key_quarter, computed = precompute_style(bundle, "h", "ref", features, quarter, cache)
+    assert computed and key_quarter not in (key_half,)
+    film_q, film_w = cache.get(STYLE, key_quarter)["film"], cache.get(STYLE, sampler_style_key("h", features, whole))["film"]
+    assert torch.equal(film_q[:1], film_w[:1]) and not torch.equal(film_q[1:], film_w[1:])
+    assert precompute_style(bundle, "h", "ref", features, whole, cache)[1] is False
+
+
 def test_validate_checks_the_runs_cache_entries(tmp_path):
     from typer.testing import CliRunner
 
