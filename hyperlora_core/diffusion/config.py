@@ -76,6 +76,10 @@ class SamplerConfig(TypedConfig):
                      fitted ones (1, the default: every step); the steps after it keep f_ψ's tables, so a fit can set
                      the posture (decided at high noise) and leave the details f_ψ learned from every clip of a
                      style to f_ψ. The fit itself is the same for every value
+    reference_fit_noisiest  the fraction of the sampler's timesteps, from the noisiest, that the fit draws its t
+                     from (1, the default: all of them). Teacher-forced at low noise the reference's own noisy
+                     latent already carries its style, so those draws teach the factors little about it; the
+                     noisy steps are where the tables must supply it (docs/fidelity.md, "HighKnees and the fit")
     style_cfg        how a style row's guidance is mixed: "paper" (the default): the 3-way rule
                      v_u + w_text (v_t − v_u) + w_style (v_ts − v_t); "stylized": text CFG inside the stylized
                      model, v_us + w_text (v_ts − v_us), the unconditional branch under the style's FiLM too (as a
@@ -88,7 +92,8 @@ class SamplerConfig(TypedConfig):
     # Written to shards only when set, so outputs made before it existed still resume (their sampler JSON is unchanged).
     WRITTEN_WHEN_SET = ("text_guidance_start", "guidance_space", "reference_fit_steps", "reference_fit_lr",
                         "reference_fit_batch", "reference_fit_seed", "reference_fit_prompt", "style_cfg",
-                        "w_text_stylized", "reference_fit_prior", "reference_fit_until")
+                        "w_text_stylized", "reference_fit_prior", "reference_fit_until",
+                        "reference_fit_noisiest")
 
     steps: int = 50
     w_text: float = 7.5
@@ -115,6 +120,7 @@ class SamplerConfig(TypedConfig):
     reference_fit_prompt: str = "empty"
     reference_fit_prior: float = 0.0
     reference_fit_until: float = 1.0
+    reference_fit_noisiest: float = 1.0
     style_cfg: str = "paper"
     w_text_stylized: float | None = None
 
@@ -157,6 +163,11 @@ class SamplerConfig(TypedConfig):
                 or not 0.0 <= self.reference_fit_until <= 1.0:
             raise ValueError(f"SamplerConfig.reference_fit_until: expected a fraction 0 <= f <= 1, "
                              f"found {self.reference_fit_until!r}")
+        if isinstance(self.reference_fit_noisiest, bool) \
+                or not isinstance(self.reference_fit_noisiest, (int, float)) \
+                or not 0.0 < self.reference_fit_noisiest <= 1.0:
+            raise ValueError(f"SamplerConfig.reference_fit_noisiest: expected a fraction 0 < f <= 1, "
+                             f"found {self.reference_fit_noisiest!r}")
         if not self.reference_fit_lr > 0:
             raise ValueError(f"SamplerConfig.reference_fit_lr: expected > 0, found {self.reference_fit_lr!r}")
         if self.inversion_condition not in _INVERSION_CONDITIONS:
@@ -166,6 +177,10 @@ class SamplerConfig(TypedConfig):
     def fitted_steps(self) -> int:
         """How many of the reverse steps (from the noisiest) read a reference fit's tables (reference_fit_until)."""
         return int(round(self.reference_fit_until * self.steps))
+
+    def fit_draw_levels(self) -> int:
+        """How many of the sampler's timesteps, from the noisiest, a reference fit draws from (at least one)."""
+        return max(1, int(round(self.reference_fit_noisiest * self.steps)))
 
     def text_weight_at(self, k: int) -> float:
         """The text CFG weight of step ``k`` (0 = noisiest): ``w_text``, or 1 before ``text_guidance_start``."""

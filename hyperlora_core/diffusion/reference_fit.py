@@ -9,6 +9,7 @@ none. This module does that fit on the one clip a user hands in, so it is usable
     A, B ← f_ψ(f_θ(z_ref))                                       the paper's factors as the start
     repeat ``reference_fit_steps`` Adam steps on
         L(A, B) = ‖ v̂(z_t, t, ∅; (W + B A) φ(e_t) + b) − v ‖²    t drawn from the sampler's own timesteps
+                                                              (the noisiest of them with reference_fit_noisiest)
 
 plus, with ``reference_fit_prior`` μ > 0, μ (‖A − A₀‖² + ‖B − B₀‖²) / (‖A₀‖² + ‖B₀‖²): a pull towards f_ψ's
 start (as L2-SP does for fine-tuning), so what one clip leaves free keeps what f_ψ learned from all the training
@@ -57,6 +58,8 @@ def fit_reference_factors(bundle, sampler, z_ref: torch.Tensor, s_ref: torch.Ten
         opt = torch.optim.Adam([a, b], lr=float(cfg.reference_fit_lr))
         rng = np.random.default_rng(int(cfg.reference_fit_seed))
         levels = sampler.timesteps.cpu().numpy()
+        if cfg.fit_draw_levels() < len(levels):  # reference_fit_noisiest: the noisiest of them only
+            levels = np.sort(levels)[::-1][: cfg.fit_draw_levels()].copy()
         schedule, losses = sampler.schedule, []
         prior = float(cfg.reference_fit_prior)
         scale = (a0.pow(2).sum() + b0.pow(2).sum()).clamp_min(1e-12)

@@ -281,7 +281,7 @@ def _fit_key(sampler: SamplerConfig) -> tuple | None:
         return None
     return (sampler.steps, sampler.steps_offset, sampler.reference_fit_steps, sampler.reference_fit_lr,
             sampler.reference_fit_batch, sampler.reference_fit_seed, sampler.reference_fit_prompt,
-            float(sampler.reference_fit_prior))
+            float(sampler.reference_fit_prior), sampler.fit_draw_levels())
 
 
 def parse_variant(text: str, base: SamplerConfig) -> tuple[str, SamplerConfig]:

@@ -100,7 +100,9 @@ def _fit_sentence(fit: dict[str, Any] | None) -> str:
     if not fit or not fit.get("steps"):
         return ""
     return (f" FiLM factors fitted to each reference at sampling time ({fit['steps']} Adam steps, lr {fit['lr']:g}, "
-            f"{fit['batch']} draws a step, {_FIT_TEXT[fit.get('prompt', 'empty')]}"
+            f"{fit['batch']} draws a step"
+            + (f" from the noisiest {fit['noisiest']:g} of the timesteps" if fit.get("noisiest", 1) < 1 else "")
+            + f", {_FIT_TEXT[fit.get('prompt', 'empty')]}"
             + (f", pulled towards f_ψ's factors at μ {fit['prior']:g}" if fit.get("prior") else "")
             + (f", read at the first {fit['until']:g} of the reverse steps and f_ψ's tables after"
                if fit.get("until", 1) < 1 else "")

@@ -71,6 +71,9 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--reference-fit-until", type=float, default=d.sampler.reference_fit_until,
                    help="the fraction of the reverse steps, from the noisiest, that read the fitted FiLM tables; "
                         "f_ψ's after (SamplerConfig.reference_fit_until; 1: every step)")
+    p.add_argument("--reference-fit-noisiest", type=float, default=d.sampler.reference_fit_noisiest,
+                   help="the fraction of the sampler's timesteps, from the noisiest, the fit draws from "
+                        "(SamplerConfig.reference_fit_noisiest; 1: all)")
     p.add_argument("--reference-fit-prompt", default=d.sampler.reference_fit_prompt, choices=("caption", "empty"),
                    help="the text the fit conditions on: the reference's caption (100STYLE: its content's) or the "
                         "empty prompt")
@@ -119,6 +122,7 @@ def _settings(args, out: Path, corpus: Path, window: tuple[float, float]) -> Eva
                                               reference_fit_prompt=args.reference_fit_prompt,
                                               reference_fit_prior=args.reference_fit_prior,
                                               reference_fit_until=args.reference_fit_until,
+                                              reference_fit_noisiest=args.reference_fit_noisiest,
                                               style_cfg=args.style_cfg, w_text_stylized=args.w_text_stylized),
                         ray_address=args.ray_address)
 
@@ -216,7 +220,9 @@ def main(argv: list[str] | None = None) -> int:
                    "reference_fit": {"steps": args.reference_fit_steps, "lr": args.reference_fit_lr,
                                      "batch": args.reference_fit_batch, "prompt": args.reference_fit_prompt,
                                      **({"prior": args.reference_fit_prior} if args.reference_fit_prior else {}),
-                                     **({"until": args.reference_fit_until} if args.reference_fit_until < 1 else {})},
+                                     **({"until": args.reference_fit_until} if args.reference_fit_until < 1 else {}),
+                                     **({"noisiest": args.reference_fit_noisiest}
+                                        if args.reference_fit_noisiest < 1 else {})},
                    "classifier": assets.classifier_report, "evaluator": assets.evaluator_report,
                    **({"evaluator_style_aware": sa_report} if style_aware is not None else {}),
                    "classifier_heldout_top1": assets.classifier_report.get("heldout_top1"),

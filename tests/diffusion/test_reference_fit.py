@@ -143,11 +143,41 @@ def test_until_keeps_the_fitted_tables_at_the_noisy_steps_and_the_hypernetworks_
         sampler_style_key("h", feats, FIT)
 
 
+def test_noisiest_draws_the_fits_timesteps_from_the_noisiest_levels_only(tiny_bundle):
+    bundle, clip = tiny_bundle.bundle, tiny_bundle.clips[1]
+    z, s = _latent(bundle, clip), encode_style_refs(bundle, [clip])[0]
+
+    def drawn(cfg) -> set[int]:
+        sampler = make_sampler(bundle, cfg)
+        seen, add_noise = set(), sampler.schedule.add_noise
+
+        def spy(z0, noise, t):  # records the levels the fit noises at, then noises as before
+            seen.update(int(v) for v in t)
+            return add_noise(z0, noise, t)
+
+        sampler.schedule.add_noise = spy
+        a, b, _ = fit_reference_factors(bundle, sampler, z, s)
+        return seen, a
+
+    levels = sorted(int(t) for t in make_sampler(bundle, FIT).timesteps)
+    every, a_every = drawn(FIT)
+    half, a_half = drawn(dataclasses.replace(FIT, reference_fit_noisiest=0.5))
+    top, _ = drawn(dataclasses.replace(FIT, reference_fit_noisiest=0.01))  # never fewer than one level
+    assert every == set(levels) and half == set(levels[-2:]) and top == {levels[-1]}
+    assert not torch.equal(a_every, a_half)
+    feats = np.random.default_rng(0).standard_normal((40, 263)).astype(np.float32)
+    assert sampler_style_key("h", feats, dataclasses.replace(FIT, reference_fit_noisiest=0.5)) != \
+        sampler_style_key("h", feats, FIT)
+    assert sampler_style_key("h", feats, dataclasses.replace(FIT, reference_fit_noisiest=1.0)) == \
+        sampler_style_key("h", feats, FIT)
+
+
 @pytest.mark.parametrize("field,value", [("reference_fit_steps", -1), ("reference_fit_batch", 0),
                                          ("reference_fit_lr", 0.0), ("reference_fit_seed", 1.5),
                                          ("reference_fit_steps", True), ("reference_fit_prior", -0.1),
                                          ("reference_fit_prior", True), ("reference_fit_until", 1.5),
-                                         ("reference_fit_until", -0.1)])
+                                         ("reference_fit_until", -0.1), ("reference_fit_noisiest", 0.0),
+                                         ("reference_fit_noisiest", 1.2), ("reference_fit_noisiest", True)])
 def test_bad_fit_settings_are_refused_naming_the_field(field, value):
     with pytest.raises(ValueError, match=f"SamplerConfig.{field}"):
         SamplerConfig(**{field: value})
