@@ -1,6 +1,7 @@
 """``hyperlora render``: stick figures of a clip file, or of a run's clips beside their references.
 
     hyperlora render clip.npy --gif clip.gif                      # one .npy of joints or features
+    hyperlora render clip.npy --view body                         # posture: each pose from the front and the side
     hyperlora render out/augment --sample 4                       # 4 random stylized clips of the run
     hyperlora render out/augment --sample 2 --style Zombie --format mp4
     hyperlora render out/augment --clip 1234567890123             # one clip by id or name
@@ -34,10 +35,22 @@ def load_clip_array(path: Path) -> np.ndarray:
         raise typer.BadParameter(str(err)) from None
 
 
-def _render_file(clip: Path, out: Path | None, gif: Path | None, frames: int) -> None:
+VIEWS = ("oblique", "body")
+
+
+def _render_file(clip: Path, out: Path | None, gif: Path | None, frames: int, view: str = "oblique") -> None:
+    from ..fileio import save_image
+    from ..viz.render import pose_sheet
+
+    if view not in VIEWS:
+        raise typer.BadParameter(f"--view: expected one of {', '.join(VIEWS)}, found {view!r}")
     joints = load_clip_array(clip)
     out = out or clip.with_suffix(".png")
-    typer.echo(f"wrote {render_strip(joints, out, n_frames=frames)}")
+    if view == "body":
+        save_image(pose_sheet(joints, n_frames=frames, height=160), out)
+        typer.echo(f"wrote {out}")
+    else:
+        typer.echo(f"wrote {render_strip(joints, out, n_frames=frames)}")
     if gif is not None:
         typer.echo(f"wrote {render_gif(joints, gif)}")
 
@@ -85,6 +98,10 @@ def render(
     style: str = typer.Option(None, help="run mode, with --sample: only clips of this style label"),
     seed: int = typer.Option(0, help="run mode: seed of the --sample draw"),
     fmt: str = typer.Option("gif", "--format", help="run mode: animation as gif or mp4"),
+    view: str = typer.Option("oblique", help="file mode: 'oblique' (a camera fixed in the world, framed on the whole "
+                                             "clip: shows the travel) or 'body' (every pose turned to face the "
+                                             "camera and again to walk right, on one scale in metres: shows "
+                                             "posture, a lean or a wide stance whichever way the clip walks)"),
 ) -> None:
     """Draw clips as stick figures.
 
@@ -98,7 +115,7 @@ def render(
         if clip is not None or sample is not None:
             raise typer.BadParameter(f"{target}: --clip and --sample draw clips of a run's output folder, "
                                      f"not of a single .npy file")
-        _render_file(path, out, gif, frames)
+        _render_file(path, out, gif, frames, view)
         return
     if "://" not in target and not path.exists():
         raise typer.BadParameter(f"{target}: no such file or folder (expected a .npy clip or a run's output)")

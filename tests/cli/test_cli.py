@@ -28,6 +28,19 @@ def test_render_accepts_features_and_joints(synthetic_joints, tmp_path):
         assert (tmp_path / f"{name}.gif").stat().st_size > 0
 
 
+def test_render_body_view_draws_each_pose_from_the_front_and_the_side(synthetic_joints, tmp_path):
+    from PIL import Image
+
+    np.save(tmp_path / "j.npy", synthetic_joints(0).astype(np.float32))
+    result = runner.invoke(app, ["render", str(tmp_path / "j.npy"), "--view", "body", "--frames", "3",
+                                 "--out", str(tmp_path / "b.png")])
+    assert result.exit_code == 0, result.output
+    with Image.open(tmp_path / "b.png") as img:
+        assert img.size == (3 * 2 * 96, 160)  # 3 poses, two views each, 0.6 x 160 px a view
+    bad = runner.invoke(app, ["render", str(tmp_path / "j.npy"), "--view", "top"])
+    assert bad.exit_code == 2 and "--view: expected one of oblique, body, found 'top'" in bad.output
+
+
 def test_render_names_the_file_and_shape_it_cannot_draw(tmp_path):
     np.save(tmp_path / "bad.npy", np.zeros((5, 7)))
     result = runner.invoke(app, ["render", str(tmp_path / "bad.npy")])
