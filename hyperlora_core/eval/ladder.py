@@ -224,7 +224,8 @@ def run_ladder(bundle, styles: Sequence[StyleClips], neutral: StyleClips, cfg: L
         corpus = float(_stat(stat, clips).mean() - _stat(stat, neu).mean())
         row = {"style": sc.style, "seen": sc.seen, "group": sc.group or ("seen" if sc.seen else "unseen"),
                "statistic": stat, "unit": STATISTICS[stat][1],
-               "corpus_effect": corpus, "clips": m, "ratio": {}, "effect": {}, "top1": {}, "top5": {}}
+               "corpus_effect": corpus, "clips": m, "ratio": {}, "effect": {}, "top1": {}, "top5": {},
+               "ratio_ci95": {}}
 
         def put(rung: str, effect: float, feats=None):
             row["effect"][rung] = effect
@@ -264,15 +265,26 @@ def run_ladder(bundle, styles: Sequence[StyleClips], neutral: StyleClips, cfg: L
                           "film_tables": with_hypernetwork_tail(scfg_sampler, fitted[key], s)}
             styl = generate(bundle, texts, refs, lengths, seeds, scfg, **kwargs)
             plain = generate(bundle, texts, None, lengths, seeds, scfg)
-            put(rung, float(_stat(stat, styl.features).mean() - _stat(stat, plain.features).mean()), styl.features)
+            diffs = _stat(stat, styl.features) - _stat(stat, plain.features)  # one per walk, same seed
+            put(rung, float(diffs.mean()), styl.features)
+            row["ratio_ci95"][rung] = _paired_half_width(diffs) / abs(corpus) if corpus else float("nan")
         log(f"{sc.style:14s} {stat:17s} corpus {corpus:+.3f} " + " ".join(
             f"{k} {v:+.2f}" for k, v in row["ratio"].items() if "/" not in k or k.endswith("adapter")))
         rows.append(row)
-    variants = {name: v.to_dict() for name, v in cfg.variants}
+    variants = {name: v.replace(steps=cfg.steps).to_dict() for name, v in cfg.variants}  # as they were run
     return {"config": {"clips_per_style": n, "frames": cfg.frames, "steps": cfg.steps,
                        "timesteps": list(cfg.timesteps), "sampler": cfg.sampler.to_dict(),
                        **({"variants": variants} if variants else {})},
             "rows": rows, "summary": _summary(rows, cfg.timesteps, list(variants))}
+
+
+def _paired_half_width(diffs: np.ndarray) -> float:
+    """Half-width of the normal 95 % interval of the mean of per-walk paired differences (NaN for fewer than 2):
+    how far a sampled rung's effect could move with other walks and seeds. The corpus effect's own spread is not in
+    it."""
+    if len(diffs) < 2:
+        return float("nan")
+    return float(1.96 * np.std(diffs, ddof=1) / np.sqrt(len(diffs)))
 
 
 def _fit_key(sampler: SamplerConfig) -> tuple | None:
@@ -349,6 +361,14 @@ def ladder_markdown(report: dict) -> str:
                  f"{r['corpus_effect']:+.3f} {r['unit']}"] + [f"{r['ratio'][c]:+.2f}" for c in cols] \
             + [f"{r['ratio'][f'x0@{ts[-1]}/backbone']:+.2f}", rec]
         lines.append("| " + " | ".join(cells) + " |")
+    sampled = ["no_cfg", "cfg", "guided", *variants]
+    if all("ratio_ci95" in r for r in report["rows"]):  # reports written before the intervals have none
+        lines += ["", "Sampled rungs' ratios with the 95 % interval over the walks (paired by seed; the corpus "
+                  "effect's own spread not included):", "",
+                  "| style | " + " | ".join(sampled) + " |", "|" + "---|" * (len(sampled) + 1)]
+        for r in report["rows"]:
+            lines.append("| " + r["style"] + " | " + " | ".join(
+                f"{r['ratio'][k]:+.2f} ± {r['ratio_ci95'][k]:.2f}" for k in sampled) + " |")
     lines.append("")
     for group, s in report["summary"].items():
         med = s["median_ratio"]

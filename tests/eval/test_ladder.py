@@ -127,6 +127,19 @@ def test_a_variant_is_one_more_sampled_rung_and_equals_the_guided_rung_when_it_c
     assert report["config"]["variants"]["s2"]["style_cfg"] == "stylized"
     assert "s2" in report["summary"]["seen"]["median_ratio"]
     assert "| guided | same | s2 |" in ladder_markdown(report).splitlines()[0]
+    assert report["config"]["variants"]["same"]["steps"] == 2  # recorded as run, not at the base sampler's steps
+    ci = row["ratio_ci95"]
+    assert set(ci) == {"no_cfg", "cfg", "guided", "same", "s2"} and all(np.isfinite(v) and v >= 0 for v in ci.values())
+    assert ci["same"] == pytest.approx(ci["guided"], abs=1e-9)
+    assert f"| Crouched | {row['ratio']['no_cfg']:+.2f} ± {ci['no_cfg']:.2f} |" in ladder_markdown(report)
+
+
+def test_the_interval_is_the_paired_normal_half_width_and_needs_two_walks():
+    from hyperlora_core.eval.ladder import _paired_half_width
+
+    d = np.array([0.01, 0.03, -0.02, 0.04])
+    assert _paired_half_width(d) == pytest.approx(1.96 * np.std(d, ddof=1) / 2.0)
+    assert np.isnan(_paired_half_width(np.array([0.5])))
 
 
 def test_variants_share_a_fit_with_the_rungs_and_a_different_fit_gives_different_tables(tiny_corpus):
