@@ -41,14 +41,16 @@ def _check(joints: np.ndarray) -> np.ndarray:
     return joints
 
 
-def _draw_pose(draw: ImageDraw.ImageDraw, pts: np.ndarray, floor_y: float, width: int) -> None:
-    draw.line([(0, floor_y), (width, floor_y)], fill=(190, 190, 190), width=1)
+def _draw_pose(draw: ImageDraw.ImageDraw, pts: np.ndarray, floor_y: float, width: int, x0: float = 0.0,
+               bone: int = 3, head_r: int = 5) -> None:
+    draw.line([(x0, floor_y), (x0 + width, floor_y)], fill=(190, 190, 190), width=1)
     for child in range(1, NUM_JOINTS):
         parent = PARENTS[child]
         side = "left" if child in _LEFT else "right" if child in _RIGHT else "centre"
-        draw.line([tuple(pts[parent]), tuple(pts[child])], fill=_COLOURS[side], width=3)
+        draw.line([tuple(pts[parent]), tuple(pts[child])], fill=_COLOURS[side], width=bone)
     head = pts[15]
-    draw.ellipse([head[0] - 5, head[1] - 5, head[0] + 5, head[1] + 5], outline=_COLOURS["centre"], width=2)
+    draw.ellipse([head[0] - head_r, head[1] - head_r, head[0] + head_r, head[1] + head_r], outline=_COLOURS["centre"],
+                 width=2)
 
 
 def _frames(joints: np.ndarray, size: int, follow_root: bool) -> list[Image.Image]:
@@ -137,13 +139,7 @@ def pose_sheet(joints: np.ndarray, n_frames: int = 4, height: int = 120, views: 
             pts = np.empty_like(p)
             pts[:, 0] = x0 + view_width / 2 + p[:, 0] * scale
             pts[:, 1] = floor_px - p[:, 1] * scale
-            draw.line([(x0, floor_px), (x0 + view_width, floor_px)], fill=(190, 190, 190), width=1)
-            for child in range(1, NUM_JOINTS):
-                parent = PARENTS[child]
-                side = "left" if child in _LEFT else "right" if child in _RIGHT else "centre"
-                draw.line([tuple(pts[parent]), tuple(pts[child])], fill=_COLOURS[side], width=2)
-            head = pts[15]
-            draw.ellipse([head[0] - 4, head[1] - 4, head[0] + 4, head[1] + 4], outline=_COLOURS["centre"], width=2)
+            _draw_pose(draw, pts, floor_px, view_width, x0=x0, bone=2, head_r=4)
         if k:  # a darker rule between poses, a light one between the views of one pose
             draw.line([(k * len(views) * view_width, 0), (k * len(views) * view_width, height)], fill=(160, 160, 160))
     return sheet
