@@ -77,9 +77,10 @@ class SamplerConfig(TypedConfig):
                      the posture (decided at high noise) and leave the details f_ψ learned from every clip of a
                      style to f_ψ. The fit itself is the same for every value
     reference_fit_noisiest  the fraction of the sampler's timesteps, from the noisiest, that the fit draws its t
-                     from (1, the default: all of them). Teacher-forced at low noise the reference's own noisy
-                     latent already carries its style, so those draws teach the factors little about it; the
-                     noisy steps are where the tables must supply it (docs/fidelity.md, "HighKnees and the fit")
+                     from (1, the default: all of them). Why it exists: teacher-forced at low noise the
+                     reference's own noisy latent already carries its style, while from pure noise the tables
+                     must supply it. Read on the shipped bundle's HighKnees it changed nothing (docs/fidelity.md,
+                     "The fit's draws at the noisy steps only"); it stays opt-in
     style_cfg        how a style row's guidance is mixed: "paper" (the default): the 3-way rule
                      v_u + w_text (v_t − v_u) + w_style (v_ts − v_t); "stylized": text CFG inside the stylized
                      model, v_us + w_text (v_ts − v_us), the unconditional branch under the style's FiLM too (as a
