@@ -70,7 +70,8 @@ def precompute_style(bundle, model_hash: str, ref_id: str, features: np.ndarray,
     key = sampler_style_key(model_hash, features, sampler, caption)
     if cache.valid(STYLE, key):
         return key, False
-    if sampler.reference_fit_steps and sampler.fitted_steps() < sampler.steps:
+    spliced = bool(sampler.reference_fit_steps) and sampler.fitted_steps() < sampler.steps
+    if spliced:
         whole_cfg = dataclasses.replace(sampler, reference_fit_until=1.0)
         whole_key, _ = precompute_style(bundle, model_hash, ref_id, features, whole_cfg, cache, caption)
         whole = cache.get(STYLE, whole_key)
@@ -85,8 +86,7 @@ def precompute_style(bundle, model_hash: str, ref_id: str, features: np.ndarray,
     cache.put(STYLE, key, {"embedding": emb[0].float(), "film": table[0].float()},
               {"id": ref_id, "model_hash": model_hash, "steps": str(sampler.steps),
                **({"reference_fit_steps": str(sampler.reference_fit_steps)} if sampler.reference_fit_steps else {}),
-               **({"reference_fit_until": repr(float(sampler.reference_fit_until))}
-                  if sampler.reference_fit_steps and sampler.fitted_steps() < sampler.steps else {})})
+               **({"reference_fit_until": repr(float(sampler.reference_fit_until))} if spliced else {})})
     return key, True
 
 

@@ -82,8 +82,9 @@ def style_strip(bundle, style_dir: str | Path, out_png: str | Path, prompt: str 
     height_m = 1.08 * max(float(j[..., 1].max()) for j in [*result.joints, *ref_joints])
     size, label_w, ref_poses, gen_poses = 120, 170, 2, 4
     gen = [pose_sheet(j, n_frames=gen_poses, height=size, height_m=height_m) for j in result.joints]
-    ref_w = pose_sheet(ref_joints[0] if ref_joints else result.joints[0], n_frames=ref_poses, height=size,
-                       height_m=height_m).width
+    ref_sheets = [pose_sheet(j, n_frames=ref_poses, height=size, height_m=height_m) for j in ref_joints]
+    ref_w = (ref_sheets[0] if ref_sheets else
+             pose_sheet(result.joints[0], n_frames=ref_poses, height=size, height_m=height_m)).width
     sheet = Image.new("RGB", (label_w + ref_w + gen[0].width, size * len(gen) + 16), (255, 255, 255))
     draw = ImageDraw.Draw(sheet)
     draw.text((6, 2), f"{prompt!r}, seed {seed}; each pose from the front and from the side, "
@@ -102,7 +103,7 @@ def style_strip(bundle, style_dir: str | Path, out_png: str | Path, prompt: str 
                                             "text_only": plain_v}
                 draw.text((6, y + size // 2 + 8), f"{stat}: {gen_v:.2f} {unit}", fill=(0, 0, 0))
                 draw.text((6, y + size // 2 + 22), f"ref {ref_v:.2f}, no style {plain_v:.2f}", fill=(110, 110, 110))
-            ref = pose_sheet(ref_joints[k - 1], n_frames=ref_poses, height=size, height_m=height_m)
+            ref = ref_sheets[k - 1]
             grey = Image.new("RGB", ref.size, (232, 232, 232))
             sheet.paste(Image.blend(ref, grey, 0.35), (label_w, y))
         sheet.paste(row, (label_w + ref_w, y))

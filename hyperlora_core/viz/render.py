@@ -140,7 +140,7 @@ def pose_sheet(joints: np.ndarray, n_frames: int = 4, height: int = 120, views: 
             pts[:, 0] = x0 + view_width / 2 + p[:, 0] * scale
             pts[:, 1] = floor_px - p[:, 1] * scale
             _draw_pose(draw, pts, floor_px, view_width, x0=x0, bone=2, head_r=4)
-        if k:  # a darker rule between poses, a light one between the views of one pose
+        if k:  # a rule between poses; the two views of one pose share a cell
             draw.line([(k * len(views) * view_width, 0), (k * len(views) * view_width, height)], fill=(160, 160, 160))
     return sheet
 
