@@ -165,6 +165,8 @@ def main(argv: list[str] | None = None) -> int:
                    help="the sampled rungs fit each reference's FiLM factors to it first (0: f_ψ's; "
                         "diffusion/reference_fit.py)")
     p.add_argument("--reference-fit-prompt", default=d.reference_fit_prompt, choices=("caption", "empty"))
+    p.add_argument("--reference-fit-gate", action=argparse.BooleanOptionalAction, default=d.reference_fit_gate,
+                   help="fit only references outside the bundle's trained styles; those inside keep f_ψ's factors")
     p.add_argument("--style-cfg", default=d.style_cfg, choices=("paper", "stylized"),
                    help="the sampled rungs' style-row guidance (SamplerConfig.style_cfg)")
     p.add_argument("--w-text-stylized", type=float, default=d.w_text_stylized,
@@ -194,7 +196,7 @@ def main(argv: list[str] | None = None) -> int:
                             foot_lambda=args.foot_lambda, guidance_space=args.guidance_space,
                             reference_fit_steps=args.reference_fit_steps,
                             reference_fit_prompt=args.reference_fit_prompt, style_cfg=args.style_cfg,
-                            w_text_stylized=args.w_text_stylized)
+                            w_text_stylized=args.w_text_stylized, reference_fit_gate=args.reference_fit_gate)
     try:  # before anything loads: a typo in a variant must not cost a bundle load
         variants = tuple(parse_variant(v, sampler) for v in args.variant)
         cfg = LadderConfig(clips_per_style=args.clips, steps=args.steps, sampler=sampler, variants=variants)

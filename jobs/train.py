@@ -6,6 +6,7 @@
     python jobs/train.py --recipe embedded --vae-from hyperlora_core/weights/embedded      # keep a bundle's VAE
     python jobs/train.py --recipe embedded-contents --backbone-from hyperlora_core/weights/embedded  # adapter only
     python jobs/train.py --strip-only                 # re-render the shipped bundle's style strip at its defaults
+    python jobs/train.py --prototypes-only --recipe embedded-val --out out/train/embedded-val/bundle   # gate data
 
 Runs in this process (the stages are sequential and small); each stage resumes from its last checkpoint
 under ``--runs``. The corpus is written first when ``--corpus`` has none.
@@ -40,7 +41,23 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--strip-only", action="store_true",
                    help="train nothing: re-render the style strip of the bundle at --out (default: the shipped one) "
                         "at the embedded sampler defaults and rewrite its training_report.json entry")
+    p.add_argument("--prototypes-only", action="store_true",
+                   help="train nothing: compute the style prototypes of the bundle at --out (default: the shipped one) "
+                        "from --recipe's training styles in --corpus and save the bundle with them (its hash changes)")
     args = p.parse_args(argv)
+    if args.prototypes_only:
+        from hyperlora_core.training.run import add_prototypes
+        from hyperlora_core.weights import EMBEDDED_DIR
+
+        bundle_dir = args.out or EMBEDDED_DIR
+        if not (bundle_dir / "config.json").is_file():
+            p.error(f"--prototypes-only: {bundle_dir} holds no bundle (no config.json)")
+        if not (args.corpus / "100style").is_dir():
+            p.error(f"--prototypes-only: {args.corpus / '100style'} does not exist (write the corpus first: "
+                    "hyperlora corpus)")
+        print(json.dumps(add_prototypes(bundle_dir, args.corpus, RECIPES[args.recipe],
+                                        log=lambda line: print(line, flush=True)), indent=1))
+        return 0
     if args.strip_only:
         from hyperlora_core.training.run import restrip
         from hyperlora_core.weights import EMBEDDED_DIR

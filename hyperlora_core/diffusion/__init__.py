@@ -5,7 +5,8 @@ network weights; they drive the models of ``hyperlora_core.models`` through docs
 """
 from .config import SamplerConfig
 from .constraints import ConstraintGuide, MotionConstraints, constraint_losses, decode_latents
-from .generate import GenerationResult, encode_motion, encode_style_refs, generate, make_sampler, round_lengths
+from .generate import (GenerationResult, encode_motion, encode_style_refs, fitted_references, generate, make_sampler,
+                       round_lengths)
 from .guidance import cfg3_combine, cfg_combine, normalized_step, style_guidance_grad, style_loss
 from .inversion import ddim_invert, transfer
 from .sampler import SampleOutput, StylizedSampler, initial_noise, lengths_to_mask
@@ -17,5 +18,6 @@ __all__ = [
     "cfg_combine", "cfg3_combine", "normalized_step", "style_guidance_grad", "style_loss",
     "ConstraintGuide", "MotionConstraints", "constraint_losses", "decode_latents",
     "ddim_invert", "transfer",
-    "GenerationResult", "generate", "encode_motion", "encode_style_refs", "make_sampler", "round_lengths",
+    "GenerationResult", "generate", "encode_motion", "encode_style_refs", "fitted_references", "make_sampler",
+    "round_lengths",
 ]

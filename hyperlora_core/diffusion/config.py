@@ -81,6 +81,12 @@ class SamplerConfig(TypedConfig):
                      reference's own noisy latent already carries its style, while from pure noise the tables
                      must supply it. Read on the shipped bundle's HighKnees it changed nothing (docs/fidelity.md,
                      "The fit's draws at the noisy steps only"); it stays opt-in
+    reference_fit_gate  False (the default): with ``reference_fit_steps`` > 0 every reference is fitted. True: only
+                     a reference outside the styles f_ψ was trained on is fitted; one inside them (its f_θ embedding
+                     within the bundle's ``style_prototypes`` threshold of a trained style's prototype,
+                     models/prototypes.py) keeps f_ψ's factors, the paper's feed-forward method, which f_ψ learned
+                     from every clip of that style rather than from the one clip (docs/design.md, "The
+                     reference-fit gate"). Needs a bundle with style prototypes
     style_cfg        how a style row's guidance is mixed: "paper" (the default): the 3-way rule
                      v_u + w_text (v_t − v_u) + w_style (v_ts − v_t); "stylized": text CFG inside the stylized
                      model, v_us + w_text (v_ts − v_us), the unconditional branch under the style's FiLM too (as a
@@ -94,7 +100,7 @@ class SamplerConfig(TypedConfig):
     WRITTEN_WHEN_SET = ("text_guidance_start", "guidance_space", "reference_fit_steps", "reference_fit_lr",
                         "reference_fit_batch", "reference_fit_seed", "reference_fit_prompt", "style_cfg",
                         "w_text_stylized", "reference_fit_prior", "reference_fit_until",
-                        "reference_fit_noisiest")
+                        "reference_fit_noisiest", "reference_fit_gate")
 
     steps: int = 50
     w_text: float = 7.5
@@ -122,6 +128,7 @@ class SamplerConfig(TypedConfig):
     reference_fit_prior: float = 0.0
     reference_fit_until: float = 1.0
     reference_fit_noisiest: float = 1.0
+    reference_fit_gate: bool = False
     style_cfg: str = "paper"
     w_text_stylized: float | None = None
 
@@ -169,6 +176,9 @@ class SamplerConfig(TypedConfig):
                 or not 0.0 < self.reference_fit_noisiest <= 1.0:
             raise ValueError(f"SamplerConfig.reference_fit_noisiest: expected a fraction 0 < f <= 1, "
                              f"found {self.reference_fit_noisiest!r}")
+        if not isinstance(self.reference_fit_gate, bool):
+            raise ValueError(f"SamplerConfig.reference_fit_gate: expected true or false, "
+                             f"found {self.reference_fit_gate!r}")
         if not self.reference_fit_lr > 0:
             raise ValueError(f"SamplerConfig.reference_fit_lr: expected > 0, found {self.reference_fit_lr!r}")
         if self.inversion_condition not in _INVERSION_CONDITIONS:

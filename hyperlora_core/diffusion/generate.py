@@ -12,7 +12,8 @@
    caller can see how close the generated clip's style came to the reference's.
 
 ``bundle`` is a ``hyperlora_core.models.bundle.ModelBundle``: only its ``vae``, ``denoiser``,
-``style_encoder``, ``hyperlora``, ``text_encoder``, ``mean`` and ``std`` are used.
+``style_encoder``, ``hyperlora``, ``text_encoder``, ``mean`` and ``std`` are used (and its
+``style_prototypes`` under ``SamplerConfig.reference_fit_gate``).
 """
 from __future__ import annotations
 
@@ -22,6 +23,7 @@ from typing import NamedTuple, Sequence
 import numpy as np
 import torch
 
+from hyperlora_core.errors import InputError
 from hyperlora_core.motion import features_to_joints_torch
 from hyperlora_core.motion.skeleton import FEATURE_DIM
 
@@ -152,15 +154,44 @@ def style_film_tables(bundle, sampler: StylizedSampler, refs: Sequence[np.ndarra
     """The FiLM tables ``[N, K, F, 2W]`` of ``refs`` (their f_θ ``embeddings [N, S]``): f_ψ's (the paper's), or with
     ``reference_fit_steps`` > 0 factors fitted to each reference (diffusion/reference_fit.py), under its caption
     (``captions``, where known) when the sampler's ``reference_fit_prompt`` is "caption"; with
-    ``reference_fit_until`` < 1 the fitted tables at the noisy steps and f_ψ's after them."""
+    ``reference_fit_until`` < 1 the fitted tables at the noisy steps and f_ψ's after them. With
+    ``reference_fit_gate`` only the references :func:`fitted_references` marks are fitted; the others keep f_ψ's."""
     if not sampler.cfg.reference_fit_steps:
         return sampler.film_tables(embeddings)
+    fit = fitted_references(bundle, sampler.cfg, embeddings)
+    if not fit.any():
+        return sampler.film_tables(embeddings)
+    idx = [i for i in range(len(refs)) if bool(fit[i])]
+    caps = list(captions) if captions is not None else [None] * len(refs)
     latents = []
-    for i, ref in enumerate(refs):
-        z, lat_len = encode_motion(bundle, [ref], what=f"style reference {i}")
+    for i in idx:
+        z, lat_len = encode_motion(bundle, [refs[i]], what=f"style reference {i}")
         latents.append(z[0, : int(lat_len[0])])
-    return with_hypernetwork_tail(sampler, reference_film_tables(bundle, sampler, latents, embeddings, captions),
-                                  embeddings)
+    sel = embeddings[idx]
+    fitted = with_hypernetwork_tail(sampler, reference_film_tables(bundle, sampler, latents, sel,
+                                                                   [caps[i] for i in idx]), sel)
+    if len(idx) == len(refs):
+        return fitted
+    with torch.no_grad():
+        tables = sampler.film_tables(embeddings).to(fitted).clone()
+    tables[torch.as_tensor(idx, device=tables.device)] = fitted
+    return tables
+
+
+def fitted_references(bundle, cfg: SamplerConfig, embeddings: torch.Tensor) -> torch.Tensor:
+    """[N] bool: which references of f_θ ``embeddings [N, S]`` a sampler of ``cfg`` fits (none without a reference
+    fit; all without ``reference_fit_gate``; with it those outside every trained style, models/prototypes.py)."""
+    n = int(embeddings.shape[0])
+    if not cfg.reference_fit_steps:
+        return torch.zeros(n, dtype=torch.bool)
+    if not cfg.reference_fit_gate:
+        return torch.ones(n, dtype=torch.bool)
+    protos = getattr(bundle, "style_prototypes", None)
+    if protos is None:
+        raise InputError("sampler.reference_fit_gate", "the bundle has no style prototypes to gate the fit by",
+                         expected="a bundle trained or completed with them (jobs/train.py --prototypes-only)",
+                         found="none")
+    return ~protos.inside(embeddings)
 
 
 def with_hypernetwork_tail(sampler: StylizedSampler, fitted: torch.Tensor, embeddings: torch.Tensor) -> torch.Tensor:

@@ -34,8 +34,8 @@ import torch
 from ..data import Style100
 from ..diffusion import SamplerConfig, generate
 from ..diffusion.constraints import VAE_UNIT, decode_latents
-from ..diffusion.generate import (encode_motion, encode_style_refs, make_sampler, style_film_tables,
-                                  with_hypernetwork_tail)
+from ..diffusion.generate import (encode_motion, encode_style_refs, fitted_references, make_sampler,
+                                  style_film_tables, with_hypernetwork_tail)
 from ..diffusion.schedule import DDIMSchedule
 from ..diffusion.sampler import lengths_to_mask
 from ..motion.recover import features_to_joints
@@ -263,13 +263,16 @@ def run_ladder(bundle, styles: Sequence[StyleClips], neutral: StyleClips, cfg: L
                     fitted[key] = style_film_tables(bundle, whole, refs, s, ref_caps)
                 kwargs = {"style_embeddings": s,
                           "film_tables": with_hypernetwork_tail(scfg_sampler, fitted[key], s)}
+                if scfg.reference_fit_gate:  # how many of the walks' references the gate sent to the fit
+                    row.setdefault("fitted_refs", {})[rung] = int(fitted_references(bundle, scfg, s).sum())
             styl = generate(bundle, texts, refs, lengths, seeds, scfg, **kwargs)
             plain = generate(bundle, texts, None, lengths, seeds, scfg)
             diffs = _stat(stat, styl.features) - _stat(stat, plain.features)  # one per walk, same seed
             put(rung, float(diffs.mean()), styl.features)
             row["ratio_ci95"][rung] = _paired_half_width(diffs) / abs(corpus) if corpus else float("nan")
         log(f"{sc.style:14s} {stat:17s} corpus {corpus:+.3f} " + " ".join(
-            f"{k} {v:+.2f}" for k, v in row["ratio"].items() if "/" not in k or k.endswith("adapter")))
+            f"{k} {v:+.2f}" for k, v in row["ratio"].items() if "/" not in k or k.endswith("adapter"))
+            + "".join(f" fitted[{k}] {v}/{m}" for k, v in row.get("fitted_refs", {}).items()))
         rows.append(row)
     variants = {name: v.replace(steps=cfg.steps).to_dict() for name, v in cfg.variants}  # as they were run
     return {"config": {"clips_per_style": n, "frames": cfg.frames, "steps": cfg.steps,
@@ -293,7 +296,7 @@ def _fit_key(sampler: SamplerConfig) -> tuple | None:
         return None
     return (sampler.steps, sampler.steps_offset, sampler.reference_fit_steps, sampler.reference_fit_lr,
             sampler.reference_fit_batch, sampler.reference_fit_seed, sampler.reference_fit_prompt,
-            float(sampler.reference_fit_prior), sampler.fit_draw_levels())
+            float(sampler.reference_fit_prior), sampler.fit_draw_levels(), sampler.reference_fit_gate)
 
 
 def parse_variant(text: str, base: SamplerConfig) -> tuple[str, SamplerConfig]:

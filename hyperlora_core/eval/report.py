@@ -106,7 +106,9 @@ def _fit_sentence(fit: dict[str, Any] | None) -> str:
             + (f", pulled towards f_ψ's factors at μ {fit['prior']:g}" if fit.get("prior") else "")
             + (f", read at the first {fit['until']:g} of the reverse steps and f_ψ's tables after"
                if fit.get("until", 1) < 1 else "")
-            + "; not the paper's feed-forward f_ψ).")
+            + "; not the paper's feed-forward f_ψ)"
+            + (", only for references outside the styles f_ψ trained on: those inside keep f_ψ's factors"
+               if fit.get("gate") else "") + ".")
 
 
 _FIT_TEXT = {"empty": "under the empty prompt", "caption": "under the reference's caption"}

@@ -74,6 +74,9 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--reference-fit-noisiest", type=float, default=d.sampler.reference_fit_noisiest,
                    help="the fraction of the sampler's timesteps, from the noisiest, the fit draws from "
                         "(SamplerConfig.reference_fit_noisiest; 1: all)")
+    p.add_argument("--reference-fit-gate", action=argparse.BooleanOptionalAction, default=d.sampler.reference_fit_gate,
+                   help="fit only references outside the styles f_ψ trained on (the bundle's style prototypes); "
+                        "those inside keep f_ψ's factors (SamplerConfig.reference_fit_gate)")
     p.add_argument("--reference-fit-prompt", default=d.sampler.reference_fit_prompt, choices=("caption", "empty"),
                    help="the text the fit conditions on: the reference's caption (100STYLE: its content's) or the "
                         "empty prompt")
@@ -123,6 +126,7 @@ def _settings(args, out: Path, corpus: Path, window: tuple[float, float]) -> Eva
                                               reference_fit_prior=args.reference_fit_prior,
                                               reference_fit_until=args.reference_fit_until,
                                               reference_fit_noisiest=args.reference_fit_noisiest,
+                                              reference_fit_gate=args.reference_fit_gate,
                                               style_cfg=args.style_cfg, w_text_stylized=args.w_text_stylized),
                         ray_address=args.ray_address)
 
@@ -222,7 +226,8 @@ def main(argv: list[str] | None = None) -> int:
                                      **({"prior": args.reference_fit_prior} if args.reference_fit_prior else {}),
                                      **({"until": args.reference_fit_until} if args.reference_fit_until < 1 else {}),
                                      **({"noisiest": args.reference_fit_noisiest}
-                                        if args.reference_fit_noisiest < 1 else {})},
+                                        if args.reference_fit_noisiest < 1 else {}),
+                                     **({"gate": True} if args.reference_fit_gate else {})},
                    "classifier": assets.classifier_report, "evaluator": assets.evaluator_report,
                    **({"evaluator_style_aware": sa_report} if style_aware is not None else {}),
                    "classifier_heldout_top1": assets.classifier_report.get("heldout_top1"),

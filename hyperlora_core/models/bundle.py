@@ -8,6 +8,9 @@ Layout of a bundle directory::
     denoiser.* style_encoder.* hyperlora.*
     normalization.safetensors   mean, std (263,) of the 263-d features; latent_mean, latent_std [7, D]
                                 when the VAE standardises its latents (STVAE.set_latent_stats)
+    style_prototypes.*          optional (models/prototypes.py): where the adapter's training styles lie in f_θ's
+                                embedding, for SamplerConfig.reference_fit_gate; hashed only when present, so a
+                                bundle without them keeps its hash
 
 ``content_hash()`` is the sha256 of the canonical JSON of (config, per-file hashes): it changes when
 any weight, the normalisation or the config changes, and is what run manifests and precompute caches
@@ -32,6 +35,7 @@ from .tensor_file import _write_atomic, file_sha256, read_json, state_bytes, sta
 from .config import ModelConfig
 from .denoiser import Denoiser
 from .hyperlora import HyperLoRA
+from .prototypes import PROTOTYPES_FILE, StylePrototypes
 from .style_encoder import StyleEncoder
 from .vae import STVAE
 
@@ -56,8 +60,9 @@ class ModelBundle:
 
     def __init__(self, config: ModelConfig, vae: STVAE, denoiser: Denoiser, style_encoder: StyleEncoder,
                  hyperlora: HyperLoRA, mean: torch.Tensor | None = None, std: torch.Tensor | None = None,
-                 text_encoder: Any = None):
+                 text_encoder: Any = None, style_prototypes: StylePrototypes | None = None):
         self.config = config
+        self.style_prototypes = style_prototypes
         self.vae = vae
         self.denoiser = denoiser
         self.style_encoder = style_encoder
@@ -135,6 +140,8 @@ class ModelBundle:
         stats = self._stats_bytes()
         _write_atomic(d / f"{_STATS}.safetensors", stats)
         hashes[_STATS] = hashlib.sha256(stats).hexdigest()
+        if self.style_prototypes is not None:
+            hashes[PROTOTYPES_FILE] = self.style_prototypes.save(d)
         cfg = self.config.to_dict()
         doc = {"format": BUNDLE_FORMAT, "config": cfg, "hashes": hashes, "content_hash": _canonical_hash(cfg, hashes)}
         write_text(d / "config.json", json.dumps(doc, indent=2, sort_keys=True) + "\n")
@@ -180,8 +187,16 @@ class ModelBundle:
                 models["vae"].set_latent_stats(stats["latent_mean"], stats["latent_std"])
             except ValueError as exc:
                 raise InputError(str(stats_path), "unusable latent statistics", found=str(exc)) from exc
+        prototypes = None
+        if PROTOTYPES_FILE in doc["hashes"]:
+            proto_path = d / f"{PROTOTYPES_FILE}.safetensors"
+            if not proto_path.is_file() or doc["hashes"][PROTOTYPES_FILE] != file_sha256(proto_path):
+                raise InputError(str(proto_path), "style prototypes missing or changed",
+                                 field=f"hashes.{PROTOTYPES_FILE}", expected=str(doc["hashes"][PROTOTYPES_FILE]),
+                                 found="a different or missing file")
+            prototypes = StylePrototypes.load(d)
         bundle = cls(config, models["vae"], models["denoiser"], models["style_encoder"], models["hyperlora"],
-                     stats.get("mean"), stats.get("std"), text_encoder)
+                     stats.get("mean"), stats.get("std"), text_encoder, style_prototypes=prototypes)
         bundle._check_matches_config()
         return bundle
 
@@ -204,6 +219,8 @@ class ModelBundle:
         """sha256 of each model's (and the normalisation's) safetensors bytes, from the current weights."""
         out = {name: state_sha256(m) for name, m in self.modules().items()}
         out[_STATS] = hashlib.sha256(self._stats_bytes()).hexdigest()
+        if self.style_prototypes is not None:
+            out[PROTOTYPES_FILE] = state_sha256(self.style_prototypes.tensors())
         return out
 
     def content_hash(self) -> str:

@@ -57,10 +57,11 @@ def sampler_style_key(model_hash: str, features: np.ndarray, sampler, caption: s
     fit = "" if not sampler.reference_fit_steps else (
         f"fit/{sampler.reference_fit_steps}/{sampler.reference_fit_lr!r}/{sampler.reference_fit_batch}/"
         f"{sampler.reference_fit_seed}/{fit_prompt(sampler, caption)!r}"
-        # the prior, the splice and the draws joined the key when set, so the fits cached before them keep theirs
+        # the prior, the splice, the draws and the gate joined the key when set, so the fits cached before them keep theirs
         + (f"/prior/{float(sampler.reference_fit_prior)!r}" if sampler.reference_fit_prior else "")
         + (f"/until/{sampler.fitted_steps()}" if sampler.fitted_steps() < sampler.steps else "")
-        + (f"/noisiest/{sampler.fit_draw_levels()}" if sampler.fit_draw_levels() < sampler.steps else ""))
+        + (f"/noisiest/{sampler.fit_draw_levels()}" if sampler.fit_draw_levels() < sampler.steps else "")
+        + ("/gate" if sampler.reference_fit_gate else ""))
     return style_key(model_hash, features, sampler.steps, sampler.steps_offset, fit)
 
 

@@ -27,6 +27,7 @@ from ..fileio import write_text
 from ..models.bundle import ModelBundle
 from ..models.config import DiffusionConfig, ModelConfig
 from .data import ContentSet, StyleSet
+from .prototypes import training_style_prototypes
 from .loop import LoopConfig
 from .state import TrainState
 from .stages import (AdapterTrainConfig, DenoiserTrainConfig, TimestepSampling, VAETrainConfig, latent_statistics,
@@ -256,8 +257,7 @@ def run_recipe(recipe: Recipe, corpus_dir: str | Path, run_dir: str | Path,
     run_dir.mkdir(parents=True, exist_ok=True)
     write_text(run_dir / "recipe.json", json.dumps(recipe.to_dict(), indent=1))
     content = ContentSet(corpus_dir / "humanml3d", split="train")
-    unseen = Style100(corpus_dir / "100style").unseen_styles() if recipe.exclude_unseen else []
-    unseen = unseen + [s for s in recipe.hold_out if s not in unseen]
+    unseen = kept_out(recipe, corpus_dir)
     styles = StyleSet(corpus_dir / "100style", content.mean, content.std, exclude=unseen)
     log(f"data: {len(content)} content clips, {len(styles.styles)} seen styles (kept out: {', '.join(unseen) or 'none'})")
     adapter_styles, extra = styles, []
@@ -323,9 +323,19 @@ def run_recipe(recipe: Recipe, corpus_dir: str | Path, run_dir: str | Path,
         state = run()
         times[name] = time.perf_counter() - started
         history[name] = state.losses
+    bundle.eval()
+    # Not a stage: a function of the trained f_θ and the data (seconds here), so it is recomputed on every run.
+    bundle.style_prototypes = training_style_prototypes(bundle, corpus_dir / "100style", unseen, log=log)
     history["seconds"] = times
     write_text(run_dir / "history.json", json.dumps(history, indent=1))
-    return bundle.eval(), history
+    return bundle, history
+
+
+def kept_out(recipe: Recipe, corpus_dir: str | Path) -> list[str]:
+    """The styles no stage of ``recipe`` trains on: the corpus's unseen styles (when excluded) and the recipe's
+    held-out ones."""
+    unseen = Style100(Path(corpus_dir) / "100style").unseen_styles() if recipe.exclude_unseen else []
+    return unseen + [s for s in recipe.hold_out if s not in unseen]
 
 
 def _check_vae_source(source: ModelBundle, recipe: Recipe, content: ContentSet) -> None:

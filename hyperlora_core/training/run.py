@@ -49,6 +49,33 @@ def restrip(bundle_dir: Path, corpus: Path, log: Callable[[str], None] = print) 
     return entry
 
 
+def add_prototypes(bundle_dir: Path, corpus: Path, recipe: Recipe, log: Callable[[str], None] = print) -> dict:
+    """Compute a saved bundle's style prototypes from ``recipe``'s training styles in ``corpus`` (as training now
+    does at its end), save the bundle again with them, and record its new content hash in training_report.json.
+    The weights are rewritten with the same bytes; only the prototypes file and the hash are new."""
+    from ..models.bundle import ModelBundle
+    from .prototypes import training_style_prototypes
+    from .recipe import kept_out
+
+    bundle_dir = Path(bundle_dir)
+    bundle = ModelBundle.load(bundle_dir).eval()
+    before = bundle.content_hash()
+    bundle.style_prototypes = training_style_prototypes(bundle, Path(corpus) / "100style", kept_out(recipe, corpus),
+                                                        log=log)
+    after = bundle.save(bundle_dir)
+    report_path = bundle_dir / "training_report.json"
+    if report_path.is_file():
+        report = json.loads(report_path.read_text())
+        report["content_hash"] = after
+        report["style_prototypes"] = {"added_to": before, "styles": list(bundle.style_prototypes.names),
+                                      "threshold": bundle.style_prototypes.threshold,
+                                      "quantile": bundle.style_prototypes.quantile}
+        write_text(report_path, json.dumps(report, indent=1))
+    log(f"{bundle_dir}: style prototypes added; content hash {before[:8]} -> {after[:8]}")
+    return {"bundle": str(bundle_dir), "content_hash_before": before, "content_hash": after,
+            "styles": len(bundle.style_prototypes.names), "threshold": bundle.style_prototypes.threshold}
+
+
 def train_and_report(recipe: Recipe, corpus: Path, runs: Path, out: Path,
                      log: Callable[[str], None] = print, vae_from=None, backbone_from=None, scale: float = 1.0) -> dict:
     """Write the corpus if missing, run every stage (resuming), save the bundle to ``out``, and return

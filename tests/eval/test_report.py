@@ -96,6 +96,10 @@ def test_the_header_names_the_sampler_the_rows_ran_with_when_the_context_records
     write_report(tmp_path / "n", RESULTS, TABLE_ROWS, [], {**CONTEXT, **sampler, **fit})
     assert "4 draws a step from the noisiest 0.5 of the timesteps, under the reference's caption" in (
         tmp_path / "n" / "report.md").read_text()
+    fit["reference_fit"].update(gate=True)
+    write_report(tmp_path / "g", RESULTS, TABLE_ROWS, [], {**CONTEXT, **sampler, **fit})
+    assert ("not the paper's feed-forward f_ψ), only for references outside the styles f_ψ trained on: those inside "
+            "keep f_ψ's factors.") in (tmp_path / "g" / "report.md").read_text()
     write_report(tmp_path / "s", RESULTS, TABLE_ROWS, [], {**CONTEXT, **sampler, "style_cfg": "stylized"})
     assert "Sampler: w_text 3 inside the stylized model (style_cfg stylized); style guidance" in (
         tmp_path / "s" / "report.md").read_text()

@@ -43,6 +43,10 @@ def test_the_reference_fit_flags_reach_every_rows_sampler_and_a_bad_one_is_refus
     off = _settings(_parser().parse_args(["--reference-fit-steps", "0", "--style-cfg", "paper"]), tmp_path, tmp_path,
                     (0.0, 1.0)).sampler
     assert (off.reference_fit_steps, off.style_cfg) == (0, "paper")
+    gated = _settings(_parser().parse_args(["--reference-fit-gate"]), tmp_path, tmp_path, (0.0, 1.0)).sampler
+    assert gated.reference_fit_gate and gated.reference_fit_steps == default.reference_fit_steps
+    assert not _settings(_parser().parse_args(["--no-reference-fit-gate"]), tmp_path, tmp_path,
+                         (0.0, 1.0)).sampler.reference_fit_gate
     assert main(["--out", str(tmp_path / "e"), "--reference-fit-steps", "-3", "--rows", "6"]) == 2
     err = capsys.readouterr().err
     assert "SamplerConfig.reference_fit_steps" in err and "-3" in err and not (tmp_path / "e").exists()

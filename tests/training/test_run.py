@@ -6,7 +6,8 @@ import json
 import numpy as np
 
 from hyperlora_core.models.bundle import ModelBundle
-from hyperlora_core.training.run import STRIP_SAMPLER, restrip, strip_sampler
+from hyperlora_core.training.recipe import EMBEDDED
+from hyperlora_core.training.run import STRIP_SAMPLER, add_prototypes, restrip, strip_sampler
 from hyperlora_core.weights import embedded_sampler
 
 
@@ -49,3 +50,20 @@ def test_restrip_redraws_a_saved_bundles_strip_and_keeps_its_weights_and_report(
     assert (tmp_path / "b" / "style_strip.png").stat().st_size > 0
     assert ModelBundle.load(tmp_path / "b").content_hash() == before
     assert "re-rendered" in lines[-1]
+
+
+def test_add_prototypes_completes_a_saved_bundle_keeping_its_weights_and_recording_the_new_hash(tmp_path, bundle,
+                                                                                               tiny_corpus):
+    bundle.save(tmp_path / "b")
+    before = {p.name: p.read_bytes() for p in (tmp_path / "b").glob("*.safetensors")}
+    old = ModelBundle.load(tmp_path / "b").content_hash()
+    (tmp_path / "b" / "training_report.json").write_text(json.dumps({"recipe": "tiny", "content_hash": old}))
+    lines = []
+    out = add_prototypes(tmp_path / "b", tiny_corpus, EMBEDDED, log=lines.append)
+    back = ModelBundle.load(tmp_path / "b")
+    assert out["content_hash_before"] == old and out["content_hash"] == back.content_hash() != old
+    assert back.style_prototypes is not None and out["styles"] == len(back.style_prototypes.names)
+    assert {p.name: p.read_bytes() for p in (tmp_path / "b").glob("*.safetensors") if p.name in before} == before
+    report = json.loads((tmp_path / "b" / "training_report.json").read_text())
+    assert report["content_hash"] == back.content_hash() and report["style_prototypes"]["added_to"] == old
+    assert "style prototypes added" in lines[-1]

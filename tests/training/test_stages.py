@@ -105,6 +105,21 @@ def test_a_recipe_run_resumes_and_yields_a_loadable_bundle(tiny_corpus, tmp_path
     assert ModelBundle.load(tmp_path / "bundle").content_hash() == bundle.content_hash()
 
 
+def test_a_trained_bundle_carries_the_prototypes_of_exactly_the_styles_its_adapter_trained_on(tiny_corpus, tmp_path):
+    held = ("LeanLeft", "Crouched")
+    recipe = dataclasses.replace(_tiny_recipe(), hold_out=held)
+    lines = []
+    bundle, _ = run_recipe(recipe, tiny_corpus, tmp_path / "runs", log=lines.append)
+    protos = bundle.style_prototypes
+    ds = Style100(tiny_corpus / "100style")
+    trained = set(ds.styles()) - set(ds.unseen_styles()) - set(held)
+    assert set(protos.names) == {s for s in trained if sum(c.style == s for c in ds) >= 2}
+    assert -1.0 <= protos.threshold <= 1.0 and protos.quantile == 0.05
+    assert any(line.startswith("style prototypes:") for line in lines)
+    bundle.save(tmp_path / "bundle")
+    assert ModelBundle.load(tmp_path / "bundle").style_prototypes.names == protos.names
+
+
 def test_a_recipe_can_keep_another_bundles_vae_and_refuses_one_trained_for_something_else(tiny_corpus, tmp_path):
     recipe = _tiny_recipe()
     source, _ = run_recipe(recipe, tiny_corpus, tmp_path / "first", log=lambda _: None)
