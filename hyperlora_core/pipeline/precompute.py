@@ -13,7 +13,8 @@ import numpy as np
 import torch
 
 from ..diffusion.config import SamplerConfig
-from ..diffusion.generate import encode_style_refs, make_sampler, style_film_tables, with_hypernetwork_tail
+from ..diffusion.generate import (encode_style_refs, fitted_references, make_sampler, style_film_tables,
+                                 with_hypernetwork_tail)
 from ..errors import InputError
 from .cache import STYLE, TEXT, TensorCache, sampler_style_key, text_key
 
@@ -83,10 +84,13 @@ def precompute_style(bundle, model_hash: str, ref_id: str, features: np.ndarray,
         except ValueError as exc:
             raise InputError(f"style reference {ref_id!r}", "cannot encode", found=str(exc)) from None
         table = style_film_tables(bundle, make_sampler(bundle, sampler), [features], emb, [caption])
+    gate = {}
+    if sampler.reference_fit_steps and sampler.reference_fit_gate:  # say which way the gate sent this reference
+        gate = {"reference_fit_gate": "fitted" if bool(fitted_references(bundle, sampler, emb)[0]) else "f_psi"}
     cache.put(STYLE, key, {"embedding": emb[0].float(), "film": table[0].float()},
               {"id": ref_id, "model_hash": model_hash, "steps": str(sampler.steps),
                **({"reference_fit_steps": str(sampler.reference_fit_steps)} if sampler.reference_fit_steps else {}),
-               **({"reference_fit_until": repr(float(sampler.reference_fit_until))} if spliced else {})})
+               **({"reference_fit_until": repr(float(sampler.reference_fit_until))} if spliced else {}), **gate})
     return key, True
 
 

@@ -155,3 +155,33 @@ def test_validate_checks_the_runs_cache_entries(tmp_path):
     open(url, "wb").write(bytes(data))
     bad = CliRunner().invoke(app, ["validate", str(out)])
     assert bad.exit_code == 1 and "cache: 2 entries, 1 damaged, 0 from an older version" in bad.output and "b.safetensors: damaged" in bad.output
+
+
+def test_under_the_gate_a_trained_styles_reference_is_cached_with_the_hypernetworks_tables_and_says_so(
+        tmp_path, monkeypatch):
+    import dataclasses
+    import importlib
+
+    gen = importlib.import_module("hyperlora_core.diffusion.generate")
+    from hyperlora_core.diffusion.config import SamplerConfig
+    from hyperlora_core.models.prototypes import StylePrototypes
+    from hyperlora_core.pipeline.cache import _metadata
+    from hyperlora_core.pipeline.precompute import load_bundle, precompute_style
+
+    bundle = load_bundle("embedded")
+    inside, outside = (np.random.default_rng(s).normal(size=(48, 263)).astype(np.float32) for s in (3, 4))
+    emb = gen.encode_style_refs(bundle, [inside, outside])
+    unit = emb / emb.norm(dim=1, keepdim=True)
+    gap = float(unit[0] @ unit[1])
+    assert gap < 0.999  # the two references point apart, so a threshold between them separates them
+    protos = StylePrototypes(("Trained",), unit[:1].float(), (1.0 + gap) / 2, 0.05)
+    monkeypatch.setattr(bundle, "style_prototypes", protos, raising=False)
+    plain = SamplerConfig(steps=3)
+    gated = dataclasses.replace(plain, reference_fit_steps=3, reference_fit_batch=1, reference_fit_gate=True)
+    cache = TensorCache(str(tmp_path))
+    k_in, _ = precompute_style(bundle, "h", "in", inside, gated, cache)
+    k_out, _ = precompute_style(bundle, "h", "out", outside, gated, cache)
+    k_plain, _ = precompute_style(bundle, "h", "in", inside, plain, cache)
+    assert torch.equal(cache.get(STYLE, k_in)["film"], cache.get(STYLE, k_plain)["film"])
+    assert _metadata(open(cache.url(STYLE, k_in), "rb").read())["reference_fit_gate"] == "f_psi"
+    assert _metadata(open(cache.url(STYLE, k_out), "rb").read())["reference_fit_gate"] == "fitted"
