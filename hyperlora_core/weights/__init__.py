@@ -33,6 +33,12 @@ EMBEDDED_GUIDANCE_SPACE, EMBEDDED_GUIDANCE_LAMBDA = "latent", 0.75
 # 25-31 s a reference on one CPU thread, once per reference (cached).
 EMBEDDED_STYLE_CFG, EMBEDDED_W_TEXT_STYLIZED = "stylized", 2.0
 EMBEDDED_REFERENCE_FIT_STEPS, EMBEDDED_REFERENCE_FIT_PROMPT = 300, "caption"
+# Only a reference outside the styles f_ψ trained on is fitted (SamplerConfig.reference_fit_gate, the bundle's style
+# prototypes); one inside keeps f_ψ's factors, learned from all of its style's clips rather than the one. Read by a
+# rule written first (docs/fidelity/gate_rule.md; docs/fidelity.md, "The reference-fit gate"): the validation and
+# unseen rows' references are all outside, so those rows are the fit's; the seen rows' are all inside, and every
+# seen style then keeps >= 0.54 of its corpus effect in the joints (HighKnees 0.55, against 0.23 fitted).
+EMBEDDED_REFERENCE_FIT_GATE = True
 
 
 def embedded_sampler(**overrides):
@@ -44,7 +50,8 @@ def embedded_sampler(**overrides):
     base = dict(w_text=EMBEDDED_W_TEXT, w_style=EMBEDDED_W_STYLE, foot_lambda=EMBEDDED_FOOT_LAMBDA,
                 guidance_space=EMBEDDED_GUIDANCE_SPACE, guidance_lambda=EMBEDDED_GUIDANCE_LAMBDA,
                 style_cfg=EMBEDDED_STYLE_CFG, w_text_stylized=EMBEDDED_W_TEXT_STYLIZED,
-                reference_fit_steps=EMBEDDED_REFERENCE_FIT_STEPS, reference_fit_prompt=EMBEDDED_REFERENCE_FIT_PROMPT)
+                reference_fit_steps=EMBEDDED_REFERENCE_FIT_STEPS, reference_fit_prompt=EMBEDDED_REFERENCE_FIT_PROMPT,
+                reference_fit_gate=EMBEDDED_REFERENCE_FIT_GATE)
     return SamplerConfig(**{**base, **overrides})
 
 

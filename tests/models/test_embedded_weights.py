@@ -10,7 +10,7 @@ from hyperlora_core.diffusion.config import SamplerConfig
 from hyperlora_core.diffusion.generate import generate
 from hyperlora_core.motion.skeleton import BONE_LENGTHS, bone_lengths
 from hyperlora_core.weights import (EMBEDDED_DIR, EMBEDDED_FOOT_LAMBDA, EMBEDDED_GUIDANCE_LAMBDA,
-                                   EMBEDDED_GUIDANCE_SPACE, EMBEDDED_REFERENCE_FIT_PROMPT,
+                                   EMBEDDED_GUIDANCE_SPACE, EMBEDDED_REFERENCE_FIT_GATE, EMBEDDED_REFERENCE_FIT_PROMPT,
                                    EMBEDDED_REFERENCE_FIT_STEPS, EMBEDDED_STYLE_CFG, EMBEDDED_W_STYLE,
                                    EMBEDDED_W_TEXT, EMBEDDED_W_TEXT_STYLIZED, load_embedded_bundle)
 
@@ -100,15 +100,37 @@ def test_the_augment_job_and_the_evaluation_fit_each_reference_and_guide_inside_
     from hyperlora_core.pipeline.entry import DEFAULT_CONFIGS
 
     want = dict(style_cfg=EMBEDDED_STYLE_CFG, w_text_stylized=EMBEDDED_W_TEXT_STYLIZED,
-                reference_fit_steps=EMBEDDED_REFERENCE_FIT_STEPS, reference_fit_prompt=EMBEDDED_REFERENCE_FIT_PROMPT)
+                reference_fit_steps=EMBEDDED_REFERENCE_FIT_STEPS, reference_fit_prompt=EMBEDDED_REFERENCE_FIT_PROMPT,
+                reference_fit_gate=EMBEDDED_REFERENCE_FIT_GATE)
     assert want == dict(style_cfg="stylized", w_text_stylized=2.0, reference_fit_steps=300,
-                        reference_fit_prompt="caption")
+                        reference_fit_prompt="caption", reference_fit_gate=True)
     augment = yaml.safe_load(DEFAULT_CONFIGS[AugmentConfig].read_text())["sampler"]
     assert {k: augment[k] for k in want} == want
     evaluation = EvalSettings().sampler
     assert {k: getattr(evaluation, k) for k in want} == want and evaluation.w_text == EMBEDDED_W_TEXT
     transfer = yaml.safe_load(DEFAULT_CONFIGS[TransferConfig].read_text())["sampler"]
     assert not set(want) & set(transfer)
+
+
+def test_shipped_bundle_places_its_trained_styles_and_the_gate_keeps_their_clips_on_f_psi(bundle, tiny_corpus):
+    """The shipped bundle carries the prototypes of the 20 styles its adapter trained on (the corpus's unseen styles
+    kept out); a clip of a trained style is inside them, and a seen-style row is then sampled with f_ψ's factors."""
+    import torch
+
+    from hyperlora_core.data import Style100
+    from hyperlora_core.diffusion.generate import encode_style_refs, fitted_references
+    from hyperlora_core.weights import embedded_sampler
+
+    protos = bundle.style_prototypes
+    styles = Style100(tiny_corpus / "100style")
+    assert set(protos.names) == set(styles.styles()) - set(styles.unseen_styles()) and len(protos.names) == 20
+    assert protos.quantile == 0.05 and 0.9 < protos.threshold < 1.0
+    refs = [styles.get(styles.ids_for_style(s)[0]).features for s in ("Crouched", "ArmsAboveHead", "Zombie")]
+    with torch.no_grad():
+        emb = encode_style_refs(bundle, refs)
+    assert not fitted_references(bundle, embedded_sampler(), emb).any()
+    names = [protos.names[int(i)] for i in protos.nearest(emb)[0]]
+    assert names == ["Crouched", "ArmsAboveHead", "Zombie"]
 
 
 def test_shipped_bundle_crouches_for_a_crouched_reference(bundle, tiny_corpus):

@@ -17,7 +17,8 @@ shard_size: 16
 # Each reference fitted at sampling time (300 Adam steps under its caption, ~30 s a reference on one thread,
 # cached), and text CFG inside the stylized model at w_text 2 for the style rows: seen top-5 84.8 %, unseen
 # 68.8 % against 41.8 under f_ψ (hyperlora_core/weights; docs/fidelity.md, "The w_text dial inside the stylized
-# model"). w_style is not read under style_cfg stylized.
+# model"). w_style is not read under style_cfg stylized. Only references outside the bundle's trained styles are
+# fitted; those inside keep f_ψ's factors (reference_fit_gate; docs/fidelity.md, "The reference-fit gate").
 sampler:
   w_text: 3.0
   w_style: 2.0
@@ -26,3 +27,4 @@ sampler:
   w_text_stylized: 2.0
   reference_fit_steps: 300
   reference_fit_prompt: caption
+  reference_fit_gate: true
