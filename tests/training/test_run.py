@@ -28,7 +28,13 @@ def test_a_scaled_run_scales_the_strips_reference_fit_and_nothing_else():
     assert quick.style_cfg == STRIP_SAMPLER.style_cfg and quick.steps == STRIP_SAMPLER.steps
 
 
-def test_restrip_redraws_a_saved_bundles_strip_and_keeps_its_weights_and_report(tmp_path, bundle, tiny_corpus):
+def test_restrip_redraws_a_saved_bundles_strip_and_keeps_its_weights_and_report(tmp_path, bundle, tiny_corpus,
+                                                                                 monkeypatch):
+    from hyperlora_core.training.prototypes import training_style_prototypes
+
+    # the strip samples at the shipped defaults, whose reference-fit gate reads the prototypes training writes
+    monkeypatch.setattr(bundle, "style_prototypes",
+                        training_style_prototypes(bundle.eval(), tiny_corpus / "100style"), raising=False)
     bundle.save(tmp_path / "b")
     before = ModelBundle.load(tmp_path / "b").content_hash()
     (tmp_path / "b" / "training_report.json").write_text(json.dumps({"recipe": "tiny", "style_strip": {"old": 1}}))
@@ -67,3 +73,16 @@ def test_add_prototypes_completes_a_saved_bundle_keeping_its_weights_and_recordi
     report = json.loads((tmp_path / "b" / "training_report.json").read_text())
     assert report["content_hash"] == back.content_hash() and report["style_prototypes"]["added_to"] == old
     assert "style prototypes added" in lines[-1]
+
+
+def test_restrip_of_a_bundle_without_prototypes_is_refused_naming_the_gate_and_the_fix(tmp_path, bundle, tiny_corpus,
+                                                                                         monkeypatch):
+    import pytest
+
+    from hyperlora_core.errors import InputError
+
+    monkeypatch.setattr(bundle, "style_prototypes", None, raising=False)
+    bundle.save(tmp_path / "b")
+    with pytest.raises(InputError, match="reference_fit_gate") as exc:
+        restrip(tmp_path / "b", tiny_corpus, log=lambda _: None)
+    assert "--prototypes-only" in str(exc.value)
