@@ -69,6 +69,27 @@ def text_motion_scorer(humanml3d_dir: Path, models: Path, s: AssetSettings, log:
     return scorer, report
 
 
+def seed_shipped_judges(models: Path, log: Callable[[str], None] = print) -> list[str]:
+    """Copy the shipped judges (``hyperlora_core/weights/scorers``, jobs/train_scorers.py) into ``models`` where
+    no judge of that kind is there yet, so the evaluation loads them instead of training its own; returns the
+    kinds copied. A judge already under ``models`` is kept."""
+    import shutil
+
+    from ..judges.scorer import SHIPPED_SCORERS
+
+    copied = []
+    for kind, name in (("classifier", CLASSIFIER_NAME), ("evaluator", "evaluator")):
+        run = Path(models) / kind
+        if (run / f"{name}.json").is_file():
+            continue
+        run.mkdir(parents=True, exist_ok=True)
+        for suffix in (".safetensors", "_report.json", ".json"):  # the JSON last: it marks the judge as present
+            shutil.copyfile(SHIPPED_SCORERS / f"{name}{suffix}", run / f"{name}{suffix}")
+        copied.append(kind)
+        log(f"judges: the shipped {kind} copied into {run}")
+    return copied
+
+
 def real_test_clips(humanml3d_dir: Path) -> tuple[list[np.ndarray], list[str], list[str]]:
     """Every whole clip of the test split (≤196 frames) with its first caption: the FID reference set."""
     feats, texts, ids = [], [], []

@@ -15,7 +15,7 @@ from ..motion.metrics import foot_skating_ratio
 from ..progress import Progress
 from ..pipeline.sources import ensure_corpus, load_prompts
 from ..shards.read import read_output
-from .assets import AssetSettings, load_assets
+from .assets import AssetSettings, load_assets, seed_shipped_judges
 from .ceiling import fid_ceiling, judge_ceiling
 from .style_aware import style_aware_scorer
 from .protocol import (CEILING, GROUND_TRUTH, TABLE_ROWS, VALIDATION_ROWS, EvalSettings, row_config, row_weights,
@@ -94,6 +94,10 @@ def _parser() -> argparse.ArgumentParser:
                    help="also score R-Precision with an evaluator trained on the seen styles' gesture clips too "
                         "(trained under OUT/models/evaluator_style_aware the first time; docs/fidelity.md)")
     p.add_argument("--small-models", action="store_true", help="tiny classifier/evaluator (tests)")
+    p.add_argument("--judges", default="train", choices=("train", "shipped"),
+                   help="where OUT/models' judges come from when it has none: trained here at --classifier-steps / "
+                        "--evaluator-steps (hours on 2 CPUs), or the shipped scorers (hyperlora_core/weights/scorers, "
+                        "which the README's tables were read with)")
     p.add_argument("--ray-address", default=None)
     return p
 
@@ -161,6 +165,8 @@ def main(argv: list[str] | None = None) -> int:
     started = time.perf_counter()
     try:
         ensure_corpus(corpus, "humanml3d", log)
+        if args.judges == "shipped":
+            seed_shipped_judges(out / "models", log)
         assets = load_assets(corpus, out / "models", AssetSettings(args.classifier_steps, args.evaluator_steps,
                                                                    args.small_models), log)
         real_emb = assets.scorer.motion_embeddings(assets.real_features)

@@ -50,3 +50,14 @@ def test_the_reference_fit_flags_reach_every_rows_sampler_and_a_bad_one_is_refus
     assert main(["--out", str(tmp_path / "e"), "--reference-fit-steps", "-3", "--rows", "6"]) == 2
     err = capsys.readouterr().err
     assert "SamplerConfig.reference_fit_steps" in err and "-3" in err and not (tmp_path / "e").exists()
+
+
+def test_the_judges_flag_takes_train_or_shipped_and_defaults_to_training():
+    import pytest
+
+    from hyperlora_core.eval.run import _parser
+
+    assert _parser().parse_args([]).judges == "train"
+    assert _parser().parse_args(["--judges", "shipped"]).judges == "shipped"
+    with pytest.raises(SystemExit):
+        _parser().parse_args(["--judges", "mine"])
