@@ -1,8 +1,10 @@
 """What the evaluation scores with: the style classifier, the text–motion evaluator, the real test clips.
 
 Both models are trained on the embedded corpus the first time and kept under ``<out>/models`` (a rerun
-loads them); a user's own trained models can be pointed to instead. ``small=True`` picks tiny
-configs for tests.
+loads them), or the shipped scorers are copied there (``--judges shipped``). A judge kept there is loaded only
+if it is what the run asks for: trained for the asked steps, or, under ``--judges shipped``, any judge (the
+shipped one or the user's own). Every report records which judges scored it (:func:`judge_identity`).
+``small=True`` picks tiny configs for tests.
 """
 from __future__ import annotations
 
@@ -15,6 +17,7 @@ from typing import Callable
 import numpy as np
 
 from ..data import HumanML3D
+from ..errors import InputError
 from ..fileio import read_json, write_text
 from ..motion.skeleton import MAX_FRAMES
 from ..judges.classifier import StyleClassifierConfig, TrainedStyleClassifier, load_classifier
@@ -29,6 +32,7 @@ class AssetSettings:
     evaluator_steps: int = 2000
     small: bool = False  # tiny configs (tests)
     seed: int = 0
+    judges: str = "train"  # "shipped": the judges under <out>/models are taken as they are (seed_shipped_judges)
 
 
 @dataclass
@@ -40,6 +44,28 @@ class EvalAssets:
     real_features: list[np.ndarray]
     real_texts: list[str]
     real_ids: list[str]
+    judges: dict | None = None  # judge_identity of each, for the report
+
+
+def judge_identity(run: Path, name: str, report: dict, asked_steps: int, s: AssetSettings) -> dict:
+    """Which judge ``run`` holds: the shipped one or one trained here, its steps and weights hash.
+
+    Under ``judges="train"`` a kept judge trained for other steps than asked is refused, naming both: scores
+    from a 300-step classifier must not pass for a 1,500-step one's."""
+    from ..judges.scorer import SHIPPED_SCORERS
+
+    def sha(directory: Path) -> str | None:
+        return (read_json(directory / f"{name}.json", what=f"the {name} judge's JSON") or {}).get("sha256")
+
+    own = sha(run)
+    shipped = own is not None and own == sha(SHIPPED_SCORERS)
+    steps = report.get("steps")
+    if s.judges == "train" and steps is not None and int(steps) != int(asked_steps):
+        hint = " (the shipped judge: --judges shipped scores with it)" if shipped else ""
+        raise InputError(str(run / f"{name}_report.json"), f"the {name} judge kept under {run} was trained for "
+                         "other steps than this run asks for; pass its steps, or remove the folder to train one",
+                         field="steps", expected=f"{asked_steps}", found=f"{steps}{hint}")
+    return {"source": "shipped" if shipped else "trained", "steps": steps, "sha256": own}
 
 
 def _json(path: Path) -> dict:
@@ -104,6 +130,9 @@ def real_test_clips(humanml3d_dir: Path) -> tuple[list[np.ndarray], list[str], l
 
 def load_assets(corpus: Path, models: Path, s: AssetSettings, log: Callable[[str], None] = print) -> EvalAssets:
     clf, clf_report = style_classifier(corpus / "100style", models, s, log)
+    # checked before the evaluator trains, so a refused classifier costs no training
+    judges = {"classifier": judge_identity(models / "classifier", CLASSIFIER_NAME, clf_report, s.classifier_steps, s)}
     scorer, ev_report = text_motion_scorer(corpus / "humanml3d", models, s, log)
+    judges["evaluator"] = judge_identity(models / "evaluator", "evaluator", ev_report, s.evaluator_steps, s)
     feats, texts, ids = real_test_clips(corpus / "humanml3d")
-    return EvalAssets(clf, clf_report, scorer, ev_report, feats, texts, ids)
+    return EvalAssets(clf, clf_report, scorer, ev_report, feats, texts, ids, judges)

@@ -114,6 +114,19 @@ def _fit_sentence(fit: dict[str, Any] | None) -> str:
 _FIT_TEXT = {"empty": "under the empty prompt", "caption": "under the reference's caption"}
 
 
+def judges_sentence(judges: dict[str, Any] | None) -> str:
+    """Which judges scored the report: two reports compare only where these match."""
+    if not judges:
+        return ""
+    parts = []
+    for kind in ("classifier", "evaluator"):
+        j = judges.get(kind)
+        if j:
+            origin = "shipped" if j.get("source") == "shipped" else "trained here"
+            parts.append(f"{kind} {origin} ({j.get('steps')} steps, weights sha256 {str(j.get('sha256'))[:12]})")
+    return f" Judges: {', '.join(parts)}." if parts else ""
+
+
 def write_report(out: str | Path, results: dict[str, dict[str, Any]], rows: Sequence[EvalRow],
                  sweep: Sequence[EvalRow], context: dict[str, Any],
                  ceiling: dict[str, Any] | None = None) -> dict[str, str]:
@@ -125,7 +138,8 @@ def write_report(out: str | Path, results: dict[str, dict[str, Any]], rows: Sequ
           f"style classifier (held-out accuracy on real clips: top-1 {context.get('classifier_heldout_top1')}), "
           f"R-Precision / MM Dist / FID / Diversity from the text–motion evaluator trained on the corpus (its own "
           f"scale: not comparable with the paper's T2M numbers), FSR from the shards, ms/clip = sampling time per "
-          f"clip on {context.get('device', 'this machine')}.{sampler_sentence(context)}", "",
+          f"clip on {context.get('device', 'this machine')}.{judges_sentence(context.get('judges'))}"
+          f"{sampler_sentence(context)}", "",
           format_table(table_rows, rows), "", "## The paper's directions, measured", "", *directions(results, ceiling), ""]
     if ceiling is not None:
         md += ceiling_lines(ceiling, _over_backbone(results, "r_precision_top3"), _over_backbone(results, "fid"))

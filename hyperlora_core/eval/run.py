@@ -97,7 +97,8 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--judges", default="train", choices=("train", "shipped"),
                    help="where OUT/models' judges come from when it has none: trained here at --classifier-steps / "
                         "--evaluator-steps (hours on 2 CPUs), or the shipped scorers (hyperlora_core/weights/scorers, "
-                        "which the README's tables were read with)")
+                        "which the README's tables were read with). Under train, a judge kept there from another "
+                        "number of steps is refused; the report names the judges that scored it")
     p.add_argument("--ray-address", default=None)
     return p
 
@@ -168,7 +169,7 @@ def main(argv: list[str] | None = None) -> int:
         if args.judges == "shipped":
             seed_shipped_judges(out / "models", log)
         assets = load_assets(corpus, out / "models", AssetSettings(args.classifier_steps, args.evaluator_steps,
-                                                                   args.small_models), log)
+                                                                   args.small_models, judges=args.judges), log)
         real_emb = assets.scorer.motion_embeddings(assets.real_features)
         style_aware = None
         if args.style_aware_evaluator:
@@ -235,6 +236,7 @@ def main(argv: list[str] | None = None) -> int:
                                         if args.reference_fit_noisiest < 1 else {}),
                                      **({"gate": True} if args.reference_fit_gate else {})},
                    "classifier": assets.classifier_report, "evaluator": assets.evaluator_report,
+                   "judges": assets.judges,
                    **({"evaluator_style_aware": sa_report} if style_aware is not None else {}),
                    "classifier_heldout_top1": assets.classifier_report.get("heldout_top1"),
                    "weights": args.weights, "weights_nosupcon": args.weights_nosupcon,

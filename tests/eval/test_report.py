@@ -209,3 +209,12 @@ def test_the_fid_ceiling_gives_row_1s_fid_ratio_only_when_both_rows_have_an_fid(
     for results in ({"1": {"fid": 0.3}}, {"6": {"fid": 0.1}}, {"1": {"fid": 0.3}, "6": {"fid": 0.0}}):
         write_report(tmp_path / "b", results, [], [], {}, ceiling=ceiling)
         assert "would score 9.5× the backbone's FID.\n" in (tmp_path / "b" / "report.md").read_text()
+
+
+def test_the_header_names_the_judges_that_scored_the_rows(tmp_path):
+    judges = {"classifier": {"source": "shipped", "steps": 300, "sha256": "ab" * 32},
+              "evaluator": {"source": "trained", "steps": 2000, "sha256": "cd" * 32}}
+    write_report(tmp_path / "j", RESULTS, TABLE_ROWS, [], {**CONTEXT, "judges": judges})
+    header = (tmp_path / "j" / "report.md").read_text().splitlines()[2]
+    assert header.endswith("sampling time per clip on cpu. Judges: classifier shipped (300 steps, weights sha256 "
+                           "abababababab), evaluator trained here (2000 steps, weights sha256 cdcdcdcdcdcd).")
