@@ -119,11 +119,12 @@ def judges_sentence(judges: dict[str, Any] | None) -> str:
     if not judges:
         return ""
     parts = []
-    for kind in ("classifier", "evaluator"):
+    for kind, label in (("classifier", "classifier"), ("evaluator", "evaluator"),
+                        ("evaluator_style_aware", "style-aware evaluator")):
         j = judges.get(kind)
         if j:
             origin = "shipped" if j.get("source") == "shipped" else "trained here"
-            parts.append(f"{kind} {origin} ({j.get('steps')} steps, weights sha256 {str(j.get('sha256'))[:12]})")
+            parts.append(f"{label} {origin} ({j.get('steps')} steps, weights sha256 {str(j.get('sha256'))[:12]})")
     return f" Judges: {', '.join(parts)}." if parts else ""
 
 
@@ -144,7 +145,7 @@ def write_report(out: str | Path, results: dict[str, dict[str, Any]], rows: Sequ
     if ceiling is not None:
         md += ceiling_lines(ceiling, _over_backbone(results, "r_precision_top3"), _over_backbone(results, "fid"))
     md += style_aware_lines(results, ceiling)
-    by_style = format_by_style(table_rows)
+    by_style = format_by_style(results)  # the sweep rows too: which styles a larger λ moves
     if by_style:
         md += ["## SRA by reference style", "", by_style]
     paths = {"markdown": str(out / "report.md"), "json": str(out / "report.json")}

@@ -15,9 +15,9 @@ from ..motion.metrics import foot_skating_ratio
 from ..progress import Progress
 from ..pipeline.sources import ensure_corpus, load_prompts
 from ..shards.read import read_output
-from .assets import AssetSettings, load_assets, seed_shipped_judges
+from .assets import AssetSettings, judge_identity, load_assets, seed_shipped_judges
 from .ceiling import fid_ceiling, judge_ceiling
-from .style_aware import style_aware_scorer
+from .style_aware import NAME as STYLE_AWARE_NAME, style_aware_scorer
 from .protocol import (CEILING, GROUND_TRUTH, TABLE_ROWS, VALIDATION_ROWS, EvalSettings, row_config, row_weights,
                        score_clips, sweep_rows)
 from .report import write_report
@@ -168,13 +168,16 @@ def main(argv: list[str] | None = None) -> int:
         ensure_corpus(corpus, "humanml3d", log)
         if args.judges == "shipped":
             seed_shipped_judges(out / "models", log)
-        assets = load_assets(corpus, out / "models", AssetSettings(args.classifier_steps, args.evaluator_steps,
-                                                                   args.small_models, judges=args.judges), log)
+        judge_settings = AssetSettings(args.classifier_steps, args.evaluator_steps, args.small_models,
+                                       judges=args.judges)
+        assets = load_assets(corpus, out / "models", judge_settings, log)
         real_emb = assets.scorer.motion_embeddings(assets.real_features)
         style_aware = None
         if args.style_aware_evaluator:
             style_aware, sa_report = style_aware_scorer(corpus / "humanml3d", out / "models", args.evaluator_steps,
                                                         small=args.small_models, log=log)
+            assets.judges["evaluator_style_aware"] = judge_identity(
+                out / "models" / STYLE_AWARE_NAME, "evaluator", sa_report, args.evaluator_steps, judge_settings)
         rows = [r for r in TABLE_ROWS if wanted is None or r.key in wanted]
         rows += [r for r in VALIDATION_ROWS if (wanted is None and args.weights_validation) or r.key in (wanted or ())]
         sweep_set = list(sweep_rows(sweep))

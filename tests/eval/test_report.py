@@ -213,8 +213,20 @@ def test_the_fid_ceiling_gives_row_1s_fid_ratio_only_when_both_rows_have_an_fid(
 
 def test_the_header_names_the_judges_that_scored_the_rows(tmp_path):
     judges = {"classifier": {"source": "shipped", "steps": 300, "sha256": "ab" * 32},
-              "evaluator": {"source": "trained", "steps": 2000, "sha256": "cd" * 32}}
+              "evaluator": {"source": "trained", "steps": 2000, "sha256": "cd" * 32},
+              "evaluator_style_aware": {"source": "trained", "steps": 500, "sha256": "ef" * 32}}
     write_report(tmp_path / "j", RESULTS, TABLE_ROWS, [], {**CONTEXT, "judges": judges})
     header = (tmp_path / "j" / "report.md").read_text().splitlines()[2]
     assert header.endswith("sampling time per clip on cpu. Judges: classifier shipped (300 steps, weights sha256 "
-                           "abababababab), evaluator trained here (2000 steps, weights sha256 cdcdcdcdcdcd).")
+                           "abababababab), evaluator trained here (2000 steps, weights sha256 cdcdcdcdcdcd), style-aware "
+                           "evaluator trained here (500 steps, weights sha256 efefefefefef).")
+
+
+def test_a_sweep_row_gets_its_own_per_style_table_beside_the_table_rows(tmp_path):
+    by = {"Zombie": {"n": 4, "top1": 0.5, "top5": 1.0, "most_picked": "Zombie", "most_picked_share": 0.5}}
+    results = {**RESULTS, "1": {**RESULTS["1"], "sra_by_style": by}, "sweep-1": {**RESULTS["sweep-1"], "sra_by_style": by}}
+    write_report(tmp_path / "b", results, TABLE_ROWS, sweep_rows([0, 1]), CONTEXT)
+    md = (tmp_path / "b" / "report.md").read_text()
+    section = md[md.index("## SRA by reference style"):]
+    assert section.index("Row 1:") < section.index("Row sweep-1:")
+    assert "| Zombie | 4 | 50.0 | 100.0 | Zombie (50 %) |" in section[section.index("Row sweep-1:"):]

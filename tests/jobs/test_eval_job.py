@@ -69,3 +69,8 @@ def test_eval_job_writes_a_report_with_the_rows_it_ran(tmp_path, tiny_corpus):
     assert "r_precision_top3_style_aware" in real and 0.0 < ceiling["style_aware"]["ratio"]
     assert doc["context"]["evaluator_style_aware"]["extra_train_pairs"] == 32 * 20
     assert "## R-Precision from the style-aware evaluator" in md
+    # the header names the three judges that scored the rows, each trained here at the steps asked
+    judges = doc["context"]["judges"]
+    assert {k: (v["source"], v["steps"]) for k, v in judges.items()} == {
+        "classifier": ("trained", 30), "evaluator": ("trained", 30), "evaluator_style_aware": ("trained", 30)}
+    assert "Judges: classifier trained here (30 steps" in md and "style-aware evaluator trained here (30 steps" in md
