@@ -24,6 +24,8 @@ from typing import Any, Sequence
 
 import numpy as np
 
+from ..data.corpus.captions import caption_action
+from ..data.corpus.locomotion import SPECS as _LOCOMOTION_SPECS
 from ..data.corpus.styles import VALIDATION_STYLES
 from ..diffusion.config import SamplerConfig
 from ..fileio import write_text
@@ -136,6 +138,9 @@ def score_clips(features: Sequence[np.ndarray], prompts: Sequence[str], style_la
         out.update({f"sra_{k}": v for k, v in topk_accuracy(probs, labels, ks=(1, 3, 5)).items()})
         out["sra_n"] = len(styled)
         out["sra_by_style"] = sra_by_style(probs, labels, classifier.classes)
+        by_content = sra_by_content(probs, labels, [prompts[i] for i in styled])
+        if by_content:
+            out["sra_by_content"] = by_content
     out.update(_retrieval(text_emb, motion_emb))
     if style_aware is not None:
         sa = _retrieval(np.asarray(style_aware.text_embeddings(list(prompts))),
@@ -160,6 +165,46 @@ def sra_by_style(probs: np.ndarray, labels: np.ndarray, classes: Sequence[str]) 
                              "most_picked": classes[int(np.argmax(picks))],
                              "most_picked_share": float(picks.max() / rows.sum())}
     return out
+
+
+LOCOMOTION_ACTIONS = frozenset(spec.name for spec in _LOCOMOTION_SPECS)
+
+
+def sra_by_content(probs: np.ndarray, labels: np.ndarray, prompts: Sequence[str]) -> dict[str, dict[str, Any]]:
+    """SRA split by what the prompt asks for, where it is an embedded-corpus caption: locomotion, or in place
+    (gestures, jumps, idling). The style classifier learnt its styles on locomotion, and on real styled clips doing
+    gestures it recognises fewer (docs/fidelity.md, "The judges' ceiling"), so the two halves have other ceilings.
+    Empty when no prompt is a corpus caption (real HumanML3D)."""
+    kinds = []
+    for prompt in prompts:
+        action = caption_action(prompt)
+        kinds.append(None if action is None else "locomotion" if action in LOCOMOTION_ACTIONS else "in place")
+    out = {}
+    for kind in ("locomotion", "in place"):
+        rows = np.array([k == kind for k in kinds])
+        if rows.any():
+            out[kind] = {"n": int(rows.sum()), **topk_accuracy(probs[rows], labels[rows], ks=(1, 5))}
+    if out:
+        out["unmatched"] = {"n": sum(k is None for k in kinds)}
+    return out
+
+
+def format_by_content(results: dict[str, dict[str, Any]]) -> str:
+    """The locomotion / in-place SRA of every row that has it, as one Markdown table (empty when none has)."""
+    lines = []
+    for key, r in results.items():
+        by = r.get("sra_by_content")
+        if not by:
+            continue
+        cells = []
+        for kind in ("locomotion", "in place"):
+            v = by.get(kind)
+            cells += [str(v["n"]), f"{100 * v['top1']:.1f}", f"{100 * v['top5']:.1f}"] if v else ["0", "—", "—"]
+        lines.append(f"| {key} | " + " | ".join(cells) + f" | {by.get('unmatched', {}).get('n', 0)} |")
+    if not lines:
+        return ""
+    return "\n".join(["| row | locomotion clips | top-1 % | top-5 % | in-place clips | top-1 % | top-5 % | prompts not a "
+                      "corpus caption |", "|---|---|---|---|---|---|---|---|", *lines])
 
 
 def format_by_style(results: dict[str, dict[str, Any]]) -> str:

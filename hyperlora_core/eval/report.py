@@ -7,7 +7,7 @@ from typing import Any, Sequence
 from ..viz.plot import scatter_plot
 from ..fileio import write_text
 from .ceiling import ceiling_lines
-from .protocol import EvalRow, format_by_style, format_table, write_json
+from .protocol import EvalRow, format_by_content, format_by_style, format_table, write_json
 
 
 def _get(results: dict, key: str, metric: str):
@@ -145,6 +145,12 @@ def write_report(out: str | Path, results: dict[str, dict[str, Any]], rows: Sequ
     if ceiling is not None:
         md += ceiling_lines(ceiling, _over_backbone(results, "r_precision_top3"), _over_backbone(results, "fid"))
     md += style_aware_lines(results, ceiling)
+    by_content = format_by_content(results)
+    if by_content:
+        md += ["## SRA by what the prompt asks for", "",
+               "The style classifier learnt its styles on locomotion. A row's clips split by their prompt's corpus "
+               "action: locomotion, or in place (gestures, jumps, idling), where real styled clips are recognised "
+               "less often too (the ceiling section, when it runs).", "", by_content, ""]
     by_style = format_by_style(results)  # the sweep rows too: which styles a larger λ moves
     if by_style:
         md += ["## SRA by reference style", "", by_style]

@@ -75,3 +75,23 @@ def test_sra_by_style_says_per_reference_style_how_often_it_is_recognised_and_wh
     assert by["Zombie"]["most_picked"] == "Stiff" and by["Zombie"]["most_picked_share"] == 1.0
     md = format_by_style({"5v": {"sra_by_style": by}, "6": {"r_precision_top3": 0.5}})
     assert md.startswith("Row 5v:") and "| Zombie | 3 | 0.0 | 66.7 | Stiff (100 %) |" in md and "Row 6" not in md
+
+
+def test_sra_by_content_splits_a_row_into_locomotion_and_in_place_prompts_and_says_what_matched_neither():
+    import numpy as np
+    from hyperlora_core.eval.protocol import format_by_content, sra_by_content
+
+    # clip 0 walks (ranked first), clip 1 walks (its style ranked 6th), clip 2 waves (ranked second), clip 3 is a
+    # prompt from elsewhere and counts in neither half
+    probs = np.array([[.9, .1, 0, 0, 0, 0, 0], [.3, .2, .15, .14, .12, .09, 0],
+                      [.3, .6, .1, 0, 0, 0, 0], [1, 0, 0, 0, 0, 0, 0]])
+    labels = np.array([0, 6, 0, 0])
+    prompts = ["a person walks forward.", "someone is walking backwards", "a man waves with his right hand",
+               "a person does a cartwheel"]
+    by = sra_by_content(probs, labels, prompts)
+    assert by == {"locomotion": {"n": 2, "top1": 0.5, "top5": 0.5}, "in place": {"n": 1, "top1": 0.0, "top5": 1.0},
+                  "unmatched": {"n": 1}}
+    md = format_by_content({"1": {"sra_by_content": by}, "6": {"r_precision_top3": 0.5}})
+    assert md.splitlines()[2] == "| 1 | 2 | 50.0 | 50.0 | 1 | 0.0 | 100.0 | 1 |" and len(md.splitlines()) == 3
+    assert sra_by_content(probs, labels, ["a person does a cartwheel"] * 4) == {}  # real HumanML3D prompts: no split
+    assert format_by_content({"6": {"r_precision_top3": 0.5}}) == ""

@@ -230,3 +230,15 @@ def test_a_sweep_row_gets_its_own_per_style_table_beside_the_table_rows(tmp_path
     section = md[md.index("## SRA by reference style"):]
     assert section.index("Row 1:") < section.index("Row sweep-1:")
     assert "| Zombie | 4 | 50.0 | 100.0 | Zombie (50 %) |" in section[section.index("Row sweep-1:"):]
+
+
+def test_rows_split_by_content_get_a_section_with_one_line_each(tmp_path):
+    split = {"locomotion": {"n": 3, "top1": 1.0, "top5": 1.0}, "in place": {"n": 1, "top1": 0.0, "top5": 0.0},
+             "unmatched": {"n": 0}}
+    results = {**RESULTS, "1": {**RESULTS["1"], "sra_by_content": split}}
+    write_report(tmp_path / "c", results, TABLE_ROWS, [], CONTEXT)
+    md = (tmp_path / "c" / "report.md").read_text()
+    section = md[md.index("## SRA by what the prompt asks for"):]
+    assert "| 1 | 3 | 100.0 | 100.0 | 1 | 0.0 | 0.0 | 0 |" in section and "| 2 |" not in section
+    write_report(tmp_path / "n", RESULTS, TABLE_ROWS, [], CONTEXT)
+    assert "## SRA by what the prompt asks for" not in (tmp_path / "n" / "report.md").read_text()

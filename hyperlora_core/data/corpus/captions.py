@@ -192,3 +192,31 @@ def caption_line(text: str) -> str:
 def mirror_caption(text: str) -> str:
     """The caption of the left/right mirrored clip: left and right (and clockwise) swapped."""
     return re.sub(r"\b(left|right|clockwise|counterclockwise)\b", lambda m: _SIDE_SWAP[m.group(1)], text)
+
+
+# Template keys that are variants of one action (see _template_key).
+_TEMPLATE_ACTION = {"turn_walk": "turn_around", "wave_both": "wave", "punch_both": "punch", "raise_arm": "raise_arms",
+                    "jump_forward": "jump"}
+_SLOT = {
+    "S": "(?:" + "|".join(sorted({re.escape(s) for s, _, _ in SUBJECTS})) + ")",
+    "P": "(?:their|his|her|its)", "O": "(?:them|him|her|it)", "P2": "(?:they|he|she|it)",
+    "adv": "(?:" + "|".join(re.escape(" " + a) for a in sorted({a for v in ADVERBS.values() for a in v if a})) + ")?",
+    "times": "(?:" + "|".join(re.escape(t) for t in sorted({t for v in TIMES.values() for t in v if t})) + ")?",
+    "side": "(?:left|right)", "num": "(?:" + "|".join(sorted(NUMBERS.values())) + "|some)",
+    "clock": "(?:counterclockwise|clockwise)",
+}
+_PATTERNS: list[tuple[str, re.Pattern]] = []
+
+
+def caption_action(text: str) -> str | None:
+    """The corpus action whose caption template ``text`` fills (its mirrored form too); None when it fills no
+    template (a caption from elsewhere, e.g. real HumanML3D) or templates of two actions."""
+    if not _PATTERNS:
+        for key, templates in TEMPLATES.items():
+            for template in templates:
+                parts = re.split(r"\{([A-Za-z0-9]+)\}", template)  # literal, slot, literal, ...
+                body = "".join(re.escape(p) if i % 2 == 0 else _SLOT[p] for i, p in enumerate(parts))
+                _PATTERNS.append((_TEMPLATE_ACTION.get(key, key), re.compile(rf"{body}\.?")))
+    line = text.strip().lower()
+    found = {action for action, pattern in _PATTERNS if pattern.fullmatch(line)}
+    return found.pop() if len(found) == 1 else None

@@ -7,7 +7,8 @@ import numpy as np
 import pytest
 
 from hyperlora_core.data.corpus import ACTION_NAMES, ACTIONS
-from hyperlora_core.data.corpus.captions import LEXICON, caption_line, make_captions, mirror_caption, tokens
+from hyperlora_core.data.corpus.captions import (LEXICON, caption_action, caption_line, make_captions, mirror_caption,
+                                                 tokens)
 from hyperlora_core.data.humanml3d import parse_caption_line
 
 LINE = re.compile(r"^[^#]+#(\S+/[A-Z]+)( \S+/[A-Z]+)*#0\.0#0\.0$")
@@ -50,3 +51,20 @@ def test_mirrored_captions_swap_left_and_right():
     assert mirror_caption(text) == "a man waves with his right hand to the left"
     assert mirror_caption("walks in a clockwise circle") == "walks in a counterclockwise circle"
     assert mirror_caption("bright lefty") == "bright lefty"  # whole words only
+
+
+def test_every_caption_the_corpus_writes_names_its_action_and_a_mirrored_caption_the_mirrored_action():
+    for name, spec in ACTIONS.items():
+        for seed in range(40):  # enough draws for every template and every parameter variant of the action
+            rng = np.random.default_rng(seed)
+            for text in make_captions(name, spec.sample(rng), rng, n=5):
+                assert caption_action(text) == name, (name, text)
+                mirrored = {"sidestep_left": "sidestep_right", "sidestep_right": "sidestep_left"}.get(name, name)
+                assert caption_action(mirror_caption(text)) == mirrored, (name, mirror_caption(text))
+
+
+def test_a_caption_from_elsewhere_names_no_action():
+    for text in ("a person does a cartwheel.", "a man walks forward then sits down on a chair",
+                 "someone runs in a zigzag", ""):
+        assert caption_action(text) is None, text
+    assert caption_action("  A Person Walks Forward.  ") == "walk_forward"  # case and spaces as a prompt file has them
