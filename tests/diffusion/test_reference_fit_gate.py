@@ -90,3 +90,20 @@ def test_the_gate_joins_the_cache_key_and_the_written_config_only_when_set():
 def test_a_gate_that_is_not_a_bool_is_refused(value):
     with pytest.raises(ValueError, match="SamplerConfig.reference_fit_gate"):
         SamplerConfig(reference_fit_gate=value)
+
+
+def test_a_references_embedding_and_so_its_gate_decision_do_not_depend_on_its_neighbours():
+    """The gate decides on f_θ's embedding, so that embedding must be the reference's own: the shipped bundle's
+    references of mixed and equal lengths, encoded together, in pairs and alone, give the same bits."""
+    from hyperlora_core.weights import load_embedded_bundle
+
+    bundle = load_embedded_bundle()
+    rng = np.random.default_rng(0)
+    refs = [rng.normal(size=(n, 263)).astype(np.float32) * 0.1 for n in (196, 120, 96, 196, 88, 196)]
+    refs = [r + np.asarray(bundle.mean, dtype=np.float32) for r in refs]  # denormalised around the data mean
+    alone = torch.cat([encode_style_refs(bundle, [r]) for r in refs])
+    assert torch.equal(encode_style_refs(bundle, refs), alone)
+    assert torch.equal(torch.cat([encode_style_refs(bundle, refs[i:i + 2]) for i in (0, 2, 4)]), alone)
+    gated = dataclasses.replace(GATED, steps=20)
+    decisions = fitted_references(bundle, gated, alone).tolist()
+    assert fitted_references(bundle, gated, encode_style_refs(bundle, refs)).tolist() == decisions
