@@ -52,13 +52,10 @@ def judge_identity(run: Path, name: str, report: dict, asked_steps: int, s: Asse
 
     Under ``judges="train"`` a kept judge trained for other steps than asked is refused, naming both: scores
     from a 300-step classifier must not pass for a 1,500-step one's."""
-    from ..judges.scorer import SHIPPED_SCORERS
+    from ..judges.scorer import SHIPPED_SCORERS, weights_hash
 
-    def sha(directory: Path) -> str | None:
-        return (read_json(directory / f"{name}.json", what=f"the {name} judge's JSON") or {}).get("sha256")
-
-    own = sha(run)
-    shipped = own is not None and own == sha(SHIPPED_SCORERS)
+    own = weights_hash(run, name)
+    shipped = own == weights_hash(SHIPPED_SCORERS, name)
     steps = report.get("steps")
     if s.judges == "train" and steps is not None and int(steps) != int(asked_steps):
         hint = " (the shipped judge: --judges shipped scores with it)" if shipped else ""

@@ -42,7 +42,8 @@ def resolve_scorers(value: str | None) -> Path | None:
     return SHIPPED_SCORERS if value == EMBEDDED else Path(value)
 
 
-def _weights_hash(directory: Path, name: str) -> str:
+def weights_hash(directory: Path, name: str) -> str:
+    """The sha256 a judge's JSON records for its weights (``<directory>/<name>.json``)."""
     return str(read_json(directory / f"{name}.json", f"unreadable {name} JSON").get("sha256"))
 
 
@@ -78,7 +79,7 @@ class ClipScorer:
             text = MotionTextScorer.load(d, EVALUATOR_NAME)
         digest = hashlib.sha256()
         for name in (CLASSIFIER_NAME, EVALUATOR_NAME):
-            digest.update(_weights_hash(d, name).encode())
+            digest.update(weights_hash(d, name).encode())
         return cls(classifier, text, digest.hexdigest(), str(d))
 
     def score(self, features: Sequence[np.ndarray], prompts: Sequence[str],

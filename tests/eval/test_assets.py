@@ -11,13 +11,17 @@ from hyperlora_core.errors import InputError
 from hyperlora_core.judges.scorer import SHIPPED_SCORERS
 
 
+def _no_training(monkeypatch):
+    monkeypatch.setattr(assets, "train_style_classifier", lambda *a, **k: pytest.fail("trained a classifier"))
+    monkeypatch.setattr(assets, "train_evaluator", lambda *a, **k: pytest.fail("trained an evaluator"))
+
+
 def test_the_shipped_judges_are_copied_once_and_then_loaded_without_training(tmp_path, tiny_corpus, monkeypatch):
     models = tmp_path / "models"
     assert sorted(assets.seed_shipped_judges(models, log=lambda _: None)) == ["classifier", "evaluator"]
     for name in ("style_classifier.safetensors", "style_classifier.json"):
         assert (models / "classifier" / name).read_bytes() == (SHIPPED_SCORERS / name).read_bytes()
-    monkeypatch.setattr(assets, "train_style_classifier", lambda *a, **k: pytest.fail("trained a classifier"))
-    monkeypatch.setattr(assets, "train_evaluator", lambda *a, **k: pytest.fail("trained an evaluator"))
+    _no_training(monkeypatch)
     loaded = assets.load_assets(tiny_corpus, models, assets.AssetSettings(judges="shipped"), log=lambda _: None)
     shipped = json.loads((SHIPPED_SCORERS / "style_classifier_report.json").read_text())
     assert loaded.classifier_report["heldout_top1"] == shipped["heldout_top1"]
@@ -33,11 +37,6 @@ def test_a_judge_already_there_is_kept_and_only_the_missing_one_is_copied(tmp_pa
     (models / "classifier" / "style_classifier.json").write_text("{}")
     assert assets.seed_shipped_judges(models, log=lambda _: None) == ["evaluator"]
     assert (models / "classifier" / "style_classifier.json").read_text() == "{}"
-
-
-def _no_training(monkeypatch):
-    monkeypatch.setattr(assets, "train_style_classifier", lambda *a, **k: pytest.fail("trained a classifier"))
-    monkeypatch.setattr(assets, "train_evaluator", lambda *a, **k: pytest.fail("trained an evaluator"))
 
 
 def test_a_kept_judge_trained_for_other_steps_is_refused_before_anything_trains(tmp_path, tiny_corpus, monkeypatch):
